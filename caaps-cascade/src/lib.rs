@@ -1,0 +1,1 @@
+//! caaps-cascade: skeleton, filled in by its issue.

@@ -1,0 +1,1 @@
+//! caaps-cem: skeleton, filled in by its issue.

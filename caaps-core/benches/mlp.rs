@@ -1,0 +1,2 @@
+//! MLP benchmarks.
+fn main() {}

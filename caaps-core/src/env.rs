@@ -1,0 +1,158 @@
+//! The environment trait (Gymnasium semantics) and the registry that makes
+//! environments by id.
+//!
+//! An [`Env`] keeps its current observation; [`Env::reset`] and
+//! [`Env::step`] return a borrow of it, so stepping allocates nothing.
+//! Observations are `f64` slices; environments that Gymnasium defines with
+//! `float32` observations round them through `f32`, so a policy sees the
+//! same numbers it would see in Python.
+
+use std::sync::Arc;
+
+use crate::error::{CoreError, Result};
+use crate::space::Space;
+
+/// What one environment step returns (Gymnasium's `step` tuple without
+/// `info`).
+#[derive(Clone, Copy, Debug)]
+pub struct Step<'a> {
+    /// The observation after the step.
+    pub obs: &'a [f64],
+    /// The reward of the step.
+    pub reward: f64,
+    /// The episode ended in a terminal state of the task.
+    pub terminated: bool,
+    /// The episode was cut by the time limit.
+    pub truncated: bool,
+}
+
+/// A control task with Gymnasium's semantics.
+///
+/// `Env` is `Send` so that a population evaluator can move one environment to
+/// each worker thread; environments are cheap to create, one per thread.
+pub trait Env: Send {
+    /// The registry id, such as `"Pendulum-v1"`.
+    fn id(&self) -> &str;
+    /// The observation space.
+    fn observation_space(&self) -> &Space;
+    /// The action space.
+    fn action_space(&self) -> &Space;
+    /// The time limit in steps (Gymnasium's `max_episode_steps`), if any.
+    fn max_episode_steps(&self) -> Option<usize>;
+    /// Starts an episode. With `Some(seed)` the environment's generator is
+    /// re-seeded first (so the same seed gives the same initial state);
+    /// with `None` it goes on from its current state.
+    fn reset(&mut self, seed: Option<u64>) -> &[f64];
+    /// Applies `action` (clipped to the action space, as Gymnasium's
+    /// environments do) and advances one step.
+    ///
+    /// Errors on an action of the wrong length, on NaN in the action, and
+    /// when the dynamics produce a non-finite observation or reward.
+    fn step(&mut self, action: &[f64]) -> Result<Step<'_>>;
+    /// The internal simulator state (for classic control the variables
+    /// Gymnasium keeps in `env.unwrapped.state`).
+    fn state(&self) -> Vec<f64>;
+    /// Overwrites the internal state, recomputing the observation.
+    /// Used to replay reference traces one step at a time.
+    fn set_state(&mut self, state: &[f64]) -> Result<()>;
+    /// The current observation.
+    fn obs(&self) -> &[f64];
+}
+
+/// A constructor of environments, shareable between threads.
+pub type EnvMaker = Arc<dyn Fn() -> Box<dyn Env> + Send + Sync>;
+
+/// One registered environment.
+#[derive(Clone)]
+pub struct EnvSpec {
+    /// The id.
+    pub id: String,
+    /// One-line description.
+    pub description: String,
+    /// The constructor.
+    pub make: EnvMaker,
+}
+
+impl std::fmt::Debug for EnvSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EnvSpec")
+            .field("id", &self.id)
+            .field("description", &self.description)
+            .finish()
+    }
+}
+
+/// Environments by id. `caaps_envs::registry()` returns one with every
+/// environment of the workspace; users register their own with
+/// [`EnvRegistry::register`].
+#[derive(Clone, Debug, Default)]
+pub struct EnvRegistry {
+    specs: Vec<EnvSpec>,
+}
+
+impl EnvRegistry {
+    /// An empty registry.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds (or replaces) an environment.
+    pub fn register<F>(&mut self, id: &str, description: &str, make: F)
+    where
+        F: Fn() -> Box<dyn Env> + Send + Sync + 'static,
+    {
+        self.specs.retain(|s| s.id != id);
+        self.specs.push(EnvSpec {
+            id: id.to_string(),
+            description: description.to_string(),
+            make: Arc::new(make),
+        });
+    }
+
+    /// The registered environments, in registration order.
+    pub fn specs(&self) -> &[EnvSpec] {
+        &self.specs
+    }
+
+    /// The constructor for `id`.
+    pub fn maker(&self, id: &str) -> Result<EnvMaker> {
+        self.specs
+            .iter()
+            .find(|s| s.id == id)
+            .map(|s| s.make.clone())
+            .ok_or_else(|| CoreError::UnknownEnv {
+                id: id.to_string(),
+                known: self
+                    .specs
+                    .iter()
+                    .map(|s| s.id.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })
+    }
+
+    /// A new environment `id`.
+    pub fn make(&self, id: &str) -> Result<Box<dyn Env>> {
+        Ok((self.maker(id)?)())
+    }
+}
+
+/// Checks a freshly computed observation and reward for NaN or infinity.
+/// Environments call this at the end of `step`.
+pub fn check_finite(env: &str, obs: &[f64], reward: f64, step: usize) -> Result<()> {
+    if obs.iter().any(|v| !v.is_finite()) {
+        return Err(CoreError::EnvNonFinite {
+            env: env.to_string(),
+            what: "observation",
+            step,
+        });
+    }
+    if !reward.is_finite() {
+        return Err(CoreError::EnvNonFinite {
+            env: env.to_string(),
+            what: "reward",
+            step,
+        });
+    }
+    Ok(())
+}

@@ -1,0 +1,112 @@
+//! The error type of caaps-core.
+
+use thiserror::Error;
+
+/// Everything that can go wrong in caaps-core.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum CoreError {
+    /// A vector had the wrong length.
+    #[error("dimension mismatch for {what}: expected {expected}, got {got}")]
+    Dimension {
+        /// What was being checked.
+        what: String,
+        /// The length that was expected.
+        expected: usize,
+        /// The length that was given.
+        got: usize,
+    },
+    /// A NaN or infinity where a finite number is needed.
+    #[error("non-finite value in {what}")]
+    NonFinite {
+        /// Where the value was found.
+        what: String,
+    },
+    /// An action outside its space.
+    #[error("invalid action: {0}")]
+    InvalidAction(String),
+    /// An environment id that the registry does not know.
+    #[error("unknown environment id {id:?}; known ids: {known}")]
+    UnknownEnv {
+        /// The id asked for.
+        id: String,
+        /// The ids the registry knows, comma-separated.
+        known: String,
+    },
+    /// A configuration value that cannot be used.
+    #[error("invalid config value for `{field}`: {reason}")]
+    Config {
+        /// The offending field, as it is spelt in the config.
+        field: String,
+        /// Why it was rejected.
+        reason: String,
+    },
+    /// A model file that cannot be read.
+    #[error("model file {path}: {reason}")]
+    Model {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A checkpoint that cannot be read or does not fit the run.
+    #[error("checkpoint {path}: {reason}")]
+    Checkpoint {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The environment produced a NaN or infinite observation or reward.
+    #[error("environment {env} returned a non-finite {what} at step {step}")]
+    EnvNonFinite {
+        /// The environment id.
+        env: String,
+        /// `observation` or `reward`.
+        what: &'static str,
+        /// The step of the episode at which it happened.
+        step: usize,
+    },
+    /// A trainer-specific failure, reported by a trainer crate.
+    #[error("trainer: {0}")]
+    Trainer(String),
+    /// Input/output failure, with the path involved.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: String,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// (De)serialisation failure of JSON data.
+    #[error("{what}: {source}")]
+    Json {
+        /// What was being read or written.
+        what: String,
+        /// The underlying error.
+        #[source]
+        source: serde_json::Error,
+    },
+}
+
+impl CoreError {
+    /// Shorthand for a [`CoreError::Config`].
+    pub fn config(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        CoreError::Config {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+
+    /// Shorthand for a [`CoreError::Io`].
+    pub fn io(path: impl AsRef<std::path::Path>, source: std::io::Error) -> Self {
+        CoreError::Io {
+            path: path.as_ref().display().to_string(),
+            source,
+        }
+    }
+}
+
+/// Result with [`CoreError`].
+pub type Result<T, E = CoreError> = std::result::Result<T, E>;

@@ -1,0 +1,1 @@
+//! caaps-envs: skeleton, filled in by its issue.

@@ -1,0 +1,1 @@
+//! caaps-obks: skeleton, filled in by its issue.

@@ -1,0 +1,1 @@
+//! caaps-pg: skeleton, filled in by its issue.

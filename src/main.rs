@@ -1,0 +1,2 @@
+//! The `caaps` command line.
+fn main() {}
