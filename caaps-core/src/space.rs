@@ -113,7 +113,11 @@ impl std::fmt::Display for Space {
                     v.iter()
                         .map(|x| {
                             if x.is_infinite() {
-                                if *x > 0.0 { "inf".into() } else { "-inf".into() }
+                                if *x > 0.0 {
+                                    "inf".into()
+                                } else {
+                                    "-inf".into()
+                                }
                             } else {
                                 format!("{x:.4}")
                             }
@@ -121,7 +125,13 @@ impl std::fmt::Display for Space {
                         .collect::<Vec<String>>()
                         .join(", ")
                 };
-                write!(f, "Box({}, low=[{}], high=[{}])", low.len(), fmt_v(low), fmt_v(high))
+                write!(
+                    f,
+                    "Box({}, low=[{}], high=[{}])",
+                    low.len(),
+                    fmt_v(low),
+                    fmt_v(high)
+                )
             }
         }
     }

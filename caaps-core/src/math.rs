@@ -1,0 +1,222 @@
+//! Small numeric kernels used on the hot path: a vectorisable `tanh`, dense
+//! layer application and summary statistics.
+//!
+//! `f32::tanh` calls libm one element at a time (about 10-20 ns each); a
+//! `[64, 64, 64]` policy needs 192 of them per step, which would cost more
+//! than the matrix products. [`tanh_inplace`] evaluates an odd Taylor
+//! polynomial near zero and `(1 - e) / (1 + e)` with `e = exp(-2|x|)`
+//! elsewhere, with a branch-free `exp` (Cody-Waite range reduction and a
+//! degree-7 polynomial), so LLVM vectorises it. Maximum absolute error
+//! against `f64::tanh` is below 4e-7 (tested).
+
+/// `tanh` of one `f32`, vectorisable when called in a loop.
+#[inline(always)]
+pub fn fast_tanh(x: f32) -> f32 {
+    let a = x.abs().min(9.0);
+    // exp(-2a) by range reduction: -2a = n ln2 + r, |r| <= ln2 / 2.
+    let y = -2.0 * a;
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: rounds to nearest integer
+    let n = (y * LOG2E + MAGIC) - MAGIC;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    let r = (y - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0
+                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    let e = p * scale;
+    let big = (1.0 - e) / (1.0 + e);
+    // Odd Taylor series of tanh for |x| < 0.4, where 1 - e would cancel.
+    let a2 = a * a;
+    let small = a
+        * (1.0
+            + a2 * (-1.0 / 3.0
+                + a2 * (2.0 / 15.0
+                    + a2 * (-17.0 / 315.0
+                        + a2 * (62.0 / 2835.0
+                            + a2 * (-1382.0 / 155_925.0 + a2 * (21_844.0 / 6_081_075.0)))))));
+    let t = if a < 0.4 { small } else { big };
+    t.copysign(x)
+}
+
+/// Applies [`fast_tanh`] to every element.
+#[inline]
+pub fn tanh_inplace(x: &mut [f32]) {
+    for v in x.iter_mut() {
+        *v = fast_tanh(*v);
+    }
+}
+
+/// `y = b + x W` for `W` stored input-major (`w[i * out + o]`), the layout
+/// in which the inner loop is an axpy over outputs and vectorises.
+#[inline]
+pub fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let out = b.len();
+    debug_assert_eq!(w.len(), x.len() * out);
+    debug_assert_eq!(y.len(), out);
+    y.copy_from_slice(b);
+    for (xi, row) in x.iter().zip(w.chunks_exact(out)) {
+        let xi = *xi;
+        for (yo, wo) in y.iter_mut().zip(row) {
+            *yo = wo.mul_add(xi, *yo);
+        }
+    }
+}
+
+/// Index of the largest element (the first one on ties). NaN never wins.
+#[inline]
+pub fn argmax(x: &[f32]) -> usize {
+    let mut best = 0;
+    let mut bv = f32::NEG_INFINITY;
+    for (i, v) in x.iter().enumerate() {
+        if *v > bv {
+            bv = *v;
+            best = i;
+        }
+    }
+    best
+}
+
+/// Softmax probabilities of `logits` into `p` (numerically stable).
+pub fn softmax(logits: &[f32], p: &mut [f32]) {
+    let m = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut s = 0.0;
+    for (pi, l) in p.iter_mut().zip(logits) {
+        *pi = (l - m).exp();
+        s += *pi;
+    }
+    for pi in p.iter_mut() {
+        *pi /= s;
+    }
+}
+
+/// Mean, sample standard deviation and a 95% confidence interval
+/// half-width of a sample.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Summary {
+    /// Number of values.
+    pub n: usize,
+    /// Arithmetic mean.
+    pub mean: f64,
+    /// Sample standard deviation (n - 1 in the denominator; 0 for n < 2).
+    pub std: f64,
+    /// Half-width of the 95% confidence interval of the mean, with
+    /// Student's t quantile for n - 1 degrees of freedom.
+    pub ci95: f64,
+    /// Smallest value.
+    pub min: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+impl Summary {
+    /// Summarises `xs`. An empty slice gives NaN mean.
+    pub fn of(xs: &[f64]) -> Self {
+        let n = xs.len();
+        if n == 0 {
+            return Summary {
+                n,
+                mean: f64::NAN,
+                std: f64::NAN,
+                ci95: f64::NAN,
+                min: f64::NAN,
+                max: f64::NAN,
+            };
+        }
+        let mean = xs.iter().sum::<f64>() / n as f64;
+        let std = if n > 1 {
+            (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+        } else {
+            0.0
+        };
+        let ci95 = if n > 1 {
+            t975(n - 1) * std / (n as f64).sqrt()
+        } else {
+            f64::INFINITY
+        };
+        Summary {
+            n,
+            mean,
+            std,
+            ci95,
+            min: xs.iter().copied().fold(f64::INFINITY, f64::min),
+            max: xs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        }
+    }
+}
+
+/// The 0.975 quantile of Student's t distribution with `df` degrees of
+/// freedom (exact table to 30, then the Cornish-Fisher expansion, within
+/// 1e-4 of the true value).
+pub fn t975(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281, 2.2010,
+        2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860, 2.0796, 2.0739,
+        2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423,
+    ];
+    if df == 0 {
+        return f64::INFINITY;
+    }
+    if df <= 30 {
+        return T[df - 1];
+    }
+    let z: f64 = 1.959_963_984_540_054;
+    let v = df as f64;
+    let g1 = (z.powi(3) + z) / 4.0;
+    let g2 = (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / 96.0;
+    let g3 = (3.0 * z.powi(7) + 19.0 * z.powi(5) + 17.0 * z.powi(3) - 15.0 * z) / 384.0;
+    z + g1 / v + g2 / (v * v) + g3 / (v * v * v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_tanh_is_accurate() {
+        let mut worst = 0.0f64;
+        let mut x = -12.0f32;
+        while x < 12.0 {
+            let e = (fast_tanh(x) as f64 - (x as f64).tanh()).abs();
+            worst = worst.max(e);
+            x += 1e-3;
+        }
+        assert!(worst < 4e-7, "max abs error {worst}");
+        assert_eq!(fast_tanh(0.0), 0.0);
+        assert!(fast_tanh(-0.0).is_sign_negative());
+        // tiny arguments keep their relative accuracy
+        assert!((fast_tanh(1e-6) - 1e-6).abs() < 1e-12);
+    }
+
+    #[test]
+    fn dense_matches_naive() {
+        let (i, o) = (5, 7);
+        let w: Vec<f32> = (0..i * o).map(|k| (k as f32 * 0.37).sin()).collect();
+        let b: Vec<f32> = (0..o).map(|k| k as f32 * 0.1).collect();
+        let x: Vec<f32> = (0..i).map(|k| 1.0 - k as f32 * 0.3).collect();
+        let mut y = vec![0.0; o];
+        dense(&w, &b, &x, &mut y);
+        for oo in 0..o {
+            let mut s = b[oo] as f64;
+            for ii in 0..i {
+                s += w[ii * o + oo] as f64 * x[ii] as f64;
+            }
+            assert!((s - y[oo] as f64).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn summary_and_t() {
+        let s = Summary::of(&[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(s.mean, 2.5);
+        assert!((s.std - 1.290_994_4).abs() < 1e-6);
+        assert!((s.ci95 - 3.1824 * s.std / 2.0).abs() < 1e-9);
+        assert!((t975(100) - 1.98397).abs() < 2e-4);
+        assert!((t975(31) - 2.0395).abs() < 2e-4);
+        assert_eq!(argmax(&[1.0, 3.0, 3.0, f32::NAN]), 1);
+    }
+}

@@ -1,0 +1,567 @@
+//! Multi-layer perceptrons: the candidate policies and the building block of
+//! selectors.
+//!
+//! An [`Mlp`] is `input -> [Linear -> activation] x hidden -> Linear`, with an
+//! optional [`RunningNorm`] in front and a [`Head`] that says how the output
+//! becomes an action. Weights are `f32` (as in PyTorch) and stored
+//! input-major (`w[i * fan_out + o]`), so the forward pass is a sequence of
+//! vectorised axpys; model files use PyTorch's `[out, in]` layout and are
+//! transposed on load.
+//!
+//! FLOPs of one forward pass follow the thesis: `2 x sum fan_in x fan_out`
+//! over the weight matrices; biases, activations and normalisation are not
+//! counted (see [`crate::flops`]).
+
+use rand::RngExt;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{CoreError, Result};
+use crate::math::{argmax, dense};
+use crate::normalizer::RunningNorm;
+use crate::rng::Rng;
+
+/// Hidden-layer activation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Activation {
+    /// Hyperbolic tangent (the thesis' choice).
+    #[default]
+    Tanh,
+    /// Rectified linear unit, for imported PyTorch policies.
+    Relu,
+}
+
+impl Activation {
+    /// Applies the activation in place.
+    #[inline]
+    pub fn apply(self, x: &mut [f32]) {
+        match self {
+            Activation::Tanh => crate::math::tanh_inplace(x),
+            Activation::Relu => x.iter_mut().for_each(|v| *v = v.max(0.0)),
+        }
+    }
+
+    /// Name used in model files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Activation::Tanh => "tanh",
+            Activation::Relu => "relu",
+        }
+    }
+}
+
+/// How the network output becomes an action.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Head {
+    /// Diagonal Gaussian with state-independent log standard deviation; the
+    /// output is the mean, which is the action at evaluation.
+    Gaussian,
+    /// Categorical over `out_dim` choices; the output is the logits and the
+    /// action at evaluation is their argmax.
+    Categorical,
+    /// Raw outputs, no distribution (selector scores, value functions).
+    Linear,
+}
+
+impl Head {
+    /// Name used in model files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Head::Gaussian => "gaussian",
+            Head::Categorical => "categorical",
+            Head::Linear => "linear",
+        }
+    }
+}
+
+/// One dense layer, weights input-major.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Layer {
+    /// Input width.
+    pub fan_in: usize,
+    /// Output width.
+    pub fan_out: usize,
+    /// Weights, `w[i * fan_out + o]`.
+    pub w: Vec<f32>,
+    /// Biases, `fan_out` long.
+    pub b: Vec<f32>,
+}
+
+impl Layer {
+    /// A zero layer.
+    pub fn zeros(fan_in: usize, fan_out: usize) -> Self {
+        Layer {
+            fan_in,
+            fan_out,
+            w: vec![0.0; fan_in * fan_out],
+            b: vec![0.0; fan_out],
+        }
+    }
+
+    /// Weight `(out, in)` in PyTorch's indexing.
+    #[inline]
+    pub fn weight(&self, o: usize, i: usize) -> f32 {
+        self.w[i * self.fan_out + o]
+    }
+
+    /// Number of parameters (weights and biases).
+    pub fn num_params(&self) -> usize {
+        self.w.len() + self.b.len()
+    }
+}
+
+/// Scratch buffers for [`Mlp::forward`], sized for one network.
+#[derive(Clone, Debug, Default)]
+pub struct ForwardBuf {
+    input: Vec<f32>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+impl ForwardBuf {
+    /// Buffers large enough for `mlp`.
+    pub fn for_mlp(mlp: &Mlp) -> Self {
+        let w = mlp.max_width();
+        ForwardBuf {
+            input: vec![0.0; mlp.obs_dim()],
+            a: vec![0.0; w],
+            b: vec![0.0; w],
+        }
+    }
+
+    fn ensure(&mut self, mlp: &Mlp) {
+        let w = mlp.max_width();
+        if self.a.len() < w {
+            self.a.resize(w, 0.0);
+            self.b.resize(w, 0.0);
+        }
+        if self.input.len() < mlp.obs_dim() {
+            self.input.resize(mlp.obs_dim(), 0.0);
+        }
+    }
+}
+
+/// A multi-layer perceptron policy or network.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Mlp {
+    obs_dim: usize,
+    hidden: Vec<usize>,
+    out_dim: usize,
+    activation: Activation,
+    head: Head,
+    layers: Vec<Layer>,
+    /// State-independent log standard deviation (Gaussian head only).
+    pub log_std: Vec<f32>,
+    /// Optional observation normaliser applied before the first layer.
+    pub norm: Option<RunningNorm>,
+}
+
+impl Mlp {
+    /// A network of the given shape with zero weights (and log std 0 for a
+    /// Gaussian head).
+    pub fn new(
+        obs_dim: usize,
+        hidden: &[usize],
+        out_dim: usize,
+        activation: Activation,
+        head: Head,
+    ) -> Self {
+        let mut sizes = vec![obs_dim];
+        sizes.extend_from_slice(hidden);
+        sizes.push(out_dim);
+        let layers = sizes.windows(2).map(|s| Layer::zeros(s[0], s[1])).collect();
+        Mlp {
+            obs_dim,
+            hidden: hidden.to_vec(),
+            out_dim,
+            activation,
+            head,
+            layers,
+            log_std: if head == Head::Gaussian {
+                vec![0.0; out_dim]
+            } else {
+                Vec::new()
+            },
+            norm: None,
+        }
+    }
+
+    /// Builds a network from its layers (checking that widths chain).
+    pub fn from_layers(
+        layers: Vec<Layer>,
+        activation: Activation,
+        head: Head,
+        log_std: Vec<f32>,
+        norm: Option<RunningNorm>,
+    ) -> Result<Self> {
+        if layers.is_empty() {
+            return Err(CoreError::config(
+                "layers",
+                "an MLP needs at least one layer",
+            ));
+        }
+        for (k, pair) in layers.windows(2).enumerate() {
+            if pair[0].fan_out != pair[1].fan_in {
+                return Err(CoreError::Dimension {
+                    what: format!("input of layer {}", k + 1),
+                    expected: pair[0].fan_out,
+                    got: pair[1].fan_in,
+                });
+            }
+        }
+        for (k, l) in layers.iter().enumerate() {
+            if l.w.len() != l.fan_in * l.fan_out || l.b.len() != l.fan_out {
+                return Err(CoreError::Dimension {
+                    what: format!("parameters of layer {k}"),
+                    expected: l.fan_in * l.fan_out + l.fan_out,
+                    got: l.w.len() + l.b.len(),
+                });
+            }
+        }
+        let obs_dim = layers[0].fan_in;
+        let out_dim = layers.last().map(|l| l.fan_out).unwrap_or(0);
+        if head == Head::Gaussian && log_std.len() != out_dim {
+            return Err(CoreError::Dimension {
+                what: "log_std".into(),
+                expected: out_dim,
+                got: log_std.len(),
+            });
+        }
+        if let Some(n) = &norm
+            && n.dim() != obs_dim
+        {
+            return Err(CoreError::Dimension {
+                what: "observation normaliser".into(),
+                expected: obs_dim,
+                got: n.dim(),
+            });
+        }
+        let hidden = layers[..layers.len() - 1]
+            .iter()
+            .map(|l| l.fan_out)
+            .collect();
+        Ok(Mlp {
+            obs_dim,
+            hidden,
+            out_dim,
+            activation,
+            head,
+            layers,
+            log_std,
+            norm,
+        })
+    }
+
+    /// Initialises weights as PPO implementations do: orthogonal matrices
+    /// with gain `sqrt(2)` for hidden layers and `out_gain` for the output
+    /// layer (0.01 for a policy head, 1 for a value head), zero biases.
+    pub fn init_orthogonal(&mut self, out_gain: f32, rng: &mut Rng) {
+        let n = self.layers.len();
+        for (k, l) in self.layers.iter_mut().enumerate() {
+            let gain = if k + 1 == n { out_gain } else { 2f32.sqrt() };
+            let q = orthogonal(l.fan_out, l.fan_in, rng);
+            for o in 0..l.fan_out {
+                for i in 0..l.fan_in {
+                    l.w[i * l.fan_out + o] = gain * q[o * l.fan_in + i];
+                }
+            }
+            l.b.iter_mut().for_each(|b| *b = 0.0);
+        }
+    }
+
+    /// Initialises weights `N(0, 1/fan_in)` and zero biases (the numpy peer's
+    /// initialisation).
+    pub fn init_normal(&mut self, rng: &mut Rng) {
+        for l in &mut self.layers {
+            let s = 1.0 / (l.fan_in as f32).sqrt();
+            for w in &mut l.w {
+                let z: f32 = rng.sample(StandardNormal);
+                *w = z * s;
+            }
+            l.b.iter_mut().for_each(|b| *b = 0.0);
+        }
+    }
+
+    /// Input width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    /// Output width (action dimension, number of logits or scores).
+    pub fn out_dim(&self) -> usize {
+        self.out_dim
+    }
+    /// Hidden widths; empty for a linear map.
+    pub fn hidden(&self) -> &[usize] {
+        &self.hidden
+    }
+    /// Hidden activation.
+    pub fn activation(&self) -> Activation {
+        self.activation
+    }
+    /// Output head.
+    pub fn head(&self) -> Head {
+        self.head
+    }
+    /// The layers, input first.
+    pub fn layers(&self) -> &[Layer] {
+        &self.layers
+    }
+    /// Mutable layers (for gradient trainers). Shapes must not change.
+    pub fn layers_mut(&mut self) -> &mut [Layer] {
+        &mut self.layers
+    }
+    /// Widest layer (for scratch buffers).
+    pub fn max_width(&self) -> usize {
+        self.layers.iter().map(|l| l.fan_out).max().unwrap_or(0)
+    }
+    /// FLOPs of one forward pass, thesis convention.
+    pub fn flops(&self) -> u64 {
+        self.layers
+            .iter()
+            .map(|l| 2 * (l.fan_in * l.fan_out) as u64)
+            .sum()
+    }
+    /// Number of weights and biases (the length of the flat view).
+    pub fn num_params(&self) -> usize {
+        self.layers.iter().map(Layer::num_params).sum()
+    }
+
+    /// Flat view of the weights and biases, layer by layer, weights
+    /// (input-major) then biases. The log std and the normaliser are not
+    /// part of it.
+    pub fn params_flat(&self) -> Vec<f64> {
+        let mut v = Vec::with_capacity(self.num_params());
+        for l in &self.layers {
+            v.extend(l.w.iter().map(|x| *x as f64));
+            v.extend(l.b.iter().map(|x| *x as f64));
+        }
+        v
+    }
+
+    /// Sets the weights and biases from a flat view (see
+    /// [`Mlp::params_flat`]).
+    pub fn set_params_flat(&mut self, p: &[f64]) -> Result<()> {
+        if p.len() != self.num_params() {
+            return Err(CoreError::Dimension {
+                what: "flat parameter vector".into(),
+                expected: self.num_params(),
+                got: p.len(),
+            });
+        }
+        let mut k = 0;
+        for l in &mut self.layers {
+            for w in l.w.iter_mut().chain(l.b.iter_mut()) {
+                *w = p[k] as f32;
+                k += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether any weight, bias, log std or normaliser statistic is NaN or
+    /// infinite; returns where.
+    pub fn find_non_finite(&self) -> Option<String> {
+        for (k, l) in self.layers.iter().enumerate() {
+            if l.w.iter().any(|x| !x.is_finite()) {
+                return Some(format!("layers.{k}.weight"));
+            }
+            if l.b.iter().any(|x| !x.is_finite()) {
+                return Some(format!("layers.{k}.bias"));
+            }
+        }
+        if self.log_std.iter().any(|x| !x.is_finite()) {
+            return Some("log_std".into());
+        }
+        if let Some(n) = &self.norm
+            && (n.mean.iter().chain(&n.var).any(|x| !x.is_finite()) || !n.count.is_finite())
+        {
+            return Some("obs_norm".into());
+        }
+        None
+    }
+
+    /// Forward pass on an already normalised `f32` input; the output lands
+    /// in `out` (`out_dim` long).
+    #[inline]
+    pub fn forward_f32(&self, x: &[f32], buf: &mut ForwardBuf, out: &mut [f32]) {
+        buf.ensure(self);
+        let n = self.layers.len();
+        if n == 1 {
+            dense(&self.layers[0].w, &self.layers[0].b, x, out);
+            return;
+        }
+        let ForwardBuf { a, b, .. } = buf;
+        let l0 = &self.layers[0];
+        dense(&l0.w, &l0.b, x, &mut a[..l0.fan_out]);
+        self.activation.apply(&mut a[..l0.fan_out]);
+        let (mut cur, mut nxt) = (a, b);
+        for l in &self.layers[1..n - 1] {
+            dense(&l.w, &l.b, &cur[..l.fan_in], &mut nxt[..l.fan_out]);
+            self.activation.apply(&mut nxt[..l.fan_out]);
+            std::mem::swap(&mut cur, &mut nxt);
+        }
+        let last = &self.layers[n - 1];
+        dense(&last.w, &last.b, &cur[..last.fan_in], out);
+    }
+
+    /// Normalises `obs` (if the network has a normaliser) into `f32`.
+    #[inline]
+    pub fn prepare_input(&self, obs: &[f64], input: &mut [f32]) {
+        match &self.norm {
+            Some(n) => n.apply(obs, input),
+            None => {
+                for (i, o) in input.iter_mut().zip(obs) {
+                    *i = *o as f32;
+                }
+            }
+        }
+    }
+
+    /// Full forward pass from a raw observation: normalisation, layers.
+    #[inline]
+    pub fn forward(&self, obs: &[f64], buf: &mut ForwardBuf, out: &mut [f32]) {
+        buf.ensure(self);
+        let mut input = std::mem::take(&mut buf.input);
+        self.prepare_input(obs, &mut input[..self.obs_dim]);
+        self.forward_f32(&input[..self.obs_dim], buf, out);
+        buf.input = input;
+    }
+
+    /// The deterministic action for `obs` (Gaussian mean, argmax of the
+    /// logits, or raw outputs), written to `action` as `f64`. `out` is a
+    /// scratch of `out_dim` floats.
+    #[inline]
+    pub fn act_with(&self, obs: &[f64], buf: &mut ForwardBuf, out: &mut [f32], action: &mut [f64]) {
+        self.forward(obs, buf, out);
+        match self.head {
+            Head::Categorical => action[0] = argmax(out) as f64,
+            _ => {
+                for (a, o) in action.iter_mut().zip(out.iter()) {
+                    *a = *o as f64;
+                }
+            }
+        }
+    }
+
+    /// Length of the action slice this network writes (1 for a categorical
+    /// head).
+    pub fn action_dim(&self) -> usize {
+        if self.head == Head::Categorical {
+            1
+        } else {
+            self.out_dim
+        }
+    }
+}
+
+/// A `rows x cols` matrix (row-major) with orthonormal rows or columns,
+/// whichever are fewer: Gram-Schmidt on a Gaussian matrix.
+fn orthogonal(rows: usize, cols: usize, rng: &mut Rng) -> Vec<f32> {
+    let (n, m) = if rows <= cols {
+        (rows, cols)
+    } else {
+        (cols, rows)
+    };
+    // n vectors of length m, orthonormalised.
+    let mut v: Vec<Vec<f64>> = (0..n)
+        .map(|_| {
+            (0..m)
+                .map(|_| rng.sample::<f64, _>(StandardNormal))
+                .collect()
+        })
+        .collect();
+    for i in 0..n {
+        for j in 0..i {
+            let d: f64 = (0..m).map(|k| v[i][k] * v[j][k]).sum();
+            let (head, tail) = v.split_at_mut(i);
+            for (a, b) in tail[0].iter_mut().zip(&head[j]) {
+                *a -= d * b;
+            }
+        }
+        let norm = v[i].iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
+        v[i].iter_mut().for_each(|x| *x /= norm);
+    }
+    let mut out = vec![0.0f32; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            out[r * cols + c] = if rows <= cols { v[r][c] } else { v[c][r] } as f32;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::rng;
+
+    #[test]
+    fn thesis_flops() {
+        let shapes: [&[usize]; 4] = [&[], &[64], &[64, 64], &[64, 64, 64]];
+        let f: Vec<u64> = shapes
+            .iter()
+            .map(|h| Mlp::new(15, h, 3, Activation::Tanh, Head::Gaussian).flops())
+            .collect();
+        assert_eq!(f, vec![90, 2304, 10496, 18688]);
+        assert_eq!(
+            Mlp::new(44, &[12], 3, Activation::Tanh, Head::Linear).flops(),
+            1128
+        );
+    }
+
+    #[test]
+    fn forward_matches_naive_f64() {
+        let mut m = Mlp::new(3, &[8, 5], 2, Activation::Tanh, Head::Gaussian);
+        m.init_normal(&mut rng(3));
+        let x = [0.3, -1.2, 0.7];
+        let mut buf = ForwardBuf::for_mlp(&m);
+        let mut out = [0.0f32; 2];
+        m.forward(&x, &mut buf, &mut out);
+        let mut h: Vec<f64> = x.to_vec();
+        for (k, l) in m.layers().iter().enumerate() {
+            let mut y = vec![0.0f64; l.fan_out];
+            for (o, yo) in y.iter_mut().enumerate() {
+                *yo = l.b[o] as f64
+                    + (0..l.fan_in)
+                        .map(|i| l.weight(o, i) as f64 * h[i])
+                        .sum::<f64>();
+                if k + 1 < m.layers().len() {
+                    *yo = yo.tanh();
+                }
+            }
+            h = y;
+        }
+        for o in 0..2 {
+            assert!(
+                (out[o] as f64 - h[o]).abs() < 1e-5,
+                "{} vs {}",
+                out[o],
+                h[o]
+            );
+        }
+    }
+
+    #[test]
+    fn flat_params_roundtrip_and_orthogonal() {
+        let mut m = Mlp::new(4, &[6], 2, Activation::Tanh, Head::Categorical);
+        m.init_orthogonal(1.0, &mut rng(1));
+        let p = m.params_flat();
+        assert_eq!(p.len(), 4 * 6 + 6 + 6 * 2 + 2);
+        let mut m2 = Mlp::new(4, &[6], 2, Activation::Tanh, Head::Categorical);
+        m2.set_params_flat(&p).unwrap();
+        assert_eq!(m, m2);
+        assert!(m2.set_params_flat(&p[1..]).is_err());
+        // first layer: 6 x 4 with orthonormal rows? 6 > 4, so columns (as
+        // vectors over the 6 outputs) are orthonormal, scaled by sqrt 2.
+        let l = &m.layers()[0];
+        for i in 0..4 {
+            for j in 0..4 {
+                let d: f32 = (0..6).map(|o| l.weight(o, i) * l.weight(o, j)).sum();
+                let want = if i == j { 2.0 } else { 0.0 };
+                assert!((d - want).abs() < 1e-4);
+            }
+        }
+    }
+}

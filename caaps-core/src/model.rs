@@ -1,0 +1,484 @@
+//! Model files: policies and selectors as safetensors with metadata.
+//!
+//! # The format (`caaps-mlp`, version 1)
+//!
+//! A [safetensors](https://huggingface.co/docs/safetensors) file whose
+//! `__metadata__` holds strings:
+//!
+//! | key | value |
+//! |---|---|
+//! | `format` | `caaps-mlp` |
+//! | `format_version` | `1` |
+//! | `kind` | `policy` or `selector` |
+//! | `obs_dim`, `out_dim` | integers |
+//! | `hidden` | JSON list of hidden widths, `[]` for a linear map |
+//! | `activation` | `tanh` or `relu` |
+//! | `head` | `gaussian`, `categorical` or `linear` |
+//! | `normalizer` | `true` or `false` |
+//! | `env_id`, `name` | optional strings |
+//! | `candidates` | selectors only, optional: JSON list of candidate names |
+//!
+//! and the tensors (F32 or F64, little-endian, row-major):
+//!
+//! | tensor | shape |
+//! |---|---|
+//! | `layers.{k}.weight` | `[fan_out, fan_in]` (PyTorch's `nn.Linear` layout) |
+//! | `layers.{k}.bias` | `[fan_out]` |
+//! | `log_std` | `[out_dim]`, Gaussian head only |
+//! | `obs_norm.mean`, `obs_norm.var` | `[obs_dim]`, if `normalizer` |
+//! | `obs_norm.count` | `[1]`, if `normalizer` |
+//!
+//! The policy computes `obs_n = clip((obs - mean) / sqrt(var + 1e-8), -10, 10)`,
+//! then `h = tanh(W_k h + b_k)` for every layer but the last, which is linear.
+//!
+//! ## Exporting from PyTorch
+//!
+//! ```python
+//! import json, torch
+//! from safetensors.torch import save_file
+//! net = torch.nn.Sequential(torch.nn.Linear(3, 64), torch.nn.Tanh(), torch.nn.Linear(64, 1))
+//! linears = [m for m in net if isinstance(m, torch.nn.Linear)]
+//! tensors = {}
+//! for k, m in enumerate(linears):
+//!     tensors[f"layers.{k}.weight"] = m.weight.detach().float().contiguous()
+//!     tensors[f"layers.{k}.bias"] = m.bias.detach().float().contiguous()
+//! tensors["log_std"] = torch.zeros(1)
+//! meta = {"format": "caaps-mlp", "format_version": "1", "kind": "policy",
+//!         "obs_dim": "3", "out_dim": "1", "hidden": json.dumps([64]),
+//!         "activation": "tanh", "head": "gaussian", "normalizer": "false",
+//!         "env_id": "Pendulum-v1"}
+//! save_file(tensors, "pendulum_64.safetensors", metadata=meta)
+//! ```
+//!
+//! Loading checks every shape against the metadata, and rejects missing
+//! tensors, NaN or infinite values and truncated files with an error that
+//! names the file and the tensor.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{CoreError, Result};
+use crate::mlp::{Activation, Head, Layer, Mlp};
+use crate::normalizer::RunningNorm;
+use crate::selector::MlpSelector;
+
+/// What a model file holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    /// A candidate policy.
+    Policy,
+    /// A selector.
+    Selector,
+}
+
+/// The descriptive metadata of a model file.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ModelMeta {
+    /// The environment it was trained on.
+    pub env_id: Option<String>,
+    /// A name (for example `"[64,64]"`).
+    pub name: Option<String>,
+    /// For selectors: the candidates' names in order.
+    pub candidates: Option<Vec<String>>,
+    /// Any other string metadata, kept as is.
+    pub extra: BTreeMap<String, String>,
+}
+
+/// A summary of a model file (for `caaps info`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ModelInfo {
+    /// Policy or selector.
+    pub kind: ModelKind,
+    /// Input size.
+    pub obs_dim: usize,
+    /// Output size.
+    pub out_dim: usize,
+    /// Hidden widths.
+    pub hidden: Vec<usize>,
+    /// Activation name.
+    pub activation: String,
+    /// Head name.
+    pub head: String,
+    /// Whether it normalises its input.
+    pub normalizer: bool,
+    /// Trainable parameters.
+    pub num_params: usize,
+    /// FLOPs per forward pass (thesis convention).
+    pub flops: u64,
+    /// Metadata.
+    pub meta: ModelMeta,
+}
+
+fn err(path: &Path, reason: impl Into<String>) -> CoreError {
+    CoreError::Model {
+        path: path.display().to_string(),
+        reason: reason.into(),
+    }
+}
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+fn f64_bytes(v: &[f64]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// Writes `mlp` as a model file of kind `kind`.
+pub fn save_mlp(path: &Path, mlp: &Mlp, kind: ModelKind, meta: &ModelMeta) -> Result<()> {
+    let mut md: HashMap<String, String> = meta.extra.clone().into_iter().collect();
+    md.insert("format".into(), "caaps-mlp".into());
+    md.insert("format_version".into(), "1".into());
+    md.insert(
+        "kind".into(),
+        match kind {
+            ModelKind::Policy => "policy",
+            ModelKind::Selector => "selector",
+        }
+        .into(),
+    );
+    md.insert("obs_dim".into(), mlp.obs_dim().to_string());
+    md.insert("out_dim".into(), mlp.out_dim().to_string());
+    md.insert(
+        "hidden".into(),
+        serde_json::to_string(mlp.hidden()).unwrap_or_default(),
+    );
+    md.insert("activation".into(), mlp.activation().as_str().into());
+    md.insert("head".into(), mlp.head().as_str().into());
+    md.insert("normalizer".into(), mlp.norm.is_some().to_string());
+    if let Some(e) = &meta.env_id {
+        md.insert("env_id".into(), e.clone());
+    }
+    if let Some(n) = &meta.name {
+        md.insert("name".into(), n.clone());
+    }
+    if let Some(c) = &meta.candidates {
+        md.insert(
+            "candidates".into(),
+            serde_json::to_string(c).unwrap_or_default(),
+        );
+    }
+    let mut bufs: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (k, l) in mlp.layers().iter().enumerate() {
+        // PyTorch layout [out, in]: transpose from input-major.
+        let mut w = Vec::with_capacity(l.w.len());
+        for o in 0..l.fan_out {
+            for i in 0..l.fan_in {
+                w.push(l.weight(o, i));
+            }
+        }
+        bufs.push((
+            format!("layers.{k}.weight"),
+            Dtype::F32,
+            vec![l.fan_out, l.fan_in],
+            f32_bytes(&w),
+        ));
+        bufs.push((
+            format!("layers.{k}.bias"),
+            Dtype::F32,
+            vec![l.fan_out],
+            f32_bytes(&l.b),
+        ));
+    }
+    if mlp.head() == Head::Gaussian {
+        bufs.push((
+            "log_std".into(),
+            Dtype::F32,
+            vec![mlp.out_dim()],
+            f32_bytes(&mlp.log_std),
+        ));
+    }
+    if let Some(n) = &mlp.norm {
+        bufs.push((
+            "obs_norm.mean".into(),
+            Dtype::F64,
+            vec![n.dim()],
+            f64_bytes(&n.mean),
+        ));
+        bufs.push((
+            "obs_norm.var".into(),
+            Dtype::F64,
+            vec![n.dim()],
+            f64_bytes(&n.var),
+        ));
+        bufs.push((
+            "obs_norm.count".into(),
+            Dtype::F64,
+            vec![1],
+            f64_bytes(&[n.count]),
+        ));
+    }
+    let views = bufs
+        .iter()
+        .map(|(name, dt, shape, data)| {
+            TensorView::new(*dt, shape.clone(), data)
+                .map(|v| (name.clone(), v))
+                .map_err(|e| err(path, e.to_string()))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let bytes = safetensors::serialize(views, Some(md)).map_err(|e| err(path, e.to_string()))?;
+    if let Some(dir) = path.parent()
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir).map_err(|e| CoreError::io(dir, e))?;
+    }
+    let tmp = path.with_extension("safetensors.tmp");
+    std::fs::write(&tmp, bytes).map_err(|e| CoreError::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| CoreError::io(path, e))
+}
+
+fn read_floats(path: &Path, st: &SafeTensors<'_>, name: &str, shape: &[usize]) -> Result<Vec<f64>> {
+    let t = st
+        .tensor(name)
+        .map_err(|_| err(path, format!("missing tensor `{name}`")))?;
+    if t.shape() != shape {
+        return Err(err(
+            path,
+            format!(
+                "tensor `{name}` has shape {:?}, expected {shape:?}",
+                t.shape()
+            ),
+        ));
+    }
+    let v: Vec<f64> = match t.dtype() {
+        Dtype::F32 => t
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f64)
+            .collect(),
+        Dtype::F64 => t
+            .data()
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+            .collect(),
+        other => {
+            return Err(err(
+                path,
+                format!("tensor `{name}` has dtype {other:?}; F32 or F64 expected"),
+            ));
+        }
+    };
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(err(
+            path,
+            format!("tensor `{name}` holds a non-finite value at flat index {i}"),
+        ));
+    }
+    Ok(v)
+}
+
+fn meta_get<'a>(path: &Path, md: &'a HashMap<String, String>, key: &str) -> Result<&'a str> {
+    md.get(key)
+        .map(String::as_str)
+        .ok_or_else(|| err(path, format!("metadata key `{key}` is missing")))
+}
+
+fn meta_usize(path: &Path, md: &HashMap<String, String>, key: &str) -> Result<usize> {
+    meta_get(path, md, key)?.parse().map_err(|_| {
+        err(
+            path,
+            format!("metadata `{key}` is not a non-negative integer"),
+        )
+    })
+}
+
+/// Reads a model file: the network, what it is, and its metadata.
+pub fn load_mlp(path: &Path) -> Result<(Mlp, ModelKind, ModelMeta)> {
+    let bytes = std::fs::read(path).map_err(|e| CoreError::io(path, e))?;
+    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| {
+        err(
+            path,
+            format!("not a readable safetensors file ({e}); truncated or corrupt?"),
+        )
+    })?;
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| {
+        err(
+            path,
+            format!("not a readable safetensors file ({e}); truncated or corrupt?"),
+        )
+    })?;
+    let md = header
+        .metadata()
+        .clone()
+        .ok_or_else(|| err(path, "no __metadata__: not a caaps model file"))?;
+    if meta_get(path, &md, "format")? != "caaps-mlp" {
+        return Err(err(path, "metadata `format` is not `caaps-mlp`"));
+    }
+    if meta_get(path, &md, "format_version")? != "1" {
+        return Err(err(
+            path,
+            "unsupported `format_version` (this build reads 1)",
+        ));
+    }
+    let kind = match meta_get(path, &md, "kind")? {
+        "policy" => ModelKind::Policy,
+        "selector" => ModelKind::Selector,
+        k => {
+            return Err(err(
+                path,
+                format!("metadata `kind` is {k:?}; `policy` or `selector` expected"),
+            ));
+        }
+    };
+    let obs_dim = meta_usize(path, &md, "obs_dim")?;
+    let out_dim = meta_usize(path, &md, "out_dim")?;
+    let hidden: Vec<usize> = serde_json::from_str(meta_get(path, &md, "hidden")?)
+        .map_err(|_| err(path, "metadata `hidden` is not a JSON list of integers"))?;
+    let activation = match meta_get(path, &md, "activation")? {
+        "tanh" => Activation::Tanh,
+        "relu" => Activation::Relu,
+        a => return Err(err(path, format!("unknown activation {a:?}"))),
+    };
+    let head = match meta_get(path, &md, "head")? {
+        "gaussian" => Head::Gaussian,
+        "categorical" => Head::Categorical,
+        "linear" => Head::Linear,
+        h => return Err(err(path, format!("unknown head {h:?}"))),
+    };
+    let normalizer = match meta_get(path, &md, "normalizer")? {
+        "true" => true,
+        "false" => false,
+        v => {
+            return Err(err(
+                path,
+                format!("metadata `normalizer` is {v:?}; true or false expected"),
+            ));
+        }
+    };
+    let mut sizes = vec![obs_dim];
+    sizes.extend(&hidden);
+    sizes.push(out_dim);
+    let mut layers = Vec::new();
+    for (k, s) in sizes.windows(2).enumerate() {
+        let (fi, fo) = (s[0], s[1]);
+        let w = read_floats(path, &st, &format!("layers.{k}.weight"), &[fo, fi])?;
+        let b = read_floats(path, &st, &format!("layers.{k}.bias"), &[fo])?;
+        let mut l = Layer::zeros(fi, fo);
+        for o in 0..fo {
+            for i in 0..fi {
+                l.w[i * fo + o] = w[o * fi + i] as f32;
+            }
+        }
+        l.b = b.iter().map(|x| *x as f32).collect();
+        layers.push(l);
+    }
+    let extra_layer = format!("layers.{}.weight", sizes.len() - 1);
+    if st.tensor(&extra_layer).is_ok() {
+        return Err(err(
+            path,
+            format!(
+                "tensor `{extra_layer}` is present but `hidden` declares {} layers",
+                sizes.len() - 1
+            ),
+        ));
+    }
+    let log_std = if head == Head::Gaussian {
+        read_floats(path, &st, "log_std", &[out_dim])?
+            .into_iter()
+            .map(|x| x as f32)
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let norm = if normalizer {
+        let mean = read_floats(path, &st, "obs_norm.mean", &[obs_dim])?;
+        let var = read_floats(path, &st, "obs_norm.var", &[obs_dim])?;
+        let count = read_floats(path, &st, "obs_norm.count", &[1])?[0];
+        if let Some(v) = var.iter().find(|v| **v < 0.0) {
+            return Err(err(
+                path,
+                format!("tensor `obs_norm.var` holds a negative variance {v}"),
+            ));
+        }
+        Some(RunningNorm::from_stats(mean, var, count))
+    } else {
+        None
+    };
+    let mlp = Mlp::from_layers(layers, activation, head, log_std, norm)
+        .map_err(|e| err(path, e.to_string()))?;
+    let mut extra: BTreeMap<String, String> = md.clone().into_iter().collect();
+    for k in [
+        "format",
+        "format_version",
+        "kind",
+        "obs_dim",
+        "out_dim",
+        "hidden",
+        "activation",
+        "head",
+        "normalizer",
+        "env_id",
+        "name",
+        "candidates",
+    ] {
+        extra.remove(k);
+    }
+    let candidates = match md.get("candidates") {
+        Some(c) => Some(
+            serde_json::from_str(c)
+                .map_err(|_| err(path, "metadata `candidates` is not a JSON list of strings"))?,
+        ),
+        None => None,
+    };
+    let meta = ModelMeta {
+        env_id: md.get("env_id").cloned(),
+        name: md.get("name").cloned(),
+        candidates,
+        extra,
+    };
+    Ok((mlp, kind, meta))
+}
+
+/// Reads a policy file (refusing a selector file).
+pub fn load_policy(path: &Path) -> Result<(Mlp, ModelMeta)> {
+    let (m, kind, meta) = load_mlp(path)?;
+    if kind != ModelKind::Policy {
+        return Err(err(path, "this is a selector file, a policy was expected"));
+    }
+    if m.head() == Head::Linear {
+        return Err(err(path, "a policy needs a gaussian or categorical head"));
+    }
+    Ok((m, meta))
+}
+
+/// Writes a policy file.
+pub fn save_policy(path: &Path, mlp: &Mlp, meta: &ModelMeta) -> Result<()> {
+    save_mlp(path, mlp, ModelKind::Policy, meta)
+}
+
+/// Reads a selector file.
+pub fn load_selector(path: &Path) -> Result<(MlpSelector, ModelMeta)> {
+    let (m, kind, meta) = load_mlp(path)?;
+    if kind != ModelKind::Selector {
+        return Err(err(path, "this is a policy file, a selector was expected"));
+    }
+    Ok((
+        MlpSelector::from_mlp(m).map_err(|e| err(path, e.to_string()))?,
+        meta,
+    ))
+}
+
+/// Writes a selector file.
+pub fn save_selector(path: &Path, sel: &MlpSelector, meta: &ModelMeta) -> Result<()> {
+    save_mlp(path, sel.net(), ModelKind::Selector, meta)
+}
+
+/// Summarises a model file.
+pub fn inspect(path: &Path) -> Result<ModelInfo> {
+    let (m, kind, meta) = load_mlp(path)?;
+    Ok(ModelInfo {
+        kind,
+        obs_dim: m.obs_dim(),
+        out_dim: m.out_dim(),
+        hidden: m.hidden().to_vec(),
+        activation: m.activation().as_str().into(),
+        head: m.head().as_str().into(),
+        normalizer: m.norm.is_some(),
+        num_params: m.num_params(),
+        flops: m.flops(),
+        meta,
+    })
+}

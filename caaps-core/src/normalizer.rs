@@ -1,0 +1,143 @@
+//! Running observation normalisation (as PPO2 / Stable-Baselines'
+//! `VecNormalize`): `clip((x - mean) / sqrt(var + eps), -clip, clip)`.
+
+use serde::{Deserialize, Serialize};
+
+/// Running mean and variance of observations, merged with Chan et al.'s
+/// parallel update, and the normalising map they define.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunningNorm {
+    /// Running mean per dimension.
+    pub mean: Vec<f64>,
+    /// Running (population) variance per dimension.
+    pub var: Vec<f64>,
+    /// Number of observations seen (starts at `1e-4`, as in baselines).
+    pub count: f64,
+    /// Normalised values are clipped to `[-clip, clip]`.
+    pub clip: f64,
+    /// Added to the variance before the square root.
+    pub eps: f64,
+    #[serde(skip)]
+    cache: Option<NormCache>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+struct NormCache {
+    mean: Vec<f32>,
+    inv_std: Vec<f32>,
+    clip: f32,
+}
+
+impl RunningNorm {
+    /// A fresh normaliser for `dim` dimensions: mean 0, variance 1.
+    pub fn new(dim: usize) -> Self {
+        let mut n = RunningNorm {
+            mean: vec![0.0; dim],
+            var: vec![1.0; dim],
+            count: 1e-4,
+            clip: 10.0,
+            eps: 1e-8,
+            cache: None,
+        };
+        n.refresh();
+        n
+    }
+
+    /// Builds one from stored statistics.
+    pub fn from_stats(mean: Vec<f64>, var: Vec<f64>, count: f64) -> Self {
+        let mut n = RunningNorm {
+            mean,
+            var,
+            count,
+            clip: 10.0,
+            eps: 1e-8,
+            cache: None,
+        };
+        n.refresh();
+        n
+    }
+
+    /// Dimension.
+    pub fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// Recomputes the `f32` coefficients used by [`RunningNorm::apply`];
+    /// call after changing the public fields by hand.
+    pub fn refresh(&mut self) {
+        self.cache = Some(NormCache {
+            mean: self.mean.iter().map(|m| *m as f32).collect(),
+            inv_std: self
+                .var
+                .iter()
+                .map(|v| (1.0 / (v + self.eps).sqrt()) as f32)
+                .collect(),
+            clip: self.clip as f32,
+        });
+    }
+
+    /// Merges a batch of observations (rows of `batch`, each `dim` long).
+    pub fn update(&mut self, batch: &[f64]) {
+        let d = self.dim();
+        if d == 0 || batch.is_empty() {
+            return;
+        }
+        let n = (batch.len() / d) as f64;
+        for j in 0..d {
+            let col = batch.iter().skip(j).step_by(d);
+            let bm = col.clone().sum::<f64>() / n;
+            let bv = col.map(|x| (x - bm).powi(2)).sum::<f64>() / n;
+            let delta = bm - self.mean[j];
+            let tot = self.count + n;
+            self.mean[j] += delta * n / tot;
+            let m2 = self.var[j] * self.count + bv * n + delta * delta * self.count * n / tot;
+            self.var[j] = m2 / tot;
+        }
+        self.count += n;
+        self.refresh();
+    }
+
+    /// Normalises `x` into `out` (the hot path: `f32`, no allocation).
+    #[inline]
+    pub fn apply(&self, x: &[f64], out: &mut [f32]) {
+        match &self.cache {
+            Some(c) => {
+                for (((o, xi), m), s) in out.iter_mut().zip(x).zip(&c.mean).zip(&c.inv_std) {
+                    *o = ((*xi as f32 - m) * s).clamp(-c.clip, c.clip);
+                }
+            }
+            None => {
+                for (j, (o, xi)) in out.iter_mut().zip(x).enumerate() {
+                    let v = (xi - self.mean[j]) / (self.var[j] + self.eps).sqrt();
+                    *o = v.clamp(-self.clip, self.clip) as f32;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn running_stats_match_batch_stats() {
+        let mut n = RunningNorm::new(2);
+        let data: Vec<f64> = (0..200)
+            .map(|i| (i as f64 * 0.7).sin() * 3.0 + 1.0)
+            .collect();
+        n.update(&data[..100]);
+        n.update(&data[100..]);
+        for j in 0..2 {
+            let col: Vec<f64> = data.iter().skip(j).step_by(2).copied().collect();
+            let m = col.iter().sum::<f64>() / 100.0;
+            let v = col.iter().map(|x| (x - m).powi(2)).sum::<f64>() / 100.0;
+            assert!((n.mean[j] - m).abs() < 1e-5);
+            assert!((n.var[j] - v).abs() < 1e-3);
+        }
+        let mut out = [0.0f32; 2];
+        n.apply(&[n.mean[0], 1e9], &mut out);
+        assert!(out[0].abs() < 1e-6);
+        assert_eq!(out[1], 10.0);
+    }
+}

@@ -1,0 +1,129 @@
+//! Selectors: networks that score the candidates from the observation.
+//!
+//! The thesis selector is `obs -> Linear(4K) -> tanh -> Linear(K) -> argmax`
+//! ([`MlpSelector::thesis`]). A [`Selector`] only produces the `K` scores;
+//! how they become a choice (argmax, or softmax sampling for policy-gradient
+//! trainers) is the [`SelectMode`] of the [`crate::MetaPolicy`].
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{CoreError, Result};
+use crate::mlp::{Activation, ForwardBuf, Head, Mlp};
+use crate::normalizer::RunningNorm;
+
+/// How scores become a choice.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SelectMode {
+    /// The highest score wins (the thesis; deterministic).
+    #[default]
+    Argmax,
+    /// Sample from `softmax(scores / temperature)`.
+    Softmax {
+        /// Softmax temperature, positive.
+        temperature: f64,
+    },
+}
+
+/// Scores `K` candidates from an observation.
+pub trait Selector: Send + Sync {
+    /// Observation length it expects.
+    fn obs_dim(&self) -> usize;
+    /// Number of candidates `K`.
+    fn num_candidates(&self) -> usize;
+    /// FLOPs of one evaluation (thesis convention).
+    fn flops(&self) -> u64;
+    /// Writes the `K` scores for `obs` into `scores`.
+    fn scores(&self, obs: &[f64], buf: &mut ForwardBuf, scores: &mut [f32]);
+}
+
+/// The thesis selector: a one-hidden-layer tanh MLP.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MlpSelector {
+    net: Mlp,
+}
+
+impl MlpSelector {
+    /// The thesis architecture for `obs_dim` observations and `k`
+    /// candidates: hidden width `4 k`. Weights start at zero.
+    pub fn thesis(obs_dim: usize, k: usize) -> Self {
+        Self::with_hidden(obs_dim, &[4 * k], k)
+    }
+
+    /// A selector with the given hidden widths (empty: linear scores).
+    pub fn with_hidden(obs_dim: usize, hidden: &[usize], k: usize) -> Self {
+        MlpSelector {
+            net: Mlp::new(obs_dim, hidden, k, Activation::Tanh, Head::Linear),
+        }
+    }
+
+    /// Wraps a network whose output width is the number of candidates.
+    pub fn from_mlp(net: Mlp) -> Result<Self> {
+        if net.head() != Head::Linear {
+            return Err(CoreError::config(
+                "selector.head",
+                "a selector network has a linear head (its outputs are scores)",
+            ));
+        }
+        Ok(MlpSelector { net })
+    }
+
+    /// Uses `norm` (for example the largest candidate's observation
+    /// statistics) on the selector's input.
+    pub fn with_norm(mut self, norm: Option<RunningNorm>) -> Self {
+        self.net.norm = norm;
+        self
+    }
+
+    /// The underlying network.
+    pub fn net(&self) -> &Mlp {
+        &self.net
+    }
+    /// The underlying network, mutably (for gradient trainers).
+    pub fn net_mut(&mut self) -> &mut Mlp {
+        &mut self.net
+    }
+    /// Number of trainable parameters.
+    pub fn num_params(&self) -> usize {
+        self.net.num_params()
+    }
+    /// Flat parameters (see [`Mlp::params_flat`]).
+    pub fn params_flat(&self) -> Vec<f64> {
+        self.net.params_flat()
+    }
+    /// Sets the flat parameters.
+    pub fn set_params_flat(&mut self, p: &[f64]) -> Result<()> {
+        self.net.set_params_flat(p)
+    }
+}
+
+impl Selector for MlpSelector {
+    fn obs_dim(&self) -> usize {
+        self.net.obs_dim()
+    }
+    fn num_candidates(&self) -> usize {
+        self.net.out_dim()
+    }
+    fn flops(&self) -> u64 {
+        self.net.flops()
+    }
+    #[inline]
+    fn scores(&self, obs: &[f64], buf: &mut ForwardBuf, scores: &mut [f32]) {
+        self.net.forward(obs, buf, scores)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thesis_selector_flops() {
+        // SPEC.md: 44 observations, 3 candidates -> 1128 FLOPs.
+        assert_eq!(MlpSelector::thesis(44, 3).flops(), 1128);
+        assert_eq!(
+            MlpSelector::thesis(3, 4).num_params(),
+            3 * 16 + 16 + 16 * 4 + 4
+        );
+    }
+}

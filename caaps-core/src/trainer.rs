@@ -1,0 +1,527 @@
+//! Trainers and the loop that runs them, in the manner of argmin's
+//! `Solver` / `Executor`.
+//!
+//! A [`Trainer`] says how to start ([`Trainer::init`]) and how to take one
+//! iteration ([`Trainer::next_iter`]); the [`Executor`] owns the loop: the
+//! iteration limit, observers (progress bar, log lines, metrics as JSON
+//! lines), checkpoints every N iterations, and resume from the last
+//! checkpoint. Every trainer gets all of that without writing a loop.
+//!
+//! Randomness: iteration `i` receives a generator seeded with
+//! `derive_seed(seed, ITER, i)`, so a run resumed from a checkpoint draws
+//! exactly the numbers an uninterrupted run would have drawn. A trainer
+//! keeps everything else it needs in its serialisable `State`.
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{CoreError, Result};
+use crate::rng::{Rng, derive_seed, rng};
+
+const STREAM_INIT: u64 = 0x1417;
+const STREAM_ITER: u64 = 0x17E8;
+
+/// Named numbers that an iteration reports (in the order given).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Metrics(pub Vec<(String, f64)>);
+
+impl Metrics {
+    /// No metrics.
+    pub fn new() -> Self {
+        Metrics(Vec::new())
+    }
+    /// Adds one.
+    pub fn push(&mut self, name: &str, value: f64) -> &mut Self {
+        self.0.push((name.to_string(), value));
+        self
+    }
+    /// Builder form of [`Metrics::push`].
+    pub fn with(mut self, name: &str, value: f64) -> Self {
+        self.push(name, value);
+        self
+    }
+    /// The value of `name`.
+    pub fn get(&self, name: &str) -> Option<f64> {
+        self.0.iter().find(|(n, _)| n == name).map(|(_, v)| *v)
+    }
+}
+
+/// An iterative trainer.
+pub trait Trainer {
+    /// What it trains on (an [`crate::Objective`] with an evaluator for
+    /// black-box trainers, an environment for policy-gradient ones).
+    type Problem: ?Sized;
+    /// Everything that must survive a restart; serialised in checkpoints.
+    type State: Clone + Serialize + DeserializeOwned;
+
+    /// Short name (`"cem"`, `"ppo"`, ...), stored in checkpoints.
+    fn name(&self) -> &'static str;
+    /// A digest of the configuration: a checkpoint written under another
+    /// configuration is refused on resume. The default is empty (no check).
+    fn fingerprint(&self) -> String {
+        String::new()
+    }
+    /// The trainer's own iteration budget (CEM's epochs, PPO's updates).
+    fn max_iters(&self) -> usize;
+    /// The initial state.
+    fn init(&mut self, problem: &Self::Problem, rng: &mut Rng) -> Result<Self::State>;
+    /// Takes one iteration and reports its metrics.
+    fn next_iter(
+        &mut self,
+        problem: &Self::Problem,
+        state: &mut Self::State,
+        rng: &mut Rng,
+    ) -> Result<Metrics>;
+    /// Stop early with a reason (convergence and the like).
+    fn terminate(&self, _state: &Self::State) -> Option<String> {
+        None
+    }
+}
+
+/// Watches a run.
+pub trait Observer {
+    /// Called once before the first iteration (`start` > 0 on resume).
+    fn start(&mut self, _trainer: &str, _start: usize, _max_iters: usize) -> Result<()> {
+        Ok(())
+    }
+    /// Called after every iteration with its index (0-based) and metrics.
+    fn iteration(&mut self, iter: usize, metrics: &Metrics) -> Result<()>;
+    /// Called once at the end.
+    fn finish(&mut self, _reason: &str) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// A progress bar (indicatif) showing the latest metrics.
+pub struct ProgressObserver {
+    bar: Option<indicatif::ProgressBar>,
+    label: String,
+}
+
+impl ProgressObserver {
+    /// A bar labelled `label`.
+    pub fn new(label: &str) -> Self {
+        ProgressObserver {
+            bar: None,
+            label: label.to_string(),
+        }
+    }
+}
+
+impl Observer for ProgressObserver {
+    fn start(&mut self, _trainer: &str, start: usize, max_iters: usize) -> Result<()> {
+        let bar = indicatif::ProgressBar::new(max_iters as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} eta {eta} {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar.set_prefix(self.label.clone());
+        bar.set_position(start as u64);
+        self.bar = Some(bar);
+        Ok(())
+    }
+    fn iteration(&mut self, iter: usize, metrics: &Metrics) -> Result<()> {
+        if let Some(b) = &self.bar {
+            b.set_position(iter as u64 + 1);
+            let msg = metrics
+                .0
+                .iter()
+                .take(3)
+                .map(|(n, v)| format!("{n}={v:.4}"))
+                .collect::<Vec<_>>()
+                .join(" ");
+            b.set_message(msg);
+        }
+        Ok(())
+    }
+    fn finish(&mut self, _reason: &str) -> Result<()> {
+        if let Some(b) = self.bar.take() {
+            b.finish();
+        }
+        Ok(())
+    }
+}
+
+/// A log line on standard error every `every` iterations.
+pub struct LogObserver {
+    every: usize,
+    label: String,
+}
+
+impl LogObserver {
+    /// Logs every `every` iterations (at least 1).
+    pub fn new(label: &str, every: usize) -> Self {
+        LogObserver {
+            every: every.max(1),
+            label: label.to_string(),
+        }
+    }
+}
+
+impl Observer for LogObserver {
+    fn iteration(&mut self, iter: usize, metrics: &Metrics) -> Result<()> {
+        if (iter + 1) % self.every == 0 {
+            let msg = metrics
+                .0
+                .iter()
+                .map(|(n, v)| format!("{n}={v:.5}"))
+                .collect::<Vec<_>>()
+                .join(" ");
+            eprintln!("[{}] iter {} {}", self.label, iter + 1, msg);
+        }
+        Ok(())
+    }
+}
+
+/// Metrics as JSON lines, one object per iteration:
+/// `{"iter": 0, "best": ..., ...}`. On resume, lines of iterations that
+/// will be redone are dropped, so the file always matches the state.
+pub struct JsonlObserver {
+    path: PathBuf,
+    file: Option<fs::File>,
+}
+
+impl JsonlObserver {
+    /// Writes to `path`.
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        JsonlObserver {
+            path: path.into(),
+            file: None,
+        }
+    }
+}
+
+impl Observer for JsonlObserver {
+    fn start(&mut self, _trainer: &str, start: usize, _max_iters: usize) -> Result<()> {
+        if let Some(dir) = self.path.parent()
+            && !dir.as_os_str().is_empty()
+        {
+            fs::create_dir_all(dir).map_err(|e| CoreError::io(dir, e))?;
+        }
+        let kept: String = if start > 0 && self.path.exists() {
+            let text = fs::read_to_string(&self.path).map_err(|e| CoreError::io(&self.path, e))?;
+            text.lines()
+                .filter(|l| {
+                    serde_json::from_str::<serde_json::Value>(l)
+                        .ok()
+                        .and_then(|v| v.get("iter").and_then(|i| i.as_u64()))
+                        .is_some_and(|i| (i as usize) < start)
+                })
+                .map(|l| format!("{l}\n"))
+                .collect()
+        } else {
+            String::new()
+        };
+        let mut f = fs::File::create(&self.path).map_err(|e| CoreError::io(&self.path, e))?;
+        f.write_all(kept.as_bytes())
+            .map_err(|e| CoreError::io(&self.path, e))?;
+        self.file = Some(f);
+        Ok(())
+    }
+    fn iteration(&mut self, iter: usize, metrics: &Metrics) -> Result<()> {
+        let mut obj = serde_json::Map::new();
+        obj.insert("iter".into(), iter.into());
+        for (n, v) in &metrics.0 {
+            obj.insert(
+                n.clone(),
+                serde_json::Number::from_f64(*v)
+                    .map(serde_json::Value::Number)
+                    .unwrap_or(serde_json::Value::Null),
+            );
+        }
+        if let Some(f) = &mut self.file {
+            writeln!(f, "{}", serde_json::Value::Object(obj))
+                .map_err(|e| CoreError::io(&self.path, e))?;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct CheckpointFile<S> {
+    format: String,
+    trainer: String,
+    fingerprint: String,
+    seed: u64,
+    next_iter: usize,
+    state: S,
+}
+
+/// Reads the state stored in a checkpoint file (for inspection and
+/// tooling). Returns the next iteration index and the state.
+pub fn read_checkpoint<S: DeserializeOwned>(path: &Path) -> Result<(usize, S)> {
+    let f: CheckpointFile<S> = load_checkpoint(path)?;
+    Ok((f.next_iter, f.state))
+}
+
+fn load_checkpoint<S: DeserializeOwned>(path: &Path) -> Result<CheckpointFile<S>> {
+    let text = fs::read_to_string(path).map_err(|e| CoreError::io(path, e))?;
+    let f: CheckpointFile<S> = serde_json::from_str(&text).map_err(|e| CoreError::Checkpoint {
+        path: path.display().to_string(),
+        reason: format!("not a readable caaps checkpoint: {e}"),
+    })?;
+    if f.format != "caaps-checkpoint-1" {
+        return Err(CoreError::Checkpoint {
+            path: path.display().to_string(),
+            reason: format!("unknown format {:?}", f.format),
+        });
+    }
+    Ok(f)
+}
+
+/// Writes `value` as JSON to `path` atomically (a temporary file renamed
+/// over the target), so a run killed while writing leaves the previous
+/// file intact.
+pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    if let Some(dir) = path.parent()
+        && !dir.as_os_str().is_empty()
+    {
+        fs::create_dir_all(dir).map_err(|e| CoreError::io(dir, e))?;
+    }
+    let tmp = path.with_extension("tmp");
+    let text = serde_json::to_vec(value).map_err(|e| CoreError::Json {
+        what: path.display().to_string(),
+        source: e,
+    })?;
+    fs::write(&tmp, text).map_err(|e| CoreError::io(&tmp, e))?;
+    fs::rename(&tmp, path).map_err(|e| CoreError::io(path, e))
+}
+
+/// How a run ended.
+#[derive(Clone, Debug)]
+pub struct RunOutput<S> {
+    /// The final state.
+    pub state: S,
+    /// Iterations done in total (including those before a resume).
+    pub iters: usize,
+    /// Why the loop stopped.
+    pub reason: String,
+    /// The metrics of the last iteration.
+    pub last_metrics: Metrics,
+}
+
+/// Runs a [`Trainer`]: the loop, its limit, observers and checkpoints.
+pub struct Executor<T: Trainer> {
+    trainer: T,
+    seed: u64,
+    max_iters: Option<usize>,
+    checkpoint: Option<(PathBuf, usize)>,
+    resume: bool,
+    observers: Vec<Box<dyn Observer>>,
+}
+
+impl<T: Trainer> Executor<T> {
+    /// An executor for `trainer` with run seed `seed`.
+    pub fn new(trainer: T, seed: u64) -> Self {
+        Executor {
+            trainer,
+            seed,
+            max_iters: None,
+            checkpoint: None,
+            resume: true,
+            observers: Vec::new(),
+        }
+    }
+
+    /// Overrides the trainer's own iteration budget.
+    pub fn max_iters(mut self, n: usize) -> Self {
+        self.max_iters = Some(n);
+        self
+    }
+
+    /// Writes a checkpoint to `path` every `every` iterations and at the
+    /// end; resumes from it if it exists (unless [`Executor::resume`] is
+    /// turned off).
+    pub fn checkpoint(mut self, path: impl Into<PathBuf>, every: usize) -> Self {
+        self.checkpoint = Some((path.into(), every.max(1)));
+        self
+    }
+
+    /// Whether to resume from an existing checkpoint (default true).
+    pub fn resume(mut self, yes: bool) -> Self {
+        self.resume = yes;
+        self
+    }
+
+    /// Adds an observer.
+    pub fn observe(mut self, o: impl Observer + 'static) -> Self {
+        self.observers.push(Box::new(o));
+        self
+    }
+
+    /// The trainer (for example to read its configuration back).
+    pub fn trainer(&self) -> &T {
+        &self.trainer
+    }
+
+    /// Runs to the end (or to the trainer's termination) and returns the
+    /// final state.
+    pub fn run(mut self, problem: &T::Problem) -> Result<RunOutput<T::State>> {
+        let max_iters = self.max_iters.unwrap_or_else(|| self.trainer.max_iters());
+        let name = self.trainer.name();
+        let fingerprint = self.trainer.fingerprint();
+        let mut start = 0;
+        let mut state = None;
+        if let Some((path, _)) = &self.checkpoint
+            && self.resume
+            && path.exists()
+        {
+            let f: CheckpointFile<T::State> = load_checkpoint(path)?;
+            let bad = |reason: String| CoreError::Checkpoint {
+                path: path.display().to_string(),
+                reason,
+            };
+            if f.trainer != name {
+                return Err(bad(format!(
+                    "written by trainer {:?}, this run is {:?}",
+                    f.trainer, name
+                )));
+            }
+            if f.fingerprint != fingerprint {
+                return Err(bad(
+                    "written under another configuration; delete it or run with --force".into(),
+                ));
+            }
+            if f.seed != self.seed {
+                return Err(bad(format!(
+                    "written with seed {}, this run has seed {}",
+                    f.seed, self.seed
+                )));
+            }
+            start = f.next_iter;
+            state = Some(f.state);
+        }
+        let mut state = match state {
+            Some(s) => s,
+            None => {
+                let mut r = rng(derive_seed(self.seed, STREAM_INIT, 0));
+                self.trainer.init(problem, &mut r)?
+            }
+        };
+        for o in &mut self.observers {
+            o.start(name, start, max_iters)?;
+        }
+        let mut iter = start;
+        let mut last = Metrics::new();
+        let mut reason = format!("reached {max_iters} iterations");
+        if let Some(r) = self.trainer.terminate(&state) {
+            reason = r;
+        } else {
+            while iter < max_iters {
+                let mut r = rng(derive_seed(self.seed, STREAM_ITER, iter as u64));
+                last = self.trainer.next_iter(problem, &mut state, &mut r)?;
+                for o in &mut self.observers {
+                    o.iteration(iter, &last)?;
+                }
+                iter += 1;
+                if let Some((path, every)) = &self.checkpoint
+                    && (iter % every == 0 || iter == max_iters)
+                {
+                    self.save(path, iter, &state, &fingerprint)?;
+                }
+                if let Some(r) = self.trainer.terminate(&state) {
+                    reason = r;
+                    break;
+                }
+            }
+        }
+        if let Some((path, _)) = &self.checkpoint {
+            self.save(path, iter, &state, &fingerprint)?;
+        }
+        for o in &mut self.observers {
+            o.finish(&reason)?;
+        }
+        Ok(RunOutput {
+            state,
+            iters: iter,
+            reason,
+            last_metrics: last,
+        })
+    }
+
+    fn save(
+        &self,
+        path: &Path,
+        next_iter: usize,
+        state: &T::State,
+        fingerprint: &str,
+    ) -> Result<()> {
+        write_json_atomic(
+            path,
+            &CheckpointFile {
+                format: "caaps-checkpoint-1".into(),
+                trainer: self.trainer.name().into(),
+                fingerprint: fingerprint.into(),
+                seed: self.seed,
+                next_iter,
+                state,
+            },
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::RngExt;
+
+    /// A random walk that keeps its position: resume must reproduce it.
+    struct Walk;
+    impl Trainer for Walk {
+        type Problem = ();
+        type State = Vec<f64>;
+        fn name(&self) -> &'static str {
+            "walk"
+        }
+        fn max_iters(&self) -> usize {
+            10
+        }
+        fn init(&mut self, _: &(), rng: &mut Rng) -> Result<Vec<f64>> {
+            Ok(vec![rng.random::<f64>()])
+        }
+        fn next_iter(&mut self, _: &(), s: &mut Vec<f64>, rng: &mut Rng) -> Result<Metrics> {
+            let x = s.last().copied().unwrap_or(0.0) + rng.random::<f64>() - 0.5;
+            s.push(x);
+            Ok(Metrics::new().with("x", x))
+        }
+    }
+
+    #[test]
+    fn resume_gives_the_uninterrupted_result() {
+        let dir = tempfile::tempdir().unwrap();
+        let full = Executor::new(Walk, 7).run(&()).unwrap().state;
+        let ck = dir.path().join("ck.json");
+        let jl = dir.path().join("m.jsonl");
+        let half = Executor::new(Walk, 7)
+            .max_iters(4)
+            .checkpoint(&ck, 2)
+            .observe(JsonlObserver::new(&jl))
+            .run(&())
+            .unwrap();
+        assert_eq!(half.iters, 4);
+        let rest = Executor::new(Walk, 7)
+            .checkpoint(&ck, 2)
+            .observe(JsonlObserver::new(&jl))
+            .run(&())
+            .unwrap();
+        assert_eq!(rest.iters, 10);
+        assert_eq!(rest.state, full);
+        let lines = fs::read_to_string(&jl).unwrap();
+        assert_eq!(lines.lines().count(), 10);
+        // another seed refuses the checkpoint
+        assert!(Executor::new(Walk, 8).checkpoint(&ck, 2).run(&()).is_err());
+        // a corrupt checkpoint is a clear error
+        fs::write(&ck, "{\"format\":").unwrap();
+        let e = Executor::new(Walk, 7)
+            .checkpoint(&ck, 2)
+            .run(&())
+            .unwrap_err();
+        assert!(e.to_string().contains("checkpoint"), "{e}");
+    }
+}
