@@ -53,8 +53,8 @@ pub use mlp::{Activation, ForwardBuf, Head, Layer, Mlp};
 pub use model::{ModelKind, ModelMeta};
 pub use normalizer::RunningNorm;
 pub use objective::{
-    AgentFactory, Evaluator, FnObjective, Objective, RayonEvaluator, RolloutObjective,
-    SelectorFactory, SerialEvaluator,
+    AgentFactory, BlackBox, Evaluator, FnObjective, Objective, RayonEvaluator, RolloutObjective,
+    SelectorFactory, SelectorTask, SerialEvaluator,
 };
 pub use policy::Policy;
 pub use policy_set::PolicySet;

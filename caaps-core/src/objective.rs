@@ -232,6 +232,122 @@ impl AgentFactory for SelectorFactory {
     }
 }
 
+/// The problem of a black-box trainer: an objective and the evaluator
+/// that scores populations on it.
+#[derive(Clone, Copy)]
+pub struct BlackBox<'a> {
+    /// What is maximised.
+    pub objective: &'a dyn Objective,
+    /// How populations are scored.
+    pub evaluator: &'a dyn Evaluator,
+}
+
+impl<'a> BlackBox<'a> {
+    /// Pairs an objective with an evaluator.
+    pub fn new(objective: &'a dyn Objective, evaluator: &'a dyn Evaluator) -> Self {
+        BlackBox {
+            objective,
+            evaluator,
+        }
+    }
+}
+
+/// Everything a selector trainer needs: where to act, the candidates with
+/// their costs, the selector's shape, and how episodes are scored.
+///
+/// Black-box trainers use [`SelectorTask::objective`]; gradient trainers
+/// use the parts directly.
+#[derive(Clone)]
+pub struct SelectorTask {
+    /// Environment id (for reports).
+    pub env_id: String,
+    /// The environment constructor.
+    pub maker: EnvMaker,
+    /// Selector shape, candidates, costs, choice mode and dwell.
+    pub factory: SelectorFactory,
+    /// Reward weighting (`w`, `gamma`, switching penalty).
+    pub spec: RolloutSpec,
+    /// Episodes per fitness evaluation.
+    pub rollouts: usize,
+}
+
+impl SelectorTask {
+    /// The CAAPS selector task: the thesis selector (hidden width `4 K`,
+    /// or `hidden`) over `set` on environment `env_id`, costs from `cost`.
+    /// The selector's input is normalised with the largest candidate's
+    /// observation statistics when it has them.
+    pub fn new(
+        registry: &EnvRegistry,
+        env_id: &str,
+        set: Arc<PolicySet<Mlp>>,
+        cost: &CostModel,
+        spec: RolloutSpec,
+        rollouts: usize,
+        hidden: Option<&[usize]>,
+    ) -> Result<Self> {
+        spec.validate()?;
+        if rollouts == 0 {
+            return Err(CoreError::config(
+                "rollouts_per_sample",
+                "must be at least 1",
+            ));
+        }
+        let maker = registry.maker(env_id)?;
+        let env = maker();
+        if env.observation_space().flat_dim() != set.obs_dim() {
+            return Err(CoreError::Dimension {
+                what: format!("policy observation size for {env_id}"),
+                expected: env.observation_space().flat_dim(),
+                got: set.obs_dim(),
+            });
+        }
+        if env.action_space().flat_dim() != set.action_dim() {
+            return Err(CoreError::Dimension {
+                what: format!("policy action size for {env_id}"),
+                expected: env.action_space().flat_dim(),
+                got: set.action_dim(),
+            });
+        }
+        let costs = set.costs(cost)?;
+        let k = set.len();
+        let default_hidden = [4 * k];
+        let template =
+            MlpSelector::with_hidden(set.obs_dim(), hidden.unwrap_or(&default_hidden), k)
+                .with_norm(set.get(set.largest()).norm.clone());
+        Ok(SelectorTask {
+            env_id: env_id.to_string(),
+            maker,
+            factory: SelectorFactory {
+                template,
+                set,
+                costs: costs.p.into(),
+                mode: SelectMode::Argmax,
+                min_dwell: 1,
+            },
+            spec,
+            rollouts,
+        })
+    }
+
+    /// Number of selector parameters.
+    pub fn num_params(&self) -> usize {
+        self.factory.num_params()
+    }
+
+    /// The black-box objective of this task with the given choice mode
+    /// (argmax for CEM, as in the thesis).
+    pub fn objective(&self, mode: SelectMode) -> RolloutObjective {
+        let mut f = self.factory.clone();
+        f.mode = mode;
+        RolloutObjective {
+            maker: self.maker.clone(),
+            factory: Arc::new(f),
+            spec: self.spec,
+            rollouts: self.rollouts,
+        }
+    }
+}
+
 /// Fitness = mean discounted augmented return of the agent over
 /// `rollouts` episodes (thesis Eq. 3.14-3.16).
 #[derive(Clone)]
@@ -264,46 +380,6 @@ impl RolloutObjective {
             spec,
             rollouts,
         })
-    }
-
-    /// The CAAPS selector objective: the thesis selector (hidden width
-    /// `4 K`, or `hidden`) over `set` on environment `env_id`, costs from
-    /// `cost`. The selector's input is normalised with the largest
-    /// candidate's observation statistics when it has them.
-    #[allow(clippy::too_many_arguments)]
-    pub fn caaps(
-        registry: &EnvRegistry,
-        env_id: &str,
-        set: Arc<PolicySet<Mlp>>,
-        cost: &CostModel,
-        spec: RolloutSpec,
-        rollouts: usize,
-        hidden: Option<&[usize]>,
-        mode: SelectMode,
-    ) -> Result<Self> {
-        let maker = registry.maker(env_id)?;
-        let env = maker();
-        if env.observation_space().flat_dim() != set.obs_dim() {
-            return Err(CoreError::Dimension {
-                what: format!("policy observation size for {env_id}"),
-                expected: env.observation_space().flat_dim(),
-                got: set.obs_dim(),
-            });
-        }
-        let costs = set.costs(cost)?;
-        let k = set.len();
-        let default_hidden = [4 * k];
-        let template =
-            MlpSelector::with_hidden(set.obs_dim(), hidden.unwrap_or(&default_hidden), k)
-                .with_norm(set.get(set.largest()).norm.clone());
-        let factory = SelectorFactory {
-            template,
-            set,
-            costs: costs.p.into(),
-            mode,
-            min_dwell: 1,
-        };
-        Self::new(maker, Arc::new(factory), spec, rollouts)
     }
 
     /// The rollout settings.

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use caaps_core::{
     Activation, Agent, CostModel, Env, EnvRegistry, Evaluator, Head, Layer, MetaPolicy, Mlp,
-    MlpSelector, Objective, PolicySet, RayonEvaluator, RolloutObjective, RolloutSpec, SelectMode,
+    MlpSelector, Objective, PolicySet, RayonEvaluator, RolloutSpec, SelectMode, SelectorTask,
     SerialEvaluator, Space, Step, evaluate, rng::rng, run_episode,
 };
 use rand::RngExt;
@@ -131,7 +131,7 @@ fn accounting_of_a_meta_policy() {
 fn objective_is_thread_count_independent() {
     let set =
         Arc::new(PolicySet::new(vec![("a".into(), gain(-1.0)), ("b".into(), gain(1.0))]).unwrap());
-    let obj = RolloutObjective::caaps(
+    let task = SelectorTask::new(
         &registry(),
         "Line-v0",
         set,
@@ -139,9 +139,9 @@ fn objective_is_thread_count_independent() {
         RolloutSpec::default(),
         3,
         None,
-        SelectMode::Softmax { temperature: 1.0 },
     )
     .unwrap();
+    let obj = task.objective(SelectMode::Softmax { temperature: 1.0 });
     let mut r = rng(9);
     let pop: Vec<Vec<f64>> = (0..16)
         .map(|_| (0..obj.dim()).map(|_| r.random_range(-1.0..1.0)).collect())
