@@ -8,3 +8,5 @@ pub use caaps_core as core;
 pub use caaps_envs as envs;
 pub use caaps_obks as obks;
 pub use caaps_pg as pg;
+
+pub mod experiment;

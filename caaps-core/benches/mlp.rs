@@ -26,6 +26,25 @@ fn bench(c: &mut Criterion) {
             });
         }
     }
+    let mut v: Vec<f32> = (0..64).map(|i| (i as f32 - 32.0) * 0.1).collect();
+    c.bench_function("kernel tanh x64", |b| {
+        b.iter(|| {
+            caaps_core::math::tanh_inplace(black_box(&mut v));
+            v[0] += 0.001;
+        })
+    });
+    let w: Vec<f32> = (0..64 * 64)
+        .map(|i| ((i * 13 % 17) as f32 - 8.0) * 0.01)
+        .collect();
+    let bias = vec![0.1f32; 64];
+    let x: Vec<f32> = (0..64).map(|i| i as f32 * 0.01).collect();
+    let mut y = vec![0.0f32; 64];
+    c.bench_function("kernel dense 64x64", |b| {
+        b.iter(|| {
+            caaps_core::math::dense(black_box(&w), &bias, black_box(&x), &mut y);
+            black_box(y[0])
+        })
+    });
     let mut s = MlpSelector::thesis(3, 4);
     let p: Vec<f64> = (0..s.num_params())
         .map(|i| ((i * 7) as f64).sin())

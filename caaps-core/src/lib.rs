@@ -64,4 +64,5 @@ pub use selector::{MlpSelector, SelectMode, Selector};
 pub use space::Space;
 pub use trainer::{
     Executor, JsonlObserver, LogObserver, Metrics, Observer, ProgressObserver, RunOutput, Trainer,
+    write_json_atomic,
 };

@@ -17,7 +17,9 @@ pub fn fast_tanh(x: f32) -> f32 {
     let y = -2.0 * a;
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: rounds to nearest integer
-    let n = (y * LOG2E + MAGIC) - MAGIC;
+    // t holds n in its low mantissa bits: 1.5 * 2^23 + n, exactly.
+    let t = y * LOG2E + MAGIC;
+    let n = t - MAGIC;
     const LN2_HI: f32 = 0.693_359_4;
     const LN2_LO: f32 = -2.121_944_4e-4;
     let r = (y - n * LN2_HI) - n * LN2_LO;
@@ -27,7 +29,9 @@ pub fn fast_tanh(x: f32) -> f32 {
                 + r * (1.0 / 6.0
                     + r * (1.0 / 24.0
                         + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    // 2^n from the bits of t: no float-to-int conversion, whose saturating
+    // semantics would keep LLVM from vectorising the loop.
+    let scale = f32::from_bits(t.to_bits().wrapping_sub(0x4B40_0000).wrapping_add(127) << 23);
     let e = p * scale;
     let big = (1.0 - e) / (1.0 + e);
     // Odd Taylor series of tanh for |x| < 0.4, where 1 - e would cancel.
@@ -53,18 +57,67 @@ pub fn tanh_inplace(x: &mut [f32]) {
 
 /// `y = b + x W` for `W` stored input-major (`w[i * out + o]`), the layout
 /// in which the inner loop is an axpy over outputs and vectorises.
+///
+/// Outputs are processed in blocks of 64 (then 32, then 8, then one by one) whose
+/// accumulators are a local array, so that LLVM keeps them in vector
+/// registers for the whole pass over the inputs instead of reloading `y`.
 #[inline]
 pub fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     let out = b.len();
     debug_assert_eq!(w.len(), x.len() * out);
     debug_assert_eq!(y.len(), out);
-    y.copy_from_slice(b);
-    for (xi, row) in x.iter().zip(w.chunks_exact(out)) {
-        let xi = *xi;
-        for (yo, wo) in y.iter_mut().zip(row) {
-            *yo = wo.mul_add(xi, *yo);
+    let mut o0 = 0;
+    while o0 + 64 <= out {
+        dense_block::<64>(w, b, x, y, o0, out);
+        o0 += 64;
+    }
+    while o0 + 32 <= out {
+        dense_block::<32>(w, b, x, y, o0, out);
+        o0 += 32;
+    }
+    while o0 + 8 <= out {
+        dense_block::<8>(w, b, x, y, o0, out);
+        o0 += 8;
+    }
+    // Remaining outputs (all of them for a small action head): dot
+    // products with eight independent partial sums, so the adds do not
+    // wait on each other.
+    for o in o0..out {
+        let mut part = [0.0f32; 8];
+        let full = x.len() / 8 * 8;
+        for i0 in (0..full).step_by(8) {
+            for (j, p) in part.iter_mut().enumerate() {
+                *p = w[(i0 + j) * out + o].mul_add(x[i0 + j], *p);
+            }
+        }
+        let mut acc = b[o];
+        for i in full..x.len() {
+            acc = w[i * out + o].mul_add(x[i], acc);
+        }
+        y[o] = acc + ((part[0] + part[4]) + (part[1] + part[5])) + ((part[2] + part[6]) + (part[3] + part[7]));
+    }
+}
+
+#[inline(always)]
+fn dense_block<const B: usize>(
+    w: &[f32],
+    b: &[f32],
+    x: &[f32],
+    y: &mut [f32],
+    o0: usize,
+    out: usize,
+) {
+    let mut acc = [0.0f32; B];
+    acc.copy_from_slice(&b[o0..o0 + B]);
+    for (i, xi) in x.iter().enumerate() {
+        let row: &[f32; B] = w[i * out + o0..i * out + o0 + B]
+            .try_into()
+            .expect("block in range");
+        for j in 0..B {
+            acc[j] = row[j].mul_add(*xi, acc[j]);
         }
     }
+    y[o0..o0 + B].copy_from_slice(&acc);
 }
 
 /// Index of the largest element (the first one on ties). NaN never wins.

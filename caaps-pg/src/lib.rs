@@ -1,1 +1,154 @@
-//! caaps-pg: skeleton, filled in by its issue.
+//! # caaps-pg
+//!
+//! Policy-gradient trainers for caaps, each a core [`caaps_core::Trainer`]
+//! run by core's [`caaps_core::Executor`] (observers, checkpoints, exact
+//! resume), configured by a serde struct whose `Default` is the thesis'
+//! setting and validated once with a typed error per bad value
+//! ([`PgError::field`] names it):
+//!
+//! | trainer | config (`kind`) | problem | trains |
+//! |---|---|---|---|
+//! | [`Ppo`] | [`PpoConfig`] (`"ppo"`) | [`PpoProblem`] (an environment) | candidate policies |
+//! | [`Reinforce`] | [`ReinforceConfig`] (`"reinforce"`) | [`caaps_core::SelectorTask`] | the softmax selector |
+//! | [`Hybrid`] | [`HybridConfig`] (`"hybrid"`) | [`caaps_core::SelectorTask`] | the selector, CEM-RL style |
+//!
+//! [`train_policy_set`] trains the four candidate shapes of SPEC.md from one
+//! config in one call and writes core model files with their training
+//! curves (the function the CLI calls).
+//!
+//! ```
+//! use caaps_core::Executor;
+//! use caaps_pg::{Ppo, PpoConfig, PpoProblem, evaluate_policy};
+//!
+//! let registry = caaps_envs::registry();
+//! let problem = PpoProblem::new(&registry, "CartPole-v1")?;
+//! let cfg = PpoConfig { updates: 3, frames_per_update: 2000, n_minibatches: 4, ..Default::default() };
+//! let run = Executor::new(Ppo::new(cfg, &[64])?, 0).run(&problem)?;
+//! assert_eq!(run.state.frames, 6000);
+//! let report = evaluate_policy(&problem.maker, &run.state.policy, 10, 1)?;
+//! assert!(report.task_return.mean > 9.0); // CartPole gives at least 9 steps
+//!
+//! // every bad value is rejected with the field it came from
+//! let bad = PpoConfig { clip_range: 0.0, ..Default::default() };
+//! assert_eq!(bad.validate().unwrap_err().field(), Some("clip_range"));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! ## Gradients: hand-written backpropagation over faer products
+//!
+//! [`grad`] runs the candidate and selector MLPs on minibatches and
+//! back-propagates by hand (`dW += X^T D`, `db += sum D`, `dX = D W^T`,
+//! then `* (1 - h^2)`); the three products per layer go through faer
+//! 0.24's sequential `matmul`. Every gradient is checked against central
+//! finite differences in the tests: the MLP alone (tanh and ReLU), the
+//! full PPO minibatch loss (clipped surrogate, clipped value loss, entropy,
+//! Gaussian and categorical heads) and the REINFORCE loss through the
+//! softmax with temperature. An autodiff crate was not needed: the nets are
+//! small dense stacks with two heads, and the backward pass is 40 lines.
+//!
+//! `cargo bench -p caaps-pg --bench grad` decides the product kernel:
+//! forward + backward of a 250-row minibatch (SB3's 8000 frames / 32
+//! minibatches), measured on the shared project machine (2 cores, busy):
+//!
+//! | network | faer `matmul` (used) | hand-written 4x16 register tile |
+//! |---|---|---|
+//! | `[64, 64, 64]` | 0.45 ms (0.61 ms in a second run) | 0.70 ms (1.18 ms) |
+//! | `[64, 64]` | 0.21 ms (0.27 ms) | 0.47 ms (0.72 ms) |
+//!
+//! faer's small-matrix kernels win by 1.5-2.7x, so the library uses them
+//! (with `Par::Seq`: results do not depend on the number of threads).
+//!
+//! ## PPO ([`ppo`])
+//!
+//! PPO2's algorithm with the thesis' Table A.1 as defaults: clipped
+//! surrogate, GAE, value clipping (PPO2's `max` form), a separate `[64, 64]`
+//! tanh value network (SB3's `net_arch=dict(pi=hidden, vf=[64, 64])`),
+//! running observation normalisation (saved in the policy file), reward
+//! scaling by the running std of the discounted return, per-minibatch
+//! advantage normalisation, one Adam (`eps = 1e-5`) over all parameters
+//! with global gradient-norm clipping, orthogonal initialisation, Gaussian
+//! head with state-independent log std or categorical head. Episodes cut by
+//! the time limit are bootstrapped with `gamma V(s_T)`. Each update starts
+//! from fresh resets seeded by the iteration's generator, so a resumed run
+//! is bit-identical to an uninterrupted one (tested).
+//!
+//! Measured (100 evaluation episodes, deterministic action, seed 0, one
+//! thread; `cargo run --release -p caaps-pg --example ppo_train -- ENV
+//! HIDDEN UPDATES FRAMES [SEED] [key=value]`):
+//!
+//! | env | shape | budget | settings | return |
+//! |---|---|---|---|---|
+//! | CartPole-v1 | `[64]` | 15 x 32000 frames | Table A.1, `clip_range_vf=null` | 500.0 +- 0.0 |
+//! | CartPole-v1 | `[64,64]` | 15 x 32000 | same | 500.0 +- 0.0 |
+//! | CartPole-v1 | `[64,64,64]` | 15 x 32000 | same | 500.0 +- 0.0 |
+//! | Pendulum-v1 | `[64,64]` | 30 x 8000 frames | Table A.1 | -162.4 +- 22.5 |
+//!
+//! With value clipping at 0.2 (the Table A.1 default) CartPole reaches 500
+//! during training and then falls back to about 250: the clip holds the
+//! value function within 0.2 of its old prediction per update, too slow
+//! for the growing returns once episodes reach the limit. Without it (or
+//! without observation normalisation) it stays at 500. Pendulum learns
+//! with either setting.
+//!
+//! Speed (training frames per second, one thread each, Pendulum-v1,
+//! policy `[64, 64, 64]`, value `[64, 64]`, 8000 frames per update, 32
+//! minibatches, 10 epochs, same machine at the same time):
+//! Stable-Baselines3 2.9.2 (`/work/shared/peers/sb3_ppo_peer.py
+//! Pendulum-v1 40000 64,64,64 1`) 1553 frames/s; caaps-pg 18742 frames/s
+//! (`ppo_train Pendulum-v1 64,64,64 5 8000`, `RAYON_NUM_THREADS=1`), 12x.
+//!
+//! ## REINFORCE ([`reinforce`])
+//!
+//! On the softmax selector with the augmented reward `r - w p(chosen)`
+//! (plus the switching penalty), a baseline (none, running mean per time
+//! step, or a learned value network of the state and the elapsed time,
+//! the default), an entropy bonus, normalised advantages and a clipped
+//! Adam step. On the test task whose answer is known (candidate A right for
+//! `x > 0`, B for `x < 0`, `tests/reinforce.rs`) it converges on 8 of 8
+//! seeds in 60 iterations of 8 episodes. On Pendulum-v1 over four PPO
+//! candidates (`w = 1`) it is less reliable: in the comparison below one run
+//! in three ends far below the others at each budget, the instability the
+//! thesis reported.
+//!
+//! ## Hybrid ([`hybrid`])
+//!
+//! CEM-RL's scheme on caaps-cem's sample/update split: half of each CEM
+//! population takes REINFORCE steps before evaluation, the moved members
+//! go back into the CEM update, and all members share one learned
+//! baseline (critic) fitted to every episode of the generation. See the
+//! module docs for why this design and not ERL.
+//!
+//! Comparison (`cargo run --release --example hybrid_selector`, Pendulum-v1,
+//! four PPO candidates, `w = 1`, 20 CEM samples / 5 elites / 2 rollouts,
+//! argmax selector scored on 100 fresh episodes; augmented return, higher
+//! is better; seeds 0, 1, 2):
+//!
+//! | env steps | CEM | REINFORCE | hybrid |
+//! |---|---|---|---|
+//! | 240 000 | -236.1, -230.8, -249.0 | -228.8, -234.1, -322.7 | -250.9, -254.3, -243.8 |
+//! | 480 000 | -236.1, -231.6, -248.3 | -210.2, -319.5, -231.4 | -246.4, -239.3, -256.5 |
+//!
+//! On this task the hybrid is more reliable than REINFORCE (its worst run
+//! is -256.5 against -322.7 and -319.5) but does not beat CEM: CEM's
+//! population of 20 converges within the first 240 000 steps and the
+//! gradient members, whose CEM-sampled weights saturate the softmax, move
+//! little. It beats neither on final fitness here; see the report of the
+//! issue for what is left.
+
+pub mod adam;
+pub mod config;
+pub mod error;
+pub mod grad;
+pub mod hybrid;
+pub mod ppo;
+pub mod reinforce;
+
+pub use adam::{Adam, AdamConfig};
+pub use config::{Baseline, PgConfig, PpoConfig, ReinforceConfig};
+pub use error::{PgError, Result};
+pub use hybrid::{Hybrid, HybridConfig, HybridState};
+pub use ppo::{
+    Ppo, PpoProblem, PpoState, evaluate_policy, shape_name, shape_stem, thesis_shapes,
+    train_policy, train_policy_set,
+};
+pub use reinforce::{Reinforce, ReinforceState, run_selector_episode};

@@ -1,0 +1,653 @@
+//! Configuration: every CHOICE of `ROVER.md` is a field here, with its
+//! default documented and checked once by `validate`.
+//!
+//! All structs are serde structs with `Default` and
+//! `#[serde(deny_unknown_fields)]`, so a misspelt key in a TOML/JSON file is
+//! an error rather than a silently ignored value. Angles are in degrees in
+//! configs (readable), radians inside the algorithms.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ObksError, Result};
+
+fn finite_pos(x: f64) -> bool {
+    x.is_finite() && x > 0.0
+}
+
+/// Height-map generation (Golombek-Rapp rocks on an optional plane slope).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TerrainConfig {
+    /// Map extent along x (m). CHOICE: 30 m.
+    pub size_x: f64,
+    /// Map extent along y (m). CHOICE: 30 m.
+    pub size_y: f64,
+    /// Grid spacing (m). CHOICE: 0.05 m.
+    pub resolution: f64,
+    /// Cumulative fractional area `k` of rocks (0.07 = 7 % CFA).
+    pub cfa: f64,
+    /// Smallest rock diameter sampled (m); smaller rocks are below the grid's
+    /// ability to matter. CHOICE: 0.1 m.
+    pub d_min: f64,
+    /// Largest rock diameter sampled (m). CHOICE: 2 m.
+    pub d_max: f64,
+    /// Rock height / diameter. Golombek-Rapp: about 0.5.
+    pub height_ratio: f64,
+    /// Largest ratio of the rock footprint's long to short semi-axis (uniform
+    /// in [1, aspect_max], area kept at `pi D^2 / 4`). CHOICE: 1.5.
+    pub aspect_max: f64,
+    /// Plane slope (degrees) of the base terrain. Default 0 (flat).
+    pub slope_deg: f64,
+    /// Downhill direction of the slope (degrees from +x).
+    pub slope_dir_deg: f64,
+}
+
+impl Default for TerrainConfig {
+    fn default() -> Self {
+        Self {
+            size_x: 30.0,
+            size_y: 30.0,
+            resolution: 0.05,
+            cfa: 0.07,
+            d_min: 0.1,
+            d_max: 2.0,
+            height_ratio: 0.5,
+            aspect_max: 1.5,
+            slope_deg: 0.0,
+            slope_dir_deg: 0.0,
+        }
+    }
+}
+
+impl TerrainConfig {
+    /// Check every field; the first bad one is returned as its own variant.
+    pub fn validate(&self) -> Result<()> {
+        if !finite_pos(self.resolution) {
+            return Err(ObksError::InvalidResolution(self.resolution));
+        }
+        for (name, value) in [("size_x", self.size_x), ("size_y", self.size_y)] {
+            if !value.is_finite() || value < 2.0 * self.resolution {
+                return Err(ObksError::InvalidMapSize { name, value });
+            }
+        }
+        if !(0.0..=0.5).contains(&self.cfa) {
+            return Err(ObksError::InvalidCfa(self.cfa));
+        }
+        if !(finite_pos(self.d_min) && self.d_max.is_finite() && self.d_max > self.d_min) {
+            return Err(ObksError::InvalidRockDiameters {
+                d_min: self.d_min,
+                d_max: self.d_max,
+            });
+        }
+        if !(self.height_ratio > 0.0 && self.height_ratio <= 2.0) {
+            return Err(ObksError::InvalidHeightRatio(self.height_ratio));
+        }
+        if !(self.aspect_max.is_finite() && self.aspect_max >= 1.0) {
+            return Err(ObksError::InvalidAspect(self.aspect_max));
+        }
+        if !(self.slope_deg >= 0.0 && self.slope_deg < 45.0 && self.slope_dir_deg.is_finite()) {
+            return Err(ObksError::InvalidSlope(self.slope_deg));
+        }
+        Ok(())
+    }
+}
+
+/// Rocker-bogie geometry, in the table coordinates of `ROVER.md`: heights
+/// above flat ground with all wheels down, x forward, y left. Only the left
+/// side is given (y > 0); the right side mirrors it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RoverGeometry {
+    /// Rocker (differential) pivot.
+    pub rocker_pivot: [f64; 3],
+    /// Bogie pivot.
+    pub bogie_pivot: [f64; 3],
+    /// Front wheel centre.
+    pub front_wheel: [f64; 3],
+    /// Middle wheel centre.
+    pub middle_wheel: [f64; 3],
+    /// Rear wheel centre.
+    pub rear_wheel: [f64; 3],
+    /// Wheel radius (m).
+    pub wheel_radius: f64,
+    /// Wheel width (m).
+    pub wheel_width: f64,
+    /// Radius of the disc over which the terrain is max-dilated to give the
+    /// height a wheel rests on. CHOICE: a disc (yaw-independent, so the
+    /// dilated map is computed once per map) of radius wheel_width / 2.
+    pub contact_patch_radius: f64,
+}
+
+impl Default for RoverGeometry {
+    fn default() -> Self {
+        Self {
+            rocker_pivot: [0.304, 0.800, 0.893],
+            bogie_pivot: [-0.450, 0.920, 0.663],
+            front_wheel: [1.185, 1.0625, 0.263],
+            middle_wheel: [0.0, 1.1845, 0.263],
+            rear_wheel: [-1.075, 1.0625, 0.263],
+            wheel_radius: 0.263,
+            wheel_width: 0.4,
+            contact_patch_radius: 0.2,
+        }
+    }
+}
+
+impl RoverGeometry {
+    /// Check the scalar fields and that every point is finite.
+    pub fn validate(&self) -> Result<()> {
+        if !finite_pos(self.wheel_radius) {
+            return Err(ObksError::InvalidWheelRadius(self.wheel_radius));
+        }
+        if !finite_pos(self.wheel_width) {
+            return Err(ObksError::InvalidWheelWidth(self.wheel_width));
+        }
+        if !(self.contact_patch_radius.is_finite() && self.contact_patch_radius >= 0.0) {
+            return Err(ObksError::InvalidPatchRadius(self.contact_patch_radius));
+        }
+        Ok(())
+    }
+}
+
+/// The box the settling solver keeps the unknowns in (degrees). CHOICE of
+/// `ROVER.md`; the URDF has no joint limits.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverBounds {
+    /// |roll| bound. CHOICE: 45 deg.
+    pub roll_deg: f64,
+    /// |pitch| bound. CHOICE: 45 deg.
+    pub pitch_deg: f64,
+    /// |differential (rocker) angle| bound. CHOICE: 20 deg.
+    pub delta_deg: f64,
+    /// |bogie angle| bound. CHOICE: 35 deg.
+    pub bogie_deg: f64,
+    /// Body height may move this far (m) from the plane-fit guess. CHOICE: 1.5 m.
+    pub z_range: f64,
+}
+
+impl Default for SolverBounds {
+    fn default() -> Self {
+        Self {
+            roll_deg: 45.0,
+            pitch_deg: 45.0,
+            delta_deg: 20.0,
+            bogie_deg: 35.0,
+            z_range: 1.5,
+        }
+    }
+}
+
+impl SolverBounds {
+    /// Each angle in (0, 90), `z_range` > 0.
+    pub fn validate(&self) -> Result<()> {
+        for (name, value) in [
+            ("roll_deg", self.roll_deg),
+            ("pitch_deg", self.pitch_deg),
+            ("delta_deg", self.delta_deg),
+            ("bogie_deg", self.bogie_deg),
+        ] {
+            if !(value > 0.0 && value < 90.0) {
+                return Err(ObksError::InvalidBound { name, value });
+            }
+        }
+        if !finite_pos(self.z_range) {
+            return Err(ObksError::InvalidBound {
+                name: "z_range",
+                value: self.z_range,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Safety criteria applied to a settled pose (OBKS) or to its bounds (ACE).
+/// Defaults are Curiosity's nominal limits as `ROVER.md` lists them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyLimits {
+    /// Largest tilt `acos(cos roll cos pitch)` (deg). Default 30.
+    pub max_tilt_deg: f64,
+    /// Largest |differential angle| (deg). Default 7 (flight nominal).
+    pub max_delta_deg: f64,
+    /// Largest |bogie angle| (deg). Default 17.
+    pub max_bogie_deg: f64,
+    /// Smallest belly clearance (m). Default 0.05.
+    pub min_clearance: f64,
+    /// Belly plane height above flat ground at the nominal pose (m). Default 0.6.
+    pub belly_height: f64,
+    /// Belly extent along body x, rear edge (m). CHOICE: -0.7.
+    pub belly_x_min: f64,
+    /// Belly extent along body x, front edge (m). CHOICE: 0.9.
+    pub belly_x_max: f64,
+    /// Belly half-width along body y (m). CHOICE: 0.5.
+    pub belly_half_width: f64,
+    /// Largest terrain height range under one wheel's contact patch (m).
+    /// Default 0.25.
+    pub max_wheel_drop: f64,
+}
+
+impl Default for SafetyLimits {
+    fn default() -> Self {
+        Self {
+            max_tilt_deg: 30.0,
+            max_delta_deg: 7.0,
+            max_bogie_deg: 17.0,
+            min_clearance: 0.05,
+            belly_height: 0.6,
+            belly_x_min: -0.7,
+            belly_x_max: 0.9,
+            belly_half_width: 0.5,
+            max_wheel_drop: 0.25,
+        }
+    }
+}
+
+impl SafetyLimits {
+    /// Angles in (0, 90), lengths consistent.
+    pub fn validate(&self) -> Result<()> {
+        for (name, value) in [
+            ("max_tilt_deg", self.max_tilt_deg),
+            ("max_delta_deg", self.max_delta_deg),
+            ("max_bogie_deg", self.max_bogie_deg),
+        ] {
+            if !(value > 0.0 && value < 90.0) {
+                return Err(ObksError::InvalidSafetyLimit { name, value });
+            }
+        }
+        if !self.min_clearance.is_finite() {
+            return Err(ObksError::InvalidSafetyLimit {
+                name: "min_clearance",
+                value: self.min_clearance,
+            });
+        }
+        if !finite_pos(self.belly_height) {
+            return Err(ObksError::InvalidSafetyLimit {
+                name: "belly_height",
+                value: self.belly_height,
+            });
+        }
+        if !(self.belly_x_min.is_finite() && self.belly_x_max > self.belly_x_min) {
+            return Err(ObksError::InvalidSafetyLimit {
+                name: "belly_x_max",
+                value: self.belly_x_max,
+            });
+        }
+        if !finite_pos(self.belly_half_width) {
+            return Err(ObksError::InvalidSafetyLimit {
+                name: "belly_half_width",
+                value: self.belly_half_width,
+            });
+        }
+        if !finite_pos(self.max_wheel_drop) {
+            return Err(ObksError::InvalidSafetyLimit {
+                name: "max_wheel_drop",
+                value: self.max_wheel_drop,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// How the settling solver keeps each iterate inside the box.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StepStrategy {
+    /// Solve the damped normal equations on the free variables, project onto
+    /// the box, backtrack; variables at a bound whose gradient points out of
+    /// the box are frozen. The default: it is the faster of the two (see the
+    /// crate docs for the measured numbers) and equally accurate here.
+    Projected,
+    /// Solve the exact box-constrained QP
+    /// `min 1/2 dx'(J'J + lambda I)dx + (J'r)'dx, lo - u <= dx <= hi - u`
+    /// with clarabel each iteration.
+    BoxQp,
+}
+
+/// Which code solves the 6x6 damped normal equations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinearSolver {
+    /// A hand-written, allocation-free 6x6 Cholesky on stack arrays. The
+    /// default: measured several times faster than faer at this size.
+    Fixed6,
+    /// faer's dense LLT on a `faer::Mat<f64>` (kept for comparison; faer is
+    /// tuned for large matrices).
+    Faer,
+    /// nalgebra's fixed-size `Matrix6` Cholesky.
+    Nalgebra,
+}
+
+/// How the Jacobian of the residuals is computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JacobianMode {
+    /// Analytic kinematic Jacobian chained with the bilinear terrain gradient.
+    Analytic,
+    /// Forward differences of the residual (step `fd_step`).
+    ForwardDifference,
+}
+
+/// The settling solver (Levenberg-Marquardt with bounds).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObksConfig {
+    /// Step strategy (default `projected`).
+    pub step: StepStrategy,
+    /// Inner linear solver (default `fixed6`).
+    pub linear_solver: LinearSolver,
+    /// Jacobian (default `analytic`).
+    pub jacobian: JacobianMode,
+    /// Forward-difference step (used only with `forward_difference`).
+    pub fd_step: f64,
+    /// Converged when max |r_i| < tolerance (m). CHOICE: 0.01.
+    pub tolerance: f64,
+    /// Iteration cap.
+    pub max_iters: u64,
+    /// Initial damping. Small: the problem is square and usually
+    /// well-conditioned, so the first steps are Gauss-Newton steps.
+    pub lambda_init: f64,
+    /// Damping multiplier after a rejected step.
+    pub lambda_up: f64,
+    /// Damping multiplier after an accepted step (< 1).
+    pub lambda_down: f64,
+    /// Damping above which the solver declares a stall.
+    pub lambda_max: f64,
+    /// Halvings of the projected step before the damping is raised.
+    pub max_backtracks: u32,
+    /// Box around the unknowns.
+    pub bounds: SolverBounds,
+}
+
+impl Default for ObksConfig {
+    fn default() -> Self {
+        Self {
+            step: StepStrategy::Projected,
+            linear_solver: LinearSolver::Fixed6,
+            jacobian: JacobianMode::Analytic,
+            fd_step: 1e-6,
+            tolerance: 0.01,
+            max_iters: 40,
+            lambda_init: 1e-6,
+            lambda_up: 10.0,
+            lambda_down: 0.3,
+            lambda_max: 1e6,
+            max_backtracks: 6,
+            bounds: SolverBounds::default(),
+        }
+    }
+}
+
+impl ObksConfig {
+    /// Check each field.
+    pub fn validate(&self) -> Result<()> {
+        if !finite_pos(self.tolerance) {
+            return Err(ObksError::InvalidTolerance(self.tolerance));
+        }
+        if self.max_iters == 0 {
+            return Err(ObksError::InvalidMaxIters(self.max_iters));
+        }
+        if !(self.lambda_init.is_finite() && self.lambda_init >= 0.0) {
+            return Err(ObksError::InvalidDamping {
+                name: "lambda_init",
+                value: self.lambda_init,
+            });
+        }
+        if !(self.lambda_up.is_finite() && self.lambda_up > 1.0) {
+            return Err(ObksError::InvalidDamping {
+                name: "lambda_up",
+                value: self.lambda_up,
+            });
+        }
+        if !(self.lambda_down > 0.0 && self.lambda_down < 1.0) {
+            return Err(ObksError::InvalidDamping {
+                name: "lambda_down",
+                value: self.lambda_down,
+            });
+        }
+        if !(finite_pos(self.lambda_max) && self.lambda_max > self.lambda_init) {
+            return Err(ObksError::InvalidDamping {
+                name: "lambda_max",
+                value: self.lambda_max,
+            });
+        }
+        if !finite_pos(self.fd_step) {
+            return Err(ObksError::InvalidDamping {
+                name: "fd_step",
+                value: self.fd_step,
+            });
+        }
+        self.bounds.validate()
+    }
+}
+
+/// The attitude/suspension envelope ACE assumes when it sizes its wheel
+/// boxes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case", tag = "kind")]
+pub enum AceEnvelope {
+    /// The safety limits (tilt, differential, bogie). A pose outside them is
+    /// unsafe anyway, and ACE only calls a pose safe when its bounds close
+    /// inside this envelope. The default (this is how ACE is used on Mars).
+    SafetyLimits,
+    /// The solver box (much larger boxes, much more conservative).
+    SolverBox,
+}
+
+/// Approximate Clearance Evaluation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AceConfig {
+    /// Envelope the wheel boxes cover.
+    pub envelope: AceEnvelope,
+    /// Extra horizontal margin (m) added to the computed largest wheel shift.
+    pub extra_margin: f64,
+    /// Height slack (m) added to every wheel interval: the OBKS settled pose
+    /// only matches the terrain to its tolerance, so ACE widens by the same.
+    pub height_slack: f64,
+    /// Roll-refinement passes (each tightens the roll-coupling allowance).
+    pub roll_passes: u32,
+    /// Spacing (m) of the discs that cover the belly footprint.
+    pub belly_cover_spacing: f64,
+}
+
+impl Default for AceConfig {
+    fn default() -> Self {
+        Self {
+            envelope: AceEnvelope::SafetyLimits,
+            extra_margin: 0.0,
+            height_slack: 0.01,
+            roll_passes: 3,
+            belly_cover_spacing: 0.25,
+        }
+    }
+}
+
+impl AceConfig {
+    /// Check each field.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.extra_margin.is_finite() && self.extra_margin >= 0.0) {
+            return Err(ObksError::InvalidAce {
+                name: "extra_margin",
+                value: self.extra_margin,
+            });
+        }
+        if !(self.height_slack.is_finite() && self.height_slack >= 0.0) {
+            return Err(ObksError::InvalidAce {
+                name: "height_slack",
+                value: self.height_slack,
+            });
+        }
+        if self.roll_passes == 0 {
+            return Err(ObksError::InvalidAce {
+                name: "roll_passes",
+                value: 0.0,
+            });
+        }
+        if !finite_pos(self.belly_cover_spacing) {
+            return Err(ObksError::InvalidAce {
+                name: "belly_cover_spacing",
+                value: self.belly_cover_spacing,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Everything about the rover: geometry, safety limits, the two checkers.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RoverConfig {
+    /// Geometry.
+    pub geometry: RoverGeometry,
+    /// Safety limits.
+    pub safety: SafetyLimits,
+    /// OBKS solver.
+    pub obks: ObksConfig,
+    /// ACE.
+    pub ace: AceConfig,
+}
+
+impl RoverConfig {
+    /// Validate every part.
+    pub fn validate(&self) -> Result<()> {
+        self.geometry.validate()?;
+        self.safety.validate()?;
+        self.obks.validate()?;
+        self.ace.validate()
+    }
+}
+
+/// Which safety checker the planner uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CheckerKind {
+    /// Approximate Clearance Evaluation.
+    Ace,
+    /// Optimization-Based Kinematic Settling.
+    Obks,
+}
+
+impl CheckerKind {
+    /// Short lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            CheckerKind::Ace => "ace",
+            CheckerKind::Obks => "obks",
+        }
+    }
+}
+
+/// The ENav-style arc-primitive planner and the traversal protocol.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerConfig {
+    /// Number of turn-in-place headings (spread over +-`max_turn_deg`). ENav: 14.
+    pub headings: usize,
+    /// Largest turn-in-place (deg). CHOICE: 90.
+    pub max_turn_deg: f64,
+    /// Number of curvatures per arc. ENav: 11.
+    pub curvatures: usize,
+    /// Largest |curvature| (1/m). CHOICE: 0.4.
+    pub max_curvature: f64,
+    /// Length of each of the two arcs (m). ENav: about 3.
+    pub arc_length: f64,
+    /// Spacing of checked poses along a path (m). ENav: 0.25.
+    pub check_spacing: f64,
+    /// Distance driven before replanning (m). ENav: 1.
+    pub drive_step: f64,
+    /// Goal distance straight ahead of the start (m). CHOICE: 20.
+    pub goal_distance: f64,
+    /// Goal tolerance (m). CHOICE: 1.
+    pub goal_tolerance: f64,
+    /// Give up after this much driving (m). CHOICE: 60.
+    pub max_driven: f64,
+    /// Give up after this many planning cycles. CHOICE: 100.
+    pub max_cycles: usize,
+    /// Cost weight of path length (per m).
+    pub w_length: f64,
+    /// Cost weight of the turn in place (per rad).
+    pub w_turn: f64,
+    /// Cost weight of coarse-map roughness (per m of height range, per sample).
+    pub w_roughness: f64,
+    /// Cost weight of the straight-line cost-to-go (per m).
+    pub w_goal: f64,
+    /// Cell size of the coarse roughness map (m).
+    pub cost_cell: f64,
+    /// Stop checking a cycle's candidates after this many (a cap on the
+    /// worst case; 0 = no cap).
+    pub max_candidates: usize,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        Self {
+            headings: 14,
+            max_turn_deg: 90.0,
+            curvatures: 11,
+            max_curvature: 0.4,
+            arc_length: 3.0,
+            check_spacing: 0.25,
+            drive_step: 1.0,
+            goal_distance: 20.0,
+            goal_tolerance: 1.0,
+            max_driven: 60.0,
+            max_cycles: 100,
+            w_length: 1.0,
+            w_turn: 1.0,
+            w_roughness: 0.5,
+            w_goal: 2.0,
+            cost_cell: 0.5,
+            max_candidates: 0,
+        }
+    }
+}
+
+impl PlannerConfig {
+    /// Check each field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name: &'static str, value: f64| Err(ObksError::InvalidPlanner { name, value });
+        if self.headings == 0 {
+            return bad("headings", 0.0);
+        }
+        if self.curvatures == 0 {
+            return bad("curvatures", 0.0);
+        }
+        if !(self.max_turn_deg >= 0.0 && self.max_turn_deg <= 180.0) {
+            return bad("max_turn_deg", self.max_turn_deg);
+        }
+        if !(self.max_curvature.is_finite() && self.max_curvature >= 0.0) {
+            return bad("max_curvature", self.max_curvature);
+        }
+        for (name, v) in [
+            ("arc_length", self.arc_length),
+            ("check_spacing", self.check_spacing),
+            ("drive_step", self.drive_step),
+            ("goal_distance", self.goal_distance),
+            ("goal_tolerance", self.goal_tolerance),
+            ("max_driven", self.max_driven),
+            ("cost_cell", self.cost_cell),
+        ] {
+            if !finite_pos(v) {
+                return bad(name, v);
+            }
+        }
+        if self.drive_step > 2.0 * self.arc_length {
+            return bad("drive_step", self.drive_step);
+        }
+        if self.max_cycles == 0 {
+            return bad("max_cycles", 0.0);
+        }
+        for (name, v) in [
+            ("w_length", self.w_length),
+            ("w_turn", self.w_turn),
+            ("w_roughness", self.w_roughness),
+            ("w_goal", self.w_goal),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(name, v);
+            }
+        }
+        Ok(())
+    }
+}

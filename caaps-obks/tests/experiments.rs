@@ -1,0 +1,310 @@
+//! Tiny runs of the experiments and their writers; config rejections.
+
+use caaps_obks::config::*;
+use caaps_obks::error::ObksError;
+use caaps_obks::experiments::*;
+
+fn tiny_terrain() -> TerrainConfig {
+    TerrainConfig {
+        size_x: 10.0,
+        size_y: 8.0,
+        resolution: 0.1,
+        ..TerrainConfig::default()
+    }
+}
+
+#[test]
+fn placement_runs_and_writes_tables_and_plots() {
+    let cfg = PlacementConfig {
+        cfas: vec![0.02, 0.15],
+        maps_per_cfa: 1,
+        poses_per_map: 12,
+        terrain: tiny_terrain(),
+        ..PlacementConfig::default()
+    };
+    let mut calls = 0;
+    let r = run_placement(&cfg, &mut |_| calls += 1).unwrap();
+    assert!(calls >= 2);
+    assert_eq!(r.rows.len(), 4);
+    assert_eq!(r.maps.len(), 2);
+    for row in &r.rows {
+        if let Some(u) = row.unsound {
+            assert_eq!(u, 0, "ACE must be conservative");
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let files = write_placement(&r, dir.path()).unwrap();
+    for f in &files {
+        assert!(std::fs::metadata(f).unwrap().len() > 0, "{f:?}");
+    }
+    let back: PlacementResult =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("placement.json")).unwrap())
+            .unwrap();
+    assert_eq!(back, r);
+}
+
+#[test]
+fn traverse_runs_and_records_features_and_outcomes() {
+    let cfg = TraverseConfig {
+        cfas: vec![0.01, 0.05],
+        maps_per_cfa: 1,
+        terrain: tiny_terrain(),
+        planner: PlannerConfig {
+            headings: 3,
+            curvatures: 3,
+            goal_distance: 4.0,
+            ..PlannerConfig::default()
+        },
+        ..TraverseConfig::default()
+    };
+    let r = run_traverse(&cfg, &mut |_| {}).unwrap();
+    assert_eq!(r.maps.len(), 2);
+    for m in &r.maps {
+        assert_eq!(m.runs.len(), 2);
+        assert!(m.features.rocks_per_100m2 >= 0.0);
+    }
+    // Near-flat ground: both checkers reach the goal.
+    assert!(
+        r.maps[0].runs.iter().all(|run| run.success),
+        "{:?}",
+        r.maps[0].runs
+    );
+    let dir = tempfile::tempdir().unwrap();
+    for f in write_traverse(&r, dir.path()).unwrap() {
+        assert!(std::fs::metadata(&f).unwrap().len() > 0);
+    }
+}
+
+#[test]
+fn configs_round_trip_and_reject_unknown_fields() {
+    let c = TraverseConfig::default();
+    let s = serde_json::to_string(&c).unwrap();
+    assert_eq!(serde_json::from_str::<TraverseConfig>(&s).unwrap(), c);
+    assert!(serde_json::from_str::<ObksConfig>(r#"{"tolerence": 0.01}"#).is_err());
+    let o: ObksConfig =
+        serde_json::from_str(r#"{"step": "box_qp", "linear_solver": "faer"}"#).unwrap();
+    assert_eq!(o.step, StepStrategy::BoxQp);
+    let a: AceConfig = serde_json::from_str(r#"{"envelope": {"kind": "solver_box"}}"#).unwrap();
+    assert_eq!(a.envelope, AceEnvelope::SolverBox);
+}
+
+#[test]
+fn each_bad_value_has_its_own_error() {
+    let t = TerrainConfig::default();
+    assert!(matches!(
+        TerrainConfig {
+            resolution: 0.0,
+            ..t.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidResolution(_))
+    ));
+    assert!(matches!(
+        TerrainConfig {
+            size_x: f64::NAN,
+            ..t.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidMapSize { name: "size_x", .. })
+    ));
+    assert!(matches!(
+        TerrainConfig {
+            cfa: 0.9,
+            ..t.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidCfa(_))
+    ));
+    assert!(matches!(
+        TerrainConfig {
+            d_min: 3.0,
+            ..t.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidRockDiameters { .. })
+    ));
+    assert!(matches!(
+        TerrainConfig {
+            height_ratio: 0.0,
+            ..t.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidHeightRatio(_))
+    ));
+    assert!(matches!(
+        TerrainConfig {
+            aspect_max: 0.5,
+            ..t.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidAspect(_))
+    ));
+    assert!(matches!(
+        TerrainConfig {
+            slope_deg: 50.0,
+            ..t
+        }
+        .validate(),
+        Err(ObksError::InvalidSlope(_))
+    ));
+    let g = RoverGeometry::default();
+    assert!(matches!(
+        RoverGeometry {
+            wheel_radius: -1.0,
+            ..g.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidWheelRadius(_))
+    ));
+    assert!(matches!(
+        RoverGeometry {
+            wheel_width: 0.0,
+            ..g.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidWheelWidth(_))
+    ));
+    assert!(matches!(
+        RoverGeometry {
+            contact_patch_radius: -0.1,
+            ..g
+        }
+        .validate(),
+        Err(ObksError::InvalidPatchRadius(_))
+    ));
+    let b = SolverBounds::default();
+    assert!(matches!(
+        SolverBounds {
+            bogie_deg: 95.0,
+            ..b.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidBound {
+            name: "bogie_deg",
+            ..
+        })
+    ));
+    assert!(matches!(
+        SolverBounds { z_range: 0.0, ..b }.validate(),
+        Err(ObksError::InvalidBound {
+            name: "z_range",
+            ..
+        })
+    ));
+    let l = SafetyLimits::default();
+    assert!(matches!(
+        SafetyLimits {
+            max_tilt_deg: 0.0,
+            ..l.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidSafetyLimit {
+            name: "max_tilt_deg",
+            ..
+        })
+    ));
+    assert!(matches!(
+        SafetyLimits {
+            belly_x_max: -1.0,
+            ..l
+        }
+        .validate(),
+        Err(ObksError::InvalidSafetyLimit {
+            name: "belly_x_max",
+            ..
+        })
+    ));
+    let o = ObksConfig::default();
+    assert!(matches!(
+        ObksConfig {
+            tolerance: 0.0,
+            ..o.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidTolerance(_))
+    ));
+    assert!(matches!(
+        ObksConfig {
+            max_iters: 0,
+            ..o.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidMaxIters(0))
+    ));
+    assert!(matches!(
+        ObksConfig {
+            lambda_down: 2.0,
+            ..o.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidDamping {
+            name: "lambda_down",
+            ..
+        })
+    ));
+    assert!(matches!(
+        ObksConfig {
+            lambda_up: 0.5,
+            ..o
+        }
+        .validate(),
+        Err(ObksError::InvalidDamping {
+            name: "lambda_up",
+            ..
+        })
+    ));
+    let a = AceConfig::default();
+    assert!(matches!(
+        AceConfig {
+            height_slack: -1.0,
+            ..a.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidAce {
+            name: "height_slack",
+            ..
+        })
+    ));
+    assert!(matches!(
+        AceConfig {
+            roll_passes: 0,
+            ..a
+        }
+        .validate(),
+        Err(ObksError::InvalidAce {
+            name: "roll_passes",
+            ..
+        })
+    ));
+    let p = PlannerConfig::default();
+    assert!(matches!(
+        PlannerConfig {
+            headings: 0,
+            ..p.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidPlanner {
+            name: "headings",
+            ..
+        })
+    ));
+    assert!(matches!(
+        PlannerConfig {
+            check_spacing: 0.0,
+            ..p
+        }
+        .validate(),
+        Err(ObksError::InvalidPlanner {
+            name: "check_spacing",
+            ..
+        })
+    ));
+    let e = PlacementConfig {
+        cfas: vec![],
+        ..PlacementConfig::default()
+    };
+    assert!(matches!(
+        run_placement(&e, &mut |_| {}),
+        Err(ObksError::InvalidExperiment { name: "cfas", .. })
+    ));
+}

@@ -1,0 +1,370 @@
+//! Configurations of the three trainers, validated once with one typed
+//! error per bad value (see [`PgError`]).
+//!
+//! Every struct is a serde struct with `Default`, `deny_unknown_fields` and
+//! `default`, so a config file gives only what it changes. [`PgConfig`]
+//! swaps trainers by `kind`:
+//!
+//! ```
+//! use caaps_pg::PgConfig;
+//! let c: PgConfig = serde_json::from_str(r#"{"kind": "ppo", "updates": 20}"#).unwrap();
+//! match c {
+//!     PgConfig::Ppo(p) => assert_eq!((p.updates, p.gamma), (20, 0.99)),
+//!     _ => unreachable!(),
+//! }
+//! ```
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{PgError, Result};
+
+/// Checks `x > 0` and finite.
+pub(crate) fn positive(field: &'static str, x: f64) -> Result<()> {
+    if x.is_finite() && x > 0.0 {
+        Ok(())
+    } else {
+        Err(PgError::NotPositive { field, value: x })
+    }
+}
+
+/// Checks `x >= 0` and finite.
+pub(crate) fn non_negative(field: &'static str, x: f64) -> Result<()> {
+    if x.is_finite() && x >= 0.0 {
+        Ok(())
+    } else {
+        Err(PgError::Negative { field, value: x })
+    }
+}
+
+/// Checks `0 < x <= 1`.
+pub(crate) fn unit_half_open(field: &'static str, x: f64) -> Result<()> {
+    if x > 0.0 && x <= 1.0 {
+        Ok(())
+    } else {
+        Err(PgError::OutOfRange {
+            field,
+            value: x,
+            range: "(0, 1]",
+        })
+    }
+}
+
+/// Checks `0 <= x <= 1`.
+pub(crate) fn unit_closed(field: &'static str, x: f64) -> Result<()> {
+    if (0.0..=1.0).contains(&x) {
+        Ok(())
+    } else {
+        Err(PgError::OutOfRange {
+            field,
+            value: x,
+            range: "[0, 1]",
+        })
+    }
+}
+
+/// Checks `0 <= x < 1`.
+pub(crate) fn unit_open_right(field: &'static str, x: f64) -> Result<()> {
+    if (0.0..1.0).contains(&x) {
+        Ok(())
+    } else {
+        Err(PgError::OutOfRange {
+            field,
+            value: x,
+            range: "[0, 1)",
+        })
+    }
+}
+
+/// Checks `n >= 1`.
+pub(crate) fn count(field: &'static str, n: usize) -> Result<()> {
+    if n == 0 {
+        Err(PgError::Zero { field })
+    } else {
+        Ok(())
+    }
+}
+
+/// Checks that every hidden width is at least 1.
+pub(crate) fn shape(field: &'static str, s: &[usize]) -> Result<()> {
+    if s.contains(&0) {
+        Err(PgError::BadShape {
+            field,
+            shape: s.to_vec(),
+        })
+    } else {
+        Ok(())
+    }
+}
+
+/// PPO (Schulman et al. 2017) with the thesis' Table A.1 as defaults.
+///
+/// | field | default | Table A.1 |
+/// |---|---|---|
+/// | `gamma` | 0.99 | 0.99 |
+/// | `gae_lambda` | 0.95 | 0.95 |
+/// | `learning_rate` | 3e-4 | 3e-4 |
+/// | `clip_range` | 0.2 | 0.2 |
+/// | `clip_range_vf` | 0.2 | 0.2 |
+/// | `vf_coef` | 0.5 | 0.5 |
+/// | `ent_coef` | 0.0 | 0.0 |
+/// | `max_grad_norm` | 0.5 | 0.5 |
+/// | `n_epochs` | 10 | 10 |
+/// | `n_minibatches` | 32 | 32 |
+/// | `frames_per_update` | 32000 | 32000 |
+/// | `updates` | 600 | 600 |
+///
+/// The rest follow PPO2 / Stable-Baselines3: a separate `[64, 64]` tanh
+/// value network, running observation normalisation, reward scaling by the
+/// running standard deviation of the discounted return (PPO2's
+/// `VecNormalize`), advantages normalised per minibatch, Adam with
+/// `eps = 1e-5`, orthogonal initialisation, log std starting at 0.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoConfig {
+    /// Discount factor.
+    pub gamma: f64,
+    /// GAE's lambda.
+    pub gae_lambda: f64,
+    /// Adam step size.
+    pub learning_rate: f64,
+    /// Anneal the step size linearly to 0 over `updates` (PPO2's MuJoCo
+    /// setting); off by default.
+    pub anneal_lr: bool,
+    /// Policy ratio clip `epsilon`.
+    pub clip_range: f64,
+    /// Value clip around the old value prediction; `null` turns it off.
+    pub clip_range_vf: Option<f64>,
+    /// Weight of the value loss.
+    pub vf_coef: f64,
+    /// Weight of the entropy bonus.
+    pub ent_coef: f64,
+    /// Gradient-norm clip over all parameters (policy, log std, value).
+    pub max_grad_norm: f64,
+    /// Passes over each batch.
+    pub n_epochs: usize,
+    /// Minibatches per pass.
+    pub n_minibatches: usize,
+    /// Environment frames collected per update.
+    pub frames_per_update: usize,
+    /// Number of updates (the trainer's iteration budget).
+    pub updates: usize,
+    /// Environments stepped side by side (each gets
+    /// `frames_per_update / num_envs` frames per update).
+    pub num_envs: usize,
+    /// Hidden widths of the value network.
+    pub value_hidden: Vec<usize>,
+    /// Running observation normalisation (stored in the policy file).
+    pub normalize_obs: bool,
+    /// Scale rewards by the running std of the discounted return.
+    pub normalize_reward: bool,
+    /// Normalise advantages per minibatch.
+    pub normalize_advantage: bool,
+    /// Adam's epsilon.
+    pub adam_eps: f64,
+    /// Initial log standard deviation of the Gaussian head.
+    pub init_log_std: f64,
+    /// Stop an update's epochs early when the approximate KL exceeds this.
+    pub target_kl: Option<f64>,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig {
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            learning_rate: 3e-4,
+            anneal_lr: false,
+            clip_range: 0.2,
+            clip_range_vf: Some(0.2),
+            vf_coef: 0.5,
+            ent_coef: 0.0,
+            max_grad_norm: 0.5,
+            n_epochs: 10,
+            n_minibatches: 32,
+            frames_per_update: 32000,
+            updates: 600,
+            num_envs: 1,
+            value_hidden: vec![64, 64],
+            normalize_obs: true,
+            normalize_reward: true,
+            normalize_advantage: true,
+            adam_eps: 1e-5,
+            init_log_std: 0.0,
+            target_kl: None,
+        }
+    }
+}
+
+impl PpoConfig {
+    /// Checks every value; the first bad one is returned as a typed error
+    /// naming its field.
+    pub fn validate(&self) -> Result<()> {
+        unit_half_open("gamma", self.gamma)?;
+        unit_closed("gae_lambda", self.gae_lambda)?;
+        positive("learning_rate", self.learning_rate)?;
+        positive("clip_range", self.clip_range)?;
+        if let Some(c) = self.clip_range_vf {
+            positive("clip_range_vf", c)?;
+        }
+        non_negative("vf_coef", self.vf_coef)?;
+        non_negative("ent_coef", self.ent_coef)?;
+        positive("max_grad_norm", self.max_grad_norm)?;
+        count("n_epochs", self.n_epochs)?;
+        count("n_minibatches", self.n_minibatches)?;
+        count("frames_per_update", self.frames_per_update)?;
+        count("updates", self.updates)?;
+        count("num_envs", self.num_envs)?;
+        shape("value_hidden", &self.value_hidden)?;
+        positive("adam_eps", self.adam_eps)?;
+        if !self.init_log_std.is_finite() {
+            return Err(PgError::OutOfRange {
+                field: "init_log_std",
+                value: self.init_log_std,
+                range: "finite numbers",
+            });
+        }
+        if let Some(k) = self.target_kl {
+            positive("target_kl", k)?;
+        }
+        if self.frames_per_update % self.num_envs != 0 {
+            return Err(PgError::Inconsistent {
+                field: "num_envs",
+                reason: format!(
+                    "frames_per_update {} is not a multiple of num_envs {}",
+                    self.frames_per_update, self.num_envs
+                ),
+            });
+        }
+        if self.frames_per_update < self.n_minibatches {
+            return Err(PgError::Inconsistent {
+                field: "n_minibatches",
+                reason: format!(
+                    "{} minibatches cannot be cut from {} frames",
+                    self.n_minibatches, self.frames_per_update
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The baseline subtracted from REINFORCE's returns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Baseline {
+    /// No baseline (plain REINFORCE).
+    None,
+    /// A running mean of the returns per time step of the episode
+    /// (exponential, decay `baseline_decay`).
+    Mean,
+    /// A learned state-value network (`value_hidden`), fitted to the
+    /// returns by least squares.
+    #[default]
+    Value,
+}
+
+/// REINFORCE (Williams 1992) on the softmax selector, with the augmented
+/// reward `r - w p(chosen)` of the task, a baseline and an entropy bonus.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReinforceConfig {
+    /// Gradient steps (the trainer's iteration budget).
+    pub iterations: usize,
+    /// Episodes collected per gradient step.
+    pub episodes_per_iter: usize,
+    /// Adam step size of the selector.
+    pub learning_rate: f64,
+    /// Softmax temperature of the stochastic selector during training.
+    pub temperature: f64,
+    /// The baseline.
+    pub baseline: Baseline,
+    /// Decay of the running-mean baseline.
+    pub baseline_decay: f64,
+    /// Hidden widths of the value baseline.
+    pub value_hidden: Vec<usize>,
+    /// Adam step size of the value baseline.
+    pub value_learning_rate: f64,
+    /// Gradient steps on the value baseline per iteration.
+    pub value_epochs: usize,
+    /// Weight of the entropy bonus.
+    pub entropy_coef: f64,
+    /// Gradient-norm clip of the selector gradient.
+    pub max_grad_norm: f64,
+    /// Normalise advantages over each batch.
+    pub normalize_advantage: bool,
+    /// GAE's lambda over decisions with the baseline as value function;
+    /// 1 (the default) is Monte-Carlo REINFORCE with a baseline.
+    pub gae_lambda: f64,
+    /// Output-layer gain of the selector's orthogonal initialisation (small:
+    /// start near uniform choice).
+    pub init_gain: f64,
+}
+
+impl Default for ReinforceConfig {
+    fn default() -> Self {
+        ReinforceConfig {
+            iterations: 100,
+            episodes_per_iter: 8,
+            learning_rate: 1e-2,
+            temperature: 1.0,
+            baseline: Baseline::Value,
+            baseline_decay: 0.9,
+            value_hidden: vec![64],
+            value_learning_rate: 3e-3,
+            value_epochs: 5,
+            entropy_coef: 1e-3,
+            max_grad_norm: 0.5,
+            normalize_advantage: true,
+            gae_lambda: 1.0,
+            init_gain: 0.01,
+        }
+    }
+}
+
+impl ReinforceConfig {
+    /// Checks every value.
+    pub fn validate(&self) -> Result<()> {
+        count("iterations", self.iterations)?;
+        self.validate_step()
+    }
+
+    /// Checks the values used by one gradient step (all but
+    /// `iterations`; the hybrid uses these).
+    pub fn validate_step(&self) -> Result<()> {
+        count("episodes_per_iter", self.episodes_per_iter)?;
+        positive("learning_rate", self.learning_rate)?;
+        positive("temperature", self.temperature)?;
+        unit_open_right("baseline_decay", self.baseline_decay)?;
+        shape("value_hidden", &self.value_hidden)?;
+        positive("value_learning_rate", self.value_learning_rate)?;
+        count("value_epochs", self.value_epochs)?;
+        non_negative("entropy_coef", self.entropy_coef)?;
+        positive("max_grad_norm", self.max_grad_norm)?;
+        non_negative("init_gain", self.init_gain)?;
+        unit_closed("gae_lambda", self.gae_lambda)?;
+        Ok(())
+    }
+}
+
+/// A trainer configuration, chosen by `kind`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum PgConfig {
+    /// `{ kind = "ppo", ... }`
+    Ppo(PpoConfig),
+    /// `{ kind = "reinforce", ... }`
+    Reinforce(ReinforceConfig),
+    /// `{ kind = "hybrid", ... }`
+    Hybrid(crate::hybrid::HybridConfig),
+}
+
+impl PgConfig {
+    /// Validates the inner configuration.
+    pub fn validate(&self) -> Result<()> {
+        match self {
+            PgConfig::Ppo(c) => c.validate(),
+            PgConfig::Reinforce(c) => c.validate(),
+            PgConfig::Hybrid(c) => c.validate(),
+        }
+    }
+}

@@ -1,0 +1,116 @@
+//! The error type of caaps-pg.
+
+use caaps_core::CoreError;
+use thiserror::Error;
+
+/// Everything that can go wrong in caaps-pg.
+///
+/// Configuration errors name the offending field as it is spelt in the
+/// config file (`learning_rate`, `n_minibatches`, ...); there is one variant
+/// per kind of bad value.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum PgError {
+    /// A value that must be strictly positive (and finite) is not.
+    #[error("invalid config value for `{field}`: {value} is not a finite positive number")]
+    NotPositive {
+        /// The field.
+        field: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// A value that must be finite and non-negative is not.
+    #[error("invalid config value for `{field}`: {value} is not a finite non-negative number")]
+    Negative {
+        /// The field.
+        field: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// A value that must lie in a range does not.
+    #[error("invalid config value for `{field}`: {value} is not in {range}")]
+    OutOfRange {
+        /// The field.
+        field: &'static str,
+        /// The value given.
+        value: f64,
+        /// The allowed range, as text (`"(0, 1]"`).
+        range: &'static str,
+    },
+    /// A count that must be at least 1 is 0.
+    #[error("invalid config value for `{field}`: must be at least 1")]
+    Zero {
+        /// The field.
+        field: &'static str,
+    },
+    /// A network shape with a zero-width layer.
+    #[error("invalid config value for `{field}`: hidden widths must be at least 1, got {shape:?}")]
+    BadShape {
+        /// The field.
+        field: &'static str,
+        /// The shape given.
+        shape: Vec<usize>,
+    },
+    /// Two counts that do not fit together (e.g. fewer frames per update
+    /// than minibatches).
+    #[error("invalid config value for `{field}`: {reason}")]
+    Inconsistent {
+        /// The field.
+        field: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// The environment's spaces cannot be handled by this trainer.
+    #[error("environment {env}: {reason}")]
+    UnsupportedEnv {
+        /// The environment id.
+        env: String,
+        /// Why.
+        reason: String,
+    },
+    /// Training diverged: a loss, gradient or parameter became NaN or
+    /// infinite.
+    #[error("training diverged: non-finite {what} at iteration {iter}")]
+    Diverged {
+        /// What became non-finite.
+        what: String,
+        /// The iteration.
+        iter: usize,
+    },
+    /// An error from caaps-core (environments, model files, the run loop).
+    #[error(transparent)]
+    Core(#[from] CoreError),
+}
+
+impl PgError {
+    /// The config field a configuration error names, if it is one.
+    pub fn field(&self) -> Option<&'static str> {
+        match self {
+            PgError::NotPositive { field, .. }
+            | PgError::Negative { field, .. }
+            | PgError::OutOfRange { field, .. }
+            | PgError::Zero { field }
+            | PgError::BadShape { field, .. }
+            | PgError::Inconsistent { field, .. } => Some(field),
+            _ => None,
+        }
+    }
+}
+
+impl From<PgError> for CoreError {
+    fn from(e: PgError) -> Self {
+        match e {
+            PgError::Core(c) => c,
+            other => match other.field() {
+                Some(field) => CoreError::Config {
+                    field: field.to_string(),
+                    reason: other.to_string(),
+                },
+                None => CoreError::Trainer(other.to_string()),
+            },
+        }
+    }
+}
+
+/// Result with [`PgError`].
+pub type Result<T, E = PgError> = std::result::Result<T, E>;

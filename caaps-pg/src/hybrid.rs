@@ -1,0 +1,322 @@
+//! An evolutionary / policy-gradient hybrid for selectors, in the manner of
+//! CEM-RL (Pourchot & Sigaud 2019), as a core [`Trainer`] on a
+//! [`SelectorTask`].
+//!
+//! # Design
+//!
+//! One generation:
+//!
+//! 1. Draw the CEM population with caaps-cem's [`Cem::sample_population`].
+//! 2. The first `rl_fraction` of the members (CEM-RL: half) each take
+//!    `pg_steps` REINFORCE steps on the softmax selector, from their own
+//!    sampled parameters, with their own episodes (`pg.episodes_per_iter`
+//!    per step) and a fresh Adam, all members in parallel.
+//! 3. Every member, moved or not, is evaluated as CEM evaluates: the
+//!    argmax selector's mean discounted augmented return over the task's
+//!    `rollouts` episodes.
+//! 4. The distribution is refitted with [`Cem::update`] to the evaluated
+//!    members, moved members included (CEM-RL's Lamarckian step: the
+//!    gradient-improved actors go back into the population).
+//!
+//! **Shared experience.** CEM-RL shares a replay buffer and a TD3 critic
+//! between all actors. REINFORCE is on-policy, so a replay buffer of other
+//! members' transitions would need importance weights that explode for
+//! far-apart selectors; what members *can* share is the critic. Here the
+//! REINFORCE baseline is one value network `V(s, t)` (see
+//! [`crate::reinforce::ValueBaseline`]) fitted after every generation to
+//! the returns of **all** episodes of that generation: the gradient
+//! members' training episodes and every member's evaluation episodes. Each
+//! gradient member therefore subtracts a baseline learnt from about
+//! `N x rollouts` episodes instead of its own few, which is where plain
+//! REINFORCE's variance (the instability the thesis saw) comes from.
+//!
+//! **Why CEM-RL rather than ERL.** ERL (Khadka & Tumer 2018) runs one
+//! separate RL agent that is injected into an evolving population every few
+//! generations; CEM-RL applies the gradient to the population itself, which
+//! fits the existing CEM (its sample/update split) without a second
+//! learner, keeps one search distribution (the thesis' method) and, in the
+//! CEM-RL paper, was the more sample-efficient of the two.
+//!
+//! Everything random derives from the generation's generator in a fixed
+//! order, and members run in parallel only on their own seeds, so results
+//! do not depend on the number of threads.
+
+use caaps_cem::{Cem, CemConfig, CemState};
+use caaps_core::rng::{Rng, derive_seed};
+use caaps_core::{Metrics, MlpSelector, SelectMode, SelectorTask, Trainer};
+use rand::RngExt;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::adam::Adam;
+use crate::config::{Baseline, ReinforceConfig, unit_closed};
+use crate::error::{PgError, Result};
+use crate::reinforce::{
+    BaselineState, SelectorEpisode, advantages, apply_gradient, refresh_norm,
+    run_selector_episodes, selector_gradient,
+};
+
+const STREAM_EVAL: u64 = 0xE7A;
+
+/// Configuration of the hybrid.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HybridConfig {
+    /// The CEM part (its `epochs` are the generations).
+    pub cem: CemConfig,
+    /// Fraction of each population that takes gradient steps (CEM-RL:
+    /// 0.5).
+    pub rl_fraction: f64,
+    /// REINFORCE steps per gradient member per generation.
+    pub pg_steps: usize,
+    /// The REINFORCE step (episodes per step, step size, temperature,
+    /// baseline, entropy bonus, clipping; `iterations` is unused).
+    pub pg: ReinforceConfig,
+}
+
+impl Default for HybridConfig {
+    fn default() -> Self {
+        HybridConfig {
+            cem: CemConfig {
+                samples: 20,
+                elites: 5,
+                epochs: 30,
+                init_var: 1.0,
+                ..CemConfig::default()
+            },
+            rl_fraction: 0.5,
+            pg_steps: 2,
+            pg: ReinforceConfig {
+                episodes_per_iter: 2,
+                learning_rate: 1e-2,
+                gae_lambda: 0.9,
+                ..ReinforceConfig::default()
+            },
+        }
+    }
+}
+
+impl HybridConfig {
+    /// Checks every value (the CEM part with caaps-cem's own checks).
+    pub fn validate(&self) -> Result<()> {
+        self.cem.check_ref().map_err(|e| PgError::Inconsistent {
+            field: e.field().unwrap_or("cem"),
+            reason: format!("cem: {e}"),
+        })?;
+        unit_closed("rl_fraction", self.rl_fraction)?;
+        crate::config::count("pg_steps", self.pg_steps)?;
+        self.pg.validate_step()
+    }
+}
+
+/// Everything the hybrid needs to continue a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HybridState {
+    /// The CEM search distribution.
+    pub cem: CemState,
+    /// The shared baseline (critic).
+    pub baseline: BaselineState,
+    /// Environment steps taken (gradient and evaluation episodes).
+    pub steps: u64,
+    /// Best evaluated member so far and its fitness.
+    pub best: Option<(Vec<f64>, f64)>,
+}
+
+/// The CEM-RL style hybrid trainer.
+pub struct Hybrid {
+    cfg: HybridConfig,
+    cem: Cem<'static>,
+}
+
+impl Hybrid {
+    /// A trainer; validates `cfg`.
+    pub fn new(cfg: HybridConfig) -> Result<Self> {
+        cfg.validate()?;
+        let cem = Cem::new(cfg.cem.clone()).map_err(|e| PgError::Inconsistent {
+            field: e.field().unwrap_or("cem"),
+            reason: format!("cem: {e}"),
+        })?;
+        Ok(Hybrid { cfg, cem })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &HybridConfig {
+        &self.cfg
+    }
+
+    /// The answer of a run: the CEM mean (as CEM returns it).
+    pub fn solution(state: &HybridState) -> &[f64] {
+        &state.cem.mean
+    }
+}
+
+/// Mean augmented return of every member over `rollouts` argmax episodes
+/// each (the CEM fitness), with the episodes for the critic.
+fn evaluate_members(
+    task: &SelectorTask,
+    members: &[MlpSelector],
+    seeds: &[u64],
+) -> Result<(Vec<f64>, Vec<SelectorEpisode>)> {
+    let r = task.rollouts;
+    let jobs: Vec<(usize, u64)> = (0..members.len())
+        .flat_map(|m| (0..r).map(move |j| (m, derive_seed(seeds[m], STREAM_EVAL, j as u64))))
+        .collect();
+    let eps: Vec<SelectorEpisode> = jobs
+        .par_iter()
+        .with_max_len(1)
+        .map(|(m, s)| {
+            crate::reinforce::run_selector_episode(task, &members[*m], SelectMode::Argmax, *s)
+        })
+        .collect::<Result<_>>()?;
+    let fitness = eps
+        .chunks(r)
+        .map(|c| c.iter().map(|e| e.augmented_return).sum::<f64>() / r as f64)
+        .collect();
+    Ok((fitness, eps))
+}
+
+impl Trainer for Hybrid {
+    type Problem = SelectorTask;
+    type State = HybridState;
+
+    fn name(&self) -> &'static str {
+        "hybrid"
+    }
+
+    fn fingerprint(&self) -> String {
+        let mut c = self.cfg.clone();
+        c.cem.epochs = 0;
+        serde_json::to_string(&c).unwrap_or_default()
+    }
+
+    fn max_iters(&self) -> usize {
+        self.cfg.cem.epochs
+    }
+
+    fn init(&mut self, task: &SelectorTask, rng: &mut Rng) -> caaps_core::Result<HybridState> {
+        let cem = self
+            .cem
+            .initial_state(task.num_params())
+            .map_err(|e| caaps_core::CoreError::Trainer(e.to_string()))?;
+        let kind = match self.cfg.pg.baseline {
+            // the shared critic is the point of the design; a running mean
+            // or none are allowed for ablations
+            b @ (Baseline::None | Baseline::Mean | Baseline::Value) => b,
+        };
+        Ok(HybridState {
+            cem,
+            baseline: BaselineState::new(kind, &self.cfg.pg, task, rng),
+            steps: 0,
+            best: None,
+        })
+    }
+
+    fn next_iter(
+        &mut self,
+        task: &SelectorTask,
+        state: &mut HybridState,
+        rng: &mut Rng,
+    ) -> caaps_core::Result<Metrics> {
+        let cfg = &self.cfg;
+        let pop = self.cem.sample_population(&state.cem, rng);
+        let n = pop.len();
+        let n_rl = ((cfg.rl_fraction * n as f64).round() as usize).min(n);
+        // Seeds of every gradient episode, drawn in a fixed order.
+        let pg_seeds: Vec<Vec<Vec<u64>>> = (0..n_rl)
+            .map(|_| {
+                (0..cfg.pg_steps)
+                    .map(|_| {
+                        (0..cfg.pg.episodes_per_iter)
+                            .map(|_| rng.random())
+                            .collect()
+                    })
+                    .collect()
+            })
+            .collect();
+        let eval_seeds = self.cem.evaluation_seeds(n, rng);
+        let mode = SelectMode::Softmax {
+            temperature: cfg.pg.temperature,
+        };
+        let baseline = &state.baseline;
+        // Gradient members, in parallel; the critic is read-only here.
+        let moved: Vec<(Vec<f64>, Vec<SelectorEpisode>)> = pop[..n_rl]
+            .par_iter()
+            .zip(pg_seeds.par_iter())
+            .with_max_len(1)
+            .map(|(params, seeds)| {
+                let mut sel = task.factory.selector(params)?;
+                refresh_norm(&mut sel);
+                let mut adam = Adam::new(sel.num_params());
+                let mut all = Vec::new();
+                for s in seeds {
+                    let eps = run_selector_episodes(task, &sel, mode, s)?;
+                    let base = baseline.predict(&eps);
+                    let adv = advantages(&eps, &base, cfg.pg.gae_lambda, cfg.pg.normalize_advantage);
+                    let (mut g, _) = selector_gradient(
+                        &sel,
+                        &eps,
+                        &adv,
+                        cfg.pg.temperature,
+                        cfg.pg.entropy_coef,
+                    );
+                    apply_gradient(
+                        &mut sel,
+                        &mut adam,
+                        &mut g,
+                        cfg.pg.learning_rate,
+                        cfg.pg.max_grad_norm,
+                    );
+                    all.extend(eps);
+                }
+                Ok((sel.params_flat(), all))
+            })
+            .collect::<Result<_>>()?;
+        let mut population = pop;
+        let mut experience = Vec::new();
+        for (i, (p, eps)) in moved.into_iter().enumerate() {
+            population[i] = p;
+            experience.extend(eps);
+        }
+        let members: Vec<MlpSelector> = population
+            .iter()
+            .map(|p| {
+                let mut s = task.factory.selector(p)?;
+                refresh_norm(&mut s);
+                Ok(s)
+            })
+            .collect::<caaps_core::Result<_>>()?;
+        let (fitness, eval_eps) = evaluate_members(task, &members, &eval_seeds)?;
+        experience.extend(eval_eps);
+        let steps: u64 = experience.iter().map(|e| e.length as u64).sum();
+        state.steps += steps;
+        let vloss = state.baseline.learn(&experience, &cfg.pg);
+        let stats = self
+            .cem
+            .update(&mut state.cem, &population, &fitness)
+            .map_err(|e| caaps_core::CoreError::Trainer(e.to_string()))?;
+        if state.best.as_ref().is_none_or(|(_, f)| stats.best > *f) {
+            state.best = Some((population[stats.best_index].clone(), stats.best));
+        }
+        let mean_of = |r: std::ops::Range<usize>| {
+            if r.is_empty() {
+                f64::NAN
+            } else {
+                let len = r.len() as f64;
+                fitness[r].iter().sum::<f64>() / len
+            }
+        };
+        Ok(Metrics::new()
+            .with("best", stats.best)
+            .with("mean", stats.mean)
+            .with("elite_mean", stats.elite_mean)
+            .with("mean_var", stats.mean_var)
+            .with("rl_mean", mean_of(0..n_rl))
+            .with("es_mean", mean_of(n_rl..n))
+            .with(
+                "best_is_rl",
+                if stats.best_index < n_rl { 1.0 } else { 0.0 },
+            )
+            .with("value_loss", vloss)
+            .with("steps", state.steps as f64))
+    }
+}

@@ -1,0 +1,1080 @@
+//! PPO (Schulman et al. 2017) for candidate policies, as a core
+//! [`Trainer`].
+//!
+//! One iteration is one update:
+//!
+//! 1. **Rollout.** `num_envs` environments, freshly reset from seeds drawn
+//!    from the iteration's generator (so a resumed run collects exactly the
+//!    same data), each step `frames_per_update / num_envs` times with the
+//!    stochastic policy. Observations are normalised with the running
+//!    statistics of all earlier updates (frozen during the update, so the
+//!    stored inputs, log-probabilities and values agree with the network
+//!    that is trained and saved). An episode cut by the time limit is
+//!    bootstrapped with `gamma V(s_final)`, as SB3 does.
+//! 2. **Advantages.** Rewards are scaled by the running standard deviation
+//!    of the discounted return (PPO2's `VecNormalize`) and clipped to
+//!    `[-10, 10]`; GAE(`gamma`, `lambda`) gives advantages and returns.
+//! 3. **Optimisation.** `n_epochs` passes over the batch in
+//!    `n_minibatches` shuffled minibatches; the loss per minibatch is
+//!
+//!    ```text
+//!    L = -mean min(rho A, clip(rho, 1 - eps, 1 + eps) A)
+//!        + vf_coef * 0.5 * mean max((V - R)^2, (V_old + clip(V - V_old, -eps_v, eps_v) - R)^2)
+//!        - ent_coef * mean H
+//!    ```
+//!
+//!    with `rho = exp(log pi(a|s) - log pi_old(a|s))` and `A` normalised per
+//!    minibatch (PPO2's loss). Its gradient is back-propagated by hand
+//!    through the policy (Gaussian head with state-independent log std, or
+//!    categorical head) and the separate value network, clipped in global
+//!    norm, and applied by one Adam over all parameters.
+//!
+//! Everything needed for an exact resume (weights, log std, Adam moments,
+//! normaliser statistics, the reward-scale statistics, counters) is in
+//! [`PpoState`].
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use caaps_core::model::{ModelMeta, save_policy};
+use caaps_core::rng::{Rng, derive_seed};
+use caaps_core::{
+    Activation, Agent, Env, EnvMaker, EnvRegistry, EvalReport, Executor, ForwardBuf, Head,
+    JsonlObserver, LogObserver, Metrics, Mlp, ProgressObserver, RolloutSpec, RunningNorm,
+    SinglePolicyAgent, Space, Trainer, evaluate,
+};
+use rand::RngExt;
+use rand_distr::StandardNormal;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::adam::{Adam, AdamConfig};
+use crate::config::PpoConfig;
+use crate::error::{PgError, Result};
+use crate::grad::{self, MlpGrad, Tape};
+
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+const STREAM_SHAPE: u64 = 0x5AA9;
+const STREAM_EVAL: u64 = 0xE7A1;
+
+/// What PPO trains on: an environment (any id of a registry).
+#[derive(Clone)]
+pub struct PpoProblem {
+    /// The environment id (for model metadata).
+    pub env_id: String,
+    /// The environment constructor.
+    pub maker: EnvMaker,
+}
+
+impl PpoProblem {
+    /// The problem of environment `env_id` of `registry`.
+    pub fn new(registry: &EnvRegistry, env_id: &str) -> Result<Self> {
+        Ok(PpoProblem {
+            env_id: env_id.to_string(),
+            maker: registry.maker(env_id)?,
+        })
+    }
+}
+
+/// Running mean and variance of a scalar (the discounted return, for
+/// reward scaling), merged batch-wise as [`RunningNorm`] does.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScalarStats {
+    /// Mean.
+    pub mean: f64,
+    /// Population variance.
+    pub var: f64,
+    /// Number of values seen (starts at `1e-4`).
+    pub count: f64,
+}
+
+impl Default for ScalarStats {
+    fn default() -> Self {
+        ScalarStats {
+            mean: 0.0,
+            var: 1.0,
+            count: 1e-4,
+        }
+    }
+}
+
+impl ScalarStats {
+    /// Merges a batch of values.
+    pub fn update(&mut self, xs: &[f64]) {
+        if xs.is_empty() {
+            return;
+        }
+        let n = xs.len() as f64;
+        let bm = xs.iter().sum::<f64>() / n;
+        let bv = xs.iter().map(|x| (x - bm).powi(2)).sum::<f64>() / n;
+        let delta = bm - self.mean;
+        let tot = self.count + n;
+        self.mean += delta * n / tot;
+        self.var = (self.var * self.count + bv * n + delta * delta * self.count * n / tot) / tot;
+        self.count = tot;
+    }
+}
+
+/// Everything PPO needs to continue a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PpoState {
+    /// The policy; its normaliser holds the statistics it was trained with.
+    pub policy: Mlp,
+    /// The value network (reads the policy's normalised input).
+    pub value: Mlp,
+    /// Observation statistics including the latest batch (become the
+    /// policy's normaliser at the next update).
+    pub obs_stats: Option<RunningNorm>,
+    /// Discounted-return statistics for reward scaling.
+    pub ret_stats: ScalarStats,
+    /// Adam over `[policy params, log std, value params]`.
+    pub adam: Adam,
+    /// Frames collected so far.
+    pub frames: u64,
+    /// Updates done so far.
+    pub updates: usize,
+}
+
+/// The PPO trainer for one policy shape.
+pub struct Ppo {
+    cfg: PpoConfig,
+    hidden: Vec<usize>,
+    scratch: Scratch,
+}
+
+#[derive(Default)]
+struct Scratch {
+    ptape: Tape,
+    vtape: Tape,
+    pgrad: Option<MlpGrad>,
+    vgrad: Option<MlpGrad>,
+    flat_g: Vec<f32>,
+    flat_p: Vec<f32>,
+    xb: Vec<f32>,
+    dout: Vec<f32>,
+    dv: Vec<f32>,
+}
+
+/// Which head a policy for an action space has.
+fn head_for(space: &Space) -> Head {
+    if space.is_discrete() {
+        Head::Categorical
+    } else {
+        Head::Gaussian
+    }
+}
+
+/// One update's data.
+struct Batch {
+    n: usize,
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    logp: Vec<f32>,
+    values: Vec<f32>,
+    adv: Vec<f32>,
+    returns: Vec<f32>,
+}
+
+/// Statistics of the losses of one update.
+#[derive(Default)]
+struct LossStats {
+    policy: f64,
+    value: f64,
+    entropy: f64,
+    kl: f64,
+    clip_frac: f64,
+    grad_norm: f64,
+    minibatches: usize,
+}
+
+impl Ppo {
+    /// A PPO trainer for a policy with hidden widths `hidden` (empty: a
+    /// linear policy). Validates `cfg`.
+    pub fn new(cfg: PpoConfig, hidden: &[usize]) -> Result<Self> {
+        cfg.validate()?;
+        crate::config::shape("hidden", hidden)?;
+        Ok(Ppo {
+            cfg,
+            hidden: hidden.to_vec(),
+            scratch: Scratch::default(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PpoConfig {
+        &self.cfg
+    }
+
+    /// The policy's hidden widths.
+    pub fn hidden(&self) -> &[usize] {
+        &self.hidden
+    }
+
+    fn init_state(&self, env: &dyn Env, rng: &mut Rng) -> Result<PpoState> {
+        let obs_dim = env.observation_space().flat_dim();
+        let aspace = env.action_space();
+        if let Space::Discrete { n } = aspace
+            && *n < 2
+        {
+            return Err(PgError::UnsupportedEnv {
+                env: env.id().to_string(),
+                reason: "a discrete action space needs at least 2 actions".into(),
+            });
+        }
+        let head = head_for(aspace);
+        let out = aspace.policy_output_dim();
+        let mut policy = Mlp::new(obs_dim, &self.hidden, out, Activation::Tanh, head);
+        policy.init_orthogonal(0.01, rng);
+        if head == Head::Gaussian {
+            policy.log_std = vec![self.cfg.init_log_std as f32; out];
+        }
+        let norm = self.cfg.normalize_obs.then(|| RunningNorm::new(obs_dim));
+        policy.norm = norm.clone();
+        let mut value = Mlp::new(
+            obs_dim,
+            &self.cfg.value_hidden,
+            1,
+            Activation::Tanh,
+            Head::Linear,
+        );
+        value.init_orthogonal(1.0, rng);
+        let n = policy.num_params() + policy.log_std.len() + value.num_params();
+        Ok(PpoState {
+            policy,
+            value,
+            obs_stats: norm,
+            ret_stats: ScalarStats::default(),
+            adam: Adam::new(n),
+            frames: 0,
+            updates: 0,
+        })
+    }
+
+    /// Collects one batch; returns it with the returns and lengths of the
+    /// episodes that ended in it.
+    fn rollout(
+        &self,
+        problem: &PpoProblem,
+        state: &mut PpoState,
+        rng: &mut Rng,
+    ) -> Result<(Batch, Vec<f64>, Vec<f64>)> {
+        let cfg = &self.cfg;
+        let ne = cfg.num_envs;
+        let t_len = cfg.frames_per_update / ne;
+        let n = t_len * ne;
+        let mut envs: Vec<Box<dyn Env>> = (0..ne).map(|_| (problem.maker)()).collect();
+        let od = envs[0].observation_space().flat_dim();
+        let head = state.policy.head();
+        let out_dim = state.policy.out_dim();
+        let ad = if head == Head::Categorical {
+            1
+        } else {
+            out_dim
+        };
+        let mut cur: Vec<Vec<f64>> = envs
+            .iter_mut()
+            .map(|e| {
+                let s: u64 = rng.random();
+                e.reset(Some(s)).to_vec()
+            })
+            .collect();
+        // index i = e * t_len + t: each environment's steps are contiguous.
+        let mut b = Batch {
+            n,
+            obs: vec![0.0; n * od],
+            actions: vec![0.0; n * ad],
+            logp: vec![0.0; n],
+            values: vec![0.0; n],
+            adv: vec![0.0; n],
+            returns: vec![0.0; n],
+        };
+        let mut raw_obs = if cfg.normalize_obs {
+            vec![0.0f64; n * od]
+        } else {
+            Vec::new()
+        };
+        let mut rewards = vec![0.0f64; n];
+        let mut boot = vec![0.0f32; n];
+        let mut done = vec![false; n];
+        let mut ep_ret = vec![0.0f64; ne];
+        let mut ep_len = vec![0usize; ne];
+        let (mut returns_done, mut lengths_done) = (Vec::new(), Vec::new());
+        let policy = &state.policy;
+        let value = &state.value;
+        let mut pbuf = ForwardBuf::for_mlp(policy);
+        let mut vbuf = ForwardBuf::for_mlp(value);
+        let mut out = vec![0.0f32; out_dim];
+        let mut probs = vec![0.0f32; out_dim];
+        let mut vout = [0.0f32];
+        let mut x = vec![0.0f32; od];
+        let mut action = vec![0.0f64; envs[0].action_space().flat_dim()];
+        let std: Vec<f32> = policy.log_std.iter().map(|l| l.exp()).collect();
+        let log_std_sum: f64 = policy.log_std.iter().map(|l| *l as f64).sum();
+        for t in 0..t_len {
+            for (e, env) in envs.iter_mut().enumerate() {
+                let i = e * t_len + t;
+                policy.prepare_input(&cur[e], &mut x);
+                b.obs[i * od..(i + 1) * od].copy_from_slice(&x);
+                if cfg.normalize_obs {
+                    raw_obs[i * od..(i + 1) * od].copy_from_slice(&cur[e]);
+                }
+                policy.forward_f32(&x, &mut pbuf, &mut out);
+                value.forward_f32(&x, &mut vbuf, &mut vout);
+                b.values[i] = vout[0];
+                match head {
+                    Head::Categorical => {
+                        caaps_core::math::softmax(&out, &mut probs);
+                        let u: f32 = rng.random();
+                        let mut acc = 0.0;
+                        let mut k = out_dim - 1;
+                        for (j, p) in probs.iter().enumerate() {
+                            acc += p;
+                            if u < acc {
+                                k = j;
+                                break;
+                            }
+                        }
+                        b.actions[i] = k as f32;
+                        b.logp[i] = log_softmax_at(&out, k) as f32;
+                        action[0] = k as f64;
+                    }
+                    _ => {
+                        let mut lp = -log_std_sum - 0.5 * LN_2PI * out_dim as f64;
+                        for j in 0..out_dim {
+                            let z: f32 = rng.sample(StandardNormal);
+                            let a = out[j] + std[j] * z;
+                            b.actions[i * ad + j] = a;
+                            action[j] = a as f64;
+                            let zz = ((a - out[j]) / std[j]) as f64;
+                            lp -= 0.5 * zz * zz;
+                        }
+                        b.logp[i] = lp as f32;
+                    }
+                }
+                let step = env.step(&action)?;
+                rewards[i] = step.reward;
+                ep_ret[e] += step.reward;
+                ep_len[e] += 1;
+                if step.terminated || step.truncated {
+                    done[i] = true;
+                    if step.truncated && !step.terminated {
+                        policy.prepare_input(step.obs, &mut x);
+                        value.forward_f32(&x, &mut vbuf, &mut vout);
+                        boot[i] = vout[0];
+                    }
+                    returns_done.push(ep_ret[e]);
+                    lengths_done.push(ep_len[e] as f64);
+                    ep_ret[e] = 0.0;
+                    ep_len[e] = 0;
+                    cur[e].copy_from_slice(env.reset(None));
+                } else {
+                    cur[e].copy_from_slice(step.obs);
+                }
+            }
+        }
+        // Reward scale from the discounted-return statistics including this
+        // batch.
+        let scale = if cfg.normalize_reward {
+            let mut rets = Vec::with_capacity(n);
+            for e in 0..ne {
+                let mut r = 0.0;
+                for t in 0..t_len {
+                    let i = e * t_len + t;
+                    r = r * cfg.gamma + rewards[i];
+                    rets.push(r);
+                    if done[i] {
+                        r = 0.0;
+                    }
+                }
+            }
+            state.ret_stats.update(&rets);
+            1.0 / (state.ret_stats.var + 1e-8).sqrt()
+        } else {
+            1.0
+        };
+        // GAE per environment.
+        let (g, lam) = (cfg.gamma as f32, cfg.gae_lambda as f32);
+        for (e, c) in cur.iter().enumerate() {
+            policy.prepare_input(c, &mut x);
+            value.forward_f32(&x, &mut vbuf, &mut vout);
+            let mut next_v = vout[0];
+            let mut gae = 0.0f32;
+            for t in (0..t_len).rev() {
+                let i = e * t_len + t;
+                let mut r = (rewards[i] * scale) as f32;
+                if cfg.normalize_reward {
+                    r = r.clamp(-10.0, 10.0);
+                }
+                let nonterminal = if done[i] {
+                    r += g * boot[i];
+                    0.0
+                } else {
+                    1.0
+                };
+                let delta = r + g * next_v * nonterminal - b.values[i];
+                gae = delta + g * lam * nonterminal * gae;
+                b.adv[i] = gae;
+                b.returns[i] = gae + b.values[i];
+                next_v = b.values[i];
+            }
+        }
+        if let Some(s) = &mut state.obs_stats {
+            s.update(&raw_obs);
+        }
+        Ok((b, returns_done, lengths_done))
+    }
+
+    /// The optimisation phase of one update.
+    fn optimise(
+        &mut self,
+        state: &mut PpoState,
+        b: &Batch,
+        lr: f64,
+        rng: &mut Rng,
+    ) -> Result<LossStats> {
+        let cfg = self.cfg.clone();
+        let adam_cfg = AdamConfig {
+            lr,
+            eps: cfg.adam_eps,
+            ..AdamConfig::default()
+        };
+        let mut perm: Vec<usize> = (0..b.n).collect();
+        let mut stats = LossStats::default();
+        let od = state.policy.obs_dim();
+        'epochs: for _ in 0..cfg.n_epochs {
+            for i in (1..b.n).rev() {
+                let j = rng.random_range(0..=i);
+                perm.swap(i, j);
+            }
+            let mut epoch_kl = 0.0;
+            for mb in 0..cfg.n_minibatches {
+                let lo = mb * b.n / cfg.n_minibatches;
+                let hi = (mb + 1) * b.n / cfg.n_minibatches;
+                let idx = &perm[lo..hi];
+                let s = minibatch_step(&cfg, state, b, idx, od, &mut self.scratch, &adam_cfg)?;
+                epoch_kl += s.kl;
+                stats.policy += s.policy;
+                stats.value += s.value;
+                stats.entropy += s.entropy;
+                stats.kl += s.kl;
+                stats.clip_frac += s.clip_frac;
+                stats.grad_norm += s.grad_norm;
+                stats.minibatches += 1;
+            }
+            if let Some(t) = cfg.target_kl
+                && epoch_kl / cfg.n_minibatches as f64 > 1.5 * t
+            {
+                break 'epochs;
+            }
+        }
+        let m = stats.minibatches.max(1) as f64;
+        stats.policy /= m;
+        stats.value /= m;
+        stats.entropy /= m;
+        stats.kl /= m;
+        stats.clip_frac /= m;
+        stats.grad_norm /= m;
+        Ok(stats)
+    }
+}
+
+/// `log softmax(l)[k]`.
+fn log_softmax_at(l: &[f32], k: usize) -> f64 {
+    let m = l.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+    let s: f64 = l.iter().map(|v| (*v as f64 - m).exp()).sum();
+    l[k] as f64 - m - s.ln()
+}
+
+/// Losses of one minibatch and their gradient, without the update: the
+/// gradient (order `[policy params, log std, value params]`) lands in
+/// `scratch.flat_g`. Public within the crate for the gradient check.
+pub(crate) struct MbLoss {
+    pub(crate) total: f64,
+    pub(crate) policy: f64,
+    pub(crate) value: f64,
+    pub(crate) entropy: f64,
+    pub(crate) kl: f64,
+    pub(crate) clip_frac: f64,
+    pub(crate) grad_norm: f64,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn loss_and_grad(
+    cfg: &PpoConfig,
+    policy: &Mlp,
+    value: &Mlp,
+    b: &Batch,
+    idx: &[usize],
+    od: usize,
+    sc: &mut Scratch,
+    want_grad: bool,
+) -> MbLoss {
+    let m = idx.len();
+    let mf = m as f64;
+    let head = policy.head();
+    let out_dim = policy.out_dim();
+    let ad = if head == Head::Categorical {
+        1
+    } else {
+        out_dim
+    };
+    sc.xb.resize(m * od, 0.0);
+    for (r, &i) in idx.iter().enumerate() {
+        sc.xb[r * od..(r + 1) * od].copy_from_slice(&b.obs[i * od..(i + 1) * od]);
+    }
+    // Advantage normalisation (unbiased std, as torch's `.std()`).
+    let (amean, astd) = if cfg.normalize_advantage && m > 1 {
+        let mean = idx.iter().map(|&i| b.adv[i] as f64).sum::<f64>() / mf;
+        let var = idx
+            .iter()
+            .map(|&i| (b.adv[i] as f64 - mean).powi(2))
+            .sum::<f64>()
+            / (mf - 1.0);
+        (mean, var.sqrt() + 1e-8)
+    } else {
+        (0.0, 1.0)
+    };
+    let out = grad::forward(policy, &sc.xb, m, &mut sc.ptape).to_vec();
+    sc.dout.resize(m * out_dim, 0.0);
+    let n_log_std = policy.log_std.len();
+    let mut dlog_std = vec![0.0f64; n_log_std];
+    let (lo, hi) = (1.0 - cfg.clip_range, 1.0 + cfg.clip_range);
+    let (mut pl, mut ent, mut kl, mut clipped) = (0.0, 0.0, 0.0, 0usize);
+    let gauss_ent: f64 = policy
+        .log_std
+        .iter()
+        .map(|l| *l as f64 + 0.5 * (1.0 + LN_2PI))
+        .sum();
+    let inv_std: Vec<f64> = policy.log_std.iter().map(|l| (-*l as f64).exp()).collect();
+    let log_std_sum: f64 = policy.log_std.iter().map(|l| *l as f64).sum();
+    let mut probs = vec![0.0f64; out_dim];
+    for (r, &i) in idx.iter().enumerate() {
+        let o = &out[r * out_dim..(r + 1) * out_dim];
+        let a = &b.actions[i * ad..(i + 1) * ad];
+        let adv = (b.adv[i] as f64 - amean) / astd;
+        let logp = match head {
+            Head::Categorical => {
+                let mx = o.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+                let mut s = 0.0;
+                for (p, v) in probs.iter_mut().zip(o) {
+                    *p = (*v as f64 - mx).exp();
+                    s += *p;
+                }
+                probs.iter_mut().for_each(|p| *p /= s);
+                o[a[0] as usize] as f64 - mx - s.ln()
+            }
+            _ => {
+                let mut lp = -log_std_sum - 0.5 * LN_2PI * out_dim as f64;
+                for j in 0..out_dim {
+                    let z = (a[j] as f64 - o[j] as f64) * inv_std[j];
+                    lp -= 0.5 * z * z;
+                }
+                lp
+            }
+        };
+        let log_ratio = logp - b.logp[i] as f64;
+        let ratio = log_ratio.exp();
+        let surr1 = ratio * adv;
+        let surr2 = ratio.clamp(lo, hi) * adv;
+        pl -= surr1.min(surr2);
+        kl += (ratio - 1.0) - log_ratio;
+        if (ratio - 1.0).abs() > cfg.clip_range {
+            clipped += 1;
+        }
+        // dL/dlogp: through the unclipped term when it is the minimum.
+        let g_logp = if surr1 <= surr2 {
+            -adv * ratio / mf
+        } else {
+            0.0
+        };
+        let d = &mut sc.dout[r * out_dim..(r + 1) * out_dim];
+        match head {
+            Head::Categorical => {
+                let h: f64 = -probs
+                    .iter()
+                    .map(|p| if *p > 0.0 { p * p.ln() } else { 0.0 })
+                    .sum::<f64>();
+                ent += h;
+                let ge = -cfg.ent_coef / mf; // dL/dH
+                for k in 0..out_dim {
+                    let ind = if k == a[0] as usize { 1.0 } else { 0.0 };
+                    let lp = probs[k].max(1e-300).ln();
+                    d[k] = (g_logp * (ind - probs[k]) + ge * (-probs[k] * (lp + h))) as f32;
+                }
+            }
+            _ => {
+                ent += gauss_ent;
+                for j in 0..out_dim {
+                    let z = (a[j] as f64 - o[j] as f64) * inv_std[j];
+                    d[j] = (g_logp * z * inv_std[j]) as f32;
+                    dlog_std[j] += g_logp * (z * z - 1.0);
+                }
+            }
+        }
+    }
+    if head == Head::Gaussian {
+        // dH/dlog_std_j = 1 for every row.
+        dlog_std.iter_mut().for_each(|d| *d -= cfg.ent_coef);
+    }
+    // Value loss.
+    let v = grad::forward(value, &sc.xb, m, &mut sc.vtape).to_vec();
+    sc.dv.resize(m, 0.0);
+    let mut vl = 0.0;
+    for (r, &i) in idx.iter().enumerate() {
+        let (vp, ret, vold) = (v[r] as f64, b.returns[i] as f64, b.values[i] as f64);
+        let e1 = vp - ret;
+        let (loss, g) = match cfg.clip_range_vf {
+            Some(c) => {
+                let diff = vp - vold;
+                let vc = vold + diff.clamp(-c, c);
+                let e2 = vc - ret;
+                if e1 * e1 >= e2 * e2 {
+                    (e1 * e1, e1)
+                } else {
+                    (e2 * e2, if diff.abs() < c { e2 } else { 0.0 })
+                }
+            }
+            None => (e1 * e1, e1),
+        };
+        vl += 0.5 * loss;
+        // d(vf_coef * 0.5 * mean loss)/dv = vf_coef * g / m
+        sc.dv[r] = (cfg.vf_coef * g / mf) as f32;
+    }
+    let (pl, vl, ent) = (pl / mf, vl / mf, ent / mf);
+    let total = pl + cfg.vf_coef * vl - cfg.ent_coef * ent;
+    let mut grad_norm = 0.0;
+    if want_grad {
+        let pg = sc.pgrad.get_or_insert_with(|| MlpGrad::zeros_like(policy));
+        pg.zero();
+        grad::backward(policy, &mut sc.ptape, &sc.dout, pg);
+        let vg = sc.vgrad.get_or_insert_with(|| MlpGrad::zeros_like(value));
+        vg.zero();
+        grad::backward(value, &mut sc.vtape, &sc.dv, vg);
+        let np = policy.num_params();
+        let nv = value.num_params();
+        sc.flat_g.resize(np + n_log_std + nv, 0.0);
+        pg.write_flat(&mut sc.flat_g[..np]);
+        for (g, d) in sc.flat_g[np..np + n_log_std].iter_mut().zip(&dlog_std) {
+            *g = *d as f32;
+        }
+        vg.write_flat(&mut sc.flat_g[np + n_log_std..]);
+        grad_norm = grad::l2_norm(&sc.flat_g);
+    }
+    MbLoss {
+        total,
+        policy: pl,
+        value: vl,
+        entropy: ent,
+        kl: kl / mf,
+        clip_frac: clipped as f64 / mf,
+        grad_norm,
+    }
+}
+
+fn minibatch_step(
+    cfg: &PpoConfig,
+    state: &mut PpoState,
+    b: &Batch,
+    idx: &[usize],
+    od: usize,
+    sc: &mut Scratch,
+    adam_cfg: &AdamConfig,
+) -> Result<MbLoss> {
+    let l = loss_and_grad(cfg, &state.policy, &state.value, b, idx, od, sc, true);
+    if !l.total.is_finite() || !l.grad_norm.is_finite() {
+        return Err(PgError::Diverged {
+            what: "PPO loss or gradient".into(),
+            iter: state.updates,
+        });
+    }
+    grad::clip_grad_norm(&mut sc.flat_g, cfg.max_grad_norm);
+    let np = state.policy.num_params();
+    let nl = state.policy.log_std.len();
+    let nv = state.value.num_params();
+    sc.flat_p.resize(np + nl + nv, 0.0);
+    grad::read_params(&state.policy, &mut sc.flat_p[..np]);
+    sc.flat_p[np..np + nl].copy_from_slice(&state.policy.log_std);
+    grad::read_params(&state.value, &mut sc.flat_p[np + nl..]);
+    state
+        .adam
+        .step(adam_cfg, adam_cfg.lr, &mut sc.flat_p, &sc.flat_g);
+    grad::write_params(&mut state.policy, &sc.flat_p[..np]);
+    state
+        .policy
+        .log_std
+        .copy_from_slice(&sc.flat_p[np..np + nl]);
+    grad::write_params(&mut state.value, &sc.flat_p[np + nl..]);
+    Ok(l)
+}
+
+impl Trainer for Ppo {
+    type Problem = PpoProblem;
+    type State = PpoState;
+
+    fn name(&self) -> &'static str {
+        "ppo"
+    }
+
+    fn fingerprint(&self) -> String {
+        // `updates` may be raised to extend a finished run, unless the
+        // learning rate is annealed over it.
+        let mut c = self.cfg.clone();
+        if !c.anneal_lr {
+            c.updates = 0;
+        }
+        serde_json::to_string(&(c, &self.hidden)).unwrap_or_default()
+    }
+
+    fn max_iters(&self) -> usize {
+        self.cfg.updates
+    }
+
+    fn init(&mut self, problem: &PpoProblem, rng: &mut Rng) -> caaps_core::Result<PpoState> {
+        let env = (problem.maker)();
+        Ok(self.init_state(env.as_ref(), rng)?)
+    }
+
+    fn next_iter(
+        &mut self,
+        problem: &PpoProblem,
+        state: &mut PpoState,
+        rng: &mut Rng,
+    ) -> caaps_core::Result<Metrics> {
+        let t0 = Instant::now();
+        // The policy acts and trains with the statistics of all earlier
+        // batches; refreshing also rebuilds the f32 cache that a
+        // deserialised normaliser lacks, so resumed runs are exact.
+        if let Some(s) = &mut state.obs_stats {
+            s.refresh();
+            state.policy.norm = Some(s.clone());
+        }
+        let (batch, rets, lens) = self.rollout(problem, state, rng)?;
+        let lr = if self.cfg.anneal_lr {
+            self.cfg.learning_rate
+                * (1.0 - state.updates as f64 / self.cfg.updates.max(1) as f64).max(0.0)
+        } else {
+            self.cfg.learning_rate
+        };
+        let s = self.optimise(state, &batch, lr, rng)?;
+        state.frames += batch.n as u64;
+        state.updates += 1;
+        if let Some(w) = state
+            .policy
+            .find_non_finite()
+            .or_else(|| state.value.find_non_finite().map(|w| format!("value {w}")))
+        {
+            return Err(PgError::Diverged {
+                what: w,
+                iter: state.updates - 1,
+            }
+            .into());
+        }
+        let mean = |v: &[f64]| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        let ev = explained_variance(&batch.values, &batch.returns);
+        let std = if state.policy.log_std.is_empty() {
+            f64::NAN
+        } else {
+            state
+                .policy
+                .log_std
+                .iter()
+                .map(|l| (*l as f64).exp())
+                .sum::<f64>()
+                / state.policy.log_std.len() as f64
+        };
+        let dt = t0.elapsed().as_secs_f64();
+        Ok(Metrics::new()
+            .with("ep_return", mean(&rets))
+            .with("ep_length", mean(&lens))
+            .with("episodes", rets.len() as f64)
+            .with("frames", state.frames as f64)
+            .with("policy_loss", s.policy)
+            .with("value_loss", s.value)
+            .with("entropy", s.entropy)
+            .with("approx_kl", s.kl)
+            .with("clip_fraction", s.clip_frac)
+            .with("grad_norm", s.grad_norm)
+            .with("explained_variance", ev)
+            .with("std", std)
+            .with("lr", lr)
+            .with("fps", batch.n as f64 / dt.max(1e-9)))
+    }
+}
+
+fn explained_variance(pred: &[f32], target: &[f32]) -> f64 {
+    let n = target.len() as f64;
+    let mt = target.iter().map(|x| *x as f64).sum::<f64>() / n;
+    let vt = target.iter().map(|x| (*x as f64 - mt).powi(2)).sum::<f64>() / n;
+    let md = pred
+        .iter()
+        .zip(target)
+        .map(|(p, t)| *t as f64 - *p as f64)
+        .sum::<f64>()
+        / n;
+    let vd = pred
+        .iter()
+        .zip(target)
+        .map(|(p, t)| (*t as f64 - *p as f64 - md).powi(2))
+        .sum::<f64>()
+        / n;
+    if vt == 0.0 { f64::NAN } else { 1.0 - vd / vt }
+}
+
+/// The name of a shape in model metadata: `"[]"`, `"[64]"`, `"[64,64]"`.
+pub fn shape_name(hidden: &[usize]) -> String {
+    format!(
+        "[{}]",
+        hidden
+            .iter()
+            .map(|w| w.to_string())
+            .collect::<Vec<_>>()
+            .join(",")
+    )
+}
+
+/// The file stem of a shape: `policy_linear`, `policy_64`, `policy_64x64`.
+pub fn shape_stem(hidden: &[usize]) -> String {
+    if hidden.is_empty() {
+        "policy_linear".into()
+    } else {
+        format!(
+            "policy_{}",
+            hidden
+                .iter()
+                .map(|w| w.to_string())
+                .collect::<Vec<_>>()
+                .join("x")
+        )
+    }
+}
+
+/// The run seed of one shape of a policy set: derived from the set's seed
+/// and the shape itself (not its position in the list), so training a
+/// subset of shapes gives the same policies.
+pub fn shape_seed(seed: u64, hidden: &[usize]) -> u64 {
+    let h = hidden.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, w| {
+        (h ^ (*w as u64 + 1)).wrapping_mul(0x0100_0000_01b3)
+    });
+    derive_seed(seed, STREAM_SHAPE, h)
+}
+
+/// The four candidate shapes of SPEC.md: `[]`, `[64]`, `[64, 64]`,
+/// `[64, 64, 64]`.
+pub fn thesis_shapes() -> Vec<Vec<usize>> {
+    vec![vec![], vec![64], vec![64, 64], vec![64, 64, 64]]
+}
+
+/// Trains one policy of shape `hidden` on `env_id` and writes, in
+/// `out_dir`, the model file `<stem>.safetensors` (policy with normaliser,
+/// metadata `env_id`, `name`, and `trainer`, `frames`, `seed`, `ppo_config`
+/// in the extra metadata), the training curve `<stem>.jsonl` and the
+/// checkpoint `<stem>.ckpt.json` (a rerun resumes from it). Returns the
+/// model path; an existing model file is not retrained.
+pub fn train_policy(
+    cfg: &PpoConfig,
+    registry: &EnvRegistry,
+    env_id: &str,
+    hidden: &[usize],
+    out_dir: &Path,
+    seed: u64,
+    progress: bool,
+) -> Result<PathBuf> {
+    let stem = shape_stem(hidden);
+    let model = out_dir.join(format!("{stem}.safetensors"));
+    if model.exists() {
+        return Ok(model);
+    }
+    let problem = PpoProblem::new(registry, env_id)?;
+    let trainer = Ppo::new(cfg.clone(), hidden)?;
+    let run_seed = shape_seed(seed, hidden);
+    let label = format!("ppo {env_id} {}", shape_name(hidden));
+    let mut exec = Executor::new(trainer, run_seed)
+        .checkpoint(out_dir.join(format!("{stem}.ckpt.json")), 10)
+        .observe(JsonlObserver::new(out_dir.join(format!("{stem}.jsonl"))));
+    if progress {
+        if rayon::current_num_threads() == 1 {
+            exec = exec.observe(ProgressObserver::new(&label));
+        } else {
+            exec = exec.observe(LogObserver::new(&label, (cfg.updates / 20).max(1)));
+        }
+    }
+    let out = exec.run(&problem)?;
+    let mut meta = ModelMeta {
+        env_id: Some(env_id.to_string()),
+        name: Some(shape_name(hidden)),
+        ..Default::default()
+    };
+    meta.extra.insert("trainer".into(), "ppo".into());
+    meta.extra
+        .insert("frames".into(), out.state.frames.to_string());
+    meta.extra.insert("seed".into(), run_seed.to_string());
+    meta.extra.insert(
+        "ppo_config".into(),
+        serde_json::to_string(cfg).unwrap_or_default(),
+    );
+    save_policy(&model, &out.state.policy, &meta)?;
+    Ok(model)
+}
+
+/// Trains a candidate policy set: one PPO run per shape (in parallel on
+/// rayon's pool, each run single-threaded and seeded by [`shape_seed`], so
+/// the policies do not depend on the number of threads), each saved as
+/// described in [`train_policy`]. Shapes whose model file exists are
+/// skipped. Returns the model paths in the order of `shapes`.
+pub fn train_policy_set(
+    cfg: &PpoConfig,
+    registry: &EnvRegistry,
+    env_id: &str,
+    shapes: &[Vec<usize>],
+    out_dir: &Path,
+    seed: u64,
+    progress: bool,
+) -> Result<Vec<PathBuf>> {
+    cfg.validate()?;
+    for s in shapes {
+        crate::config::shape("shapes", s)?;
+    }
+    std::fs::create_dir_all(out_dir).map_err(|e| caaps_core::CoreError::io(out_dir, e))?;
+    shapes
+        .par_iter()
+        .with_max_len(1)
+        .map(|h| train_policy(cfg, registry, env_id, h, out_dir, seed, progress))
+        .collect()
+}
+
+/// Evaluates `policy` deterministically (Gaussian mean / argmax) on
+/// `episodes` episodes whose seeds derive from `seed`, with
+/// [`caaps_core::evaluate`].
+pub fn evaluate_policy(
+    maker: &EnvMaker,
+    policy: &Mlp,
+    episodes: usize,
+    seed: u64,
+) -> Result<EvalReport> {
+    let p = Arc::new(policy.clone());
+    let seeds: Vec<u64> = (0..episodes as u64)
+        .map(|i| derive_seed(seed, STREAM_EVAL, i))
+        .collect();
+    Ok(evaluate(
+        maker,
+        || Ok(Box::new(SinglePolicyAgent::new(p.clone(), 0, 1.0)) as Box<dyn Agent>),
+        &seeds,
+        &RolloutSpec::default(),
+    )?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use caaps_core::rng::rng;
+
+    /// Finite differences of the full PPO minibatch loss (clipped surrogate,
+    /// clipped value loss, entropy) against the hand-written gradient, for
+    /// both heads.
+    #[test]
+    fn ppo_loss_gradient_matches_finite_differences() {
+        for head in [Head::Gaussian, Head::Categorical] {
+            let (od, out) = (3, if head == Head::Gaussian { 2 } else { 3 });
+            let mut policy = Mlp::new(od, &[6], out, Activation::Tanh, head);
+            policy.init_orthogonal(1.0, &mut rng(1));
+            if head == Head::Gaussian {
+                policy.log_std = vec![-0.3, 0.2];
+            }
+            let mut value = Mlp::new(od, &[5], 1, Activation::Tanh, Head::Linear);
+            value.init_orthogonal(1.0, &mut rng(2));
+            let n = 12;
+            let mut r = rng(3);
+            let obs: Vec<f32> = (0..n * od).map(|_| 2.0 * r.random::<f32>() - 1.0).collect();
+            let ad = if head == Head::Gaussian { out } else { 1 };
+            let actions: Vec<f32> = (0..n * ad)
+                .map(|_| {
+                    if head == Head::Gaussian {
+                        r.random::<f32>() * 2.0 - 1.0
+                    } else {
+                        r.random_range(0..out) as f32
+                    }
+                })
+                .collect();
+            let cfg = PpoConfig {
+                ent_coef: 0.05,
+                clip_range_vf: Some(0.2),
+                ..Default::default()
+            };
+            let mut sc = Scratch::default();
+            // old log-probs: the current ones shifted away from the clip
+            // kinks (inside, and far outside, the clip range).
+            let idx: Vec<usize> = (0..n).collect();
+            let mut b = Batch {
+                n,
+                obs,
+                actions,
+                logp: vec![0.0; n],
+                values: vec![0.0; n],
+                adv: (0..n).map(|_| r.random::<f32>() * 2.0 - 1.0).collect(),
+                returns: (0..n).map(|_| r.random::<f32>() * 2.0 - 1.0).collect(),
+            };
+            let vt = grad::forward(&value, &b.obs, n, &mut Tape::new()).to_vec();
+            for (i, (v, p)) in b.values.iter_mut().zip(&vt).enumerate() {
+                // old values: near (inside the clip) or far from the prediction
+                *v = p + if i % 2 == 0 { 0.05 } else { 0.6 };
+            }
+            let lp_now: Vec<f64> = {
+                let o = grad::forward(&policy, &b.obs, n, &mut Tape::new()).to_vec();
+                (0..n)
+                    .map(|i| {
+                        let oo = &o[i * out..(i + 1) * out];
+                        match head {
+                            Head::Categorical => log_softmax_at(oo, b.actions[i] as usize),
+                            _ => (0..out)
+                                .map(|j| {
+                                    let z = (b.actions[i * ad + j] - oo[j]) as f64
+                                        / (policy.log_std[j] as f64).exp();
+                                    -0.5 * z * z - policy.log_std[j] as f64 - 0.5 * LN_2PI
+                                })
+                                .sum(),
+                        }
+                    })
+                    .collect()
+            };
+            for i in 0..n {
+                let shift = [0.0, 0.05, -0.08, 0.6, -0.7][i % 5];
+                b.logp[i] = (lp_now[i] - shift) as f32;
+            }
+            loss_and_grad(&cfg, &policy, &value, &b, &idx, od, &mut sc, true);
+            let g = sc.flat_g.clone();
+            let np = policy.num_params();
+            let nl = policy.log_std.len();
+            let mut p = vec![0.0f32; g.len()];
+            grad::read_params(&policy, &mut p[..np]);
+            p[np..np + nl].copy_from_slice(&policy.log_std);
+            grad::read_params(&value, &mut p[np + nl..]);
+            let loss_at = |p: &[f32], sc: &mut Scratch| {
+                let mut pp = policy.clone();
+                let mut vv = value.clone();
+                grad::write_params(&mut pp, &p[..np]);
+                pp.log_std.copy_from_slice(&p[np..np + nl]);
+                grad::write_params(&mut vv, &p[np + nl..]);
+                loss_and_grad(&cfg, &pp, &vv, &b, &idx, od, sc, false).total
+            };
+            let eps = 2e-3f32;
+            let mut worst = 0.0f64;
+            for k in 0..p.len() {
+                let mut q = p.clone();
+                q[k] += eps;
+                let lp = loss_at(&q, &mut sc);
+                q[k] -= 2.0 * eps;
+                let lm = loss_at(&q, &mut sc);
+                let fd = (lp - lm) / (2.0 * eps as f64);
+                worst = worst.max((fd - g[k] as f64).abs() / (1.0 + fd.abs()));
+            }
+            assert!(worst < 2e-3, "{head:?}: worst relative error {worst}");
+        }
+    }
+}

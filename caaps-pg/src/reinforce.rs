@@ -1,0 +1,738 @@
+//! REINFORCE (Williams 1992) for the stochastic CAAPS selector, as a core
+//! [`Trainer`] on a [`SelectorTask`].
+//!
+//! The selector scores the candidates; during training the choice is
+//! sampled from `softmax(scores / T)` ([`SelectMode::Softmax`], through the
+//! same [`MetaPolicy`] that evaluation uses, so `min_dwell` and costs are
+//! honoured). Every decision `t` of an episode is credited with the
+//! discounted return-to-go of the augmented reward of SPEC.md,
+//! `G_t = sum_{t' >= t} gamma^(t' - t) (r_t' - w p(chosen_t') - s [switched_t'])`.
+//! One iteration collects `episodes_per_iter` episodes and takes one Adam
+//! step on
+//!
+//! ```text
+//! L = -1/N sum_t (G_t - b_t) log pi(k_t | s_t) - beta 1/N sum_t H(pi(. | s_t))
+//! ```
+//!
+//! with `d log pi(k|s) / d score_j = ([j = k] - p_j) / T` and
+//! `dH / d score_j = -p_j (log p_j + H) / T`, back-propagated through the
+//! selector MLP, clipped in norm. The baseline `b_t` is one of
+//! [`Baseline`]: none, a running mean per time step, or (default) a learned
+//! value network on the selector's normalised input and the elapsed
+//! fraction of the episode, fitted to standardised returns. Advantages are
+//! normalised per batch by default.
+//!
+//! Episodes of one iteration run in parallel (rayon), each from its own
+//! seed drawn from the iteration's generator and collected in order, so
+//! the result does not depend on the number of threads.
+
+use caaps_core::rng::{Rng, derive_seed, rng};
+use caaps_core::{
+    Activation, Agent, Env, Head, MetaPolicy, Metrics, Mlp, MlpSelector, SelectMode, SelectorTask,
+    Trainer,
+};
+use rand::RngExt;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::adam::{Adam, AdamConfig};
+use crate::config::{Baseline, ReinforceConfig};
+use crate::error::{PgError, Result};
+use crate::grad::{self, MlpGrad, Tape};
+use crate::ppo::ScalarStats;
+
+const STREAM_ENV: u64 = 0xE11;
+const STREAM_AGENT: u64 = 0xA9E;
+
+/// One recorded episode of the softmax meta-policy: the decisions the
+/// selector took and the return-to-go of each.
+#[derive(Clone, Debug, Default)]
+pub struct SelectorEpisode {
+    /// Normalised selector inputs, one row of `obs_dim` per decision.
+    pub inputs: Vec<f32>,
+    /// The candidate chosen at each decision.
+    pub choices: Vec<usize>,
+    /// The step index of each decision.
+    pub steps: Vec<usize>,
+    /// Discounted augmented return-to-go from each decision.
+    pub returns: Vec<f64>,
+    /// Discounted augmented reward from each decision to the next one.
+    pub segment_rewards: Vec<f64>,
+    /// `gamma^(steps to the next decision)` (0 after the last decision).
+    pub segment_discounts: Vec<f64>,
+    /// Discounted augmented return of the episode (the objective).
+    pub augmented_return: f64,
+    /// Undiscounted task return.
+    pub task_return: f64,
+    /// Steps.
+    pub length: usize,
+    /// Steps at which each candidate acted.
+    pub usage: Vec<u64>,
+}
+
+/// Runs one episode of `selector` over `task`'s candidates with choice
+/// mode `mode`; every draw derives from `seed`.
+pub fn run_selector_episode(
+    task: &SelectorTask,
+    selector: &MlpSelector,
+    mode: SelectMode,
+    seed: u64,
+) -> Result<SelectorEpisode> {
+    let f = &task.factory;
+    let mut meta = MetaPolicy::new(selector.clone(), f.set.clone(), f.costs.clone(), mode)
+        .with_min_dwell(f.min_dwell);
+    let mut env: Box<dyn Env> = (task.maker)();
+    let mut r = rng(derive_seed(seed, STREAM_AGENT, 0));
+    let od = selector.net().obs_dim();
+    let k = f.set.len();
+    let mut ep = SelectorEpisode {
+        usage: vec![0; k],
+        ..Default::default()
+    };
+    let mut action = vec![0.0; env.action_space().flat_dim()];
+    let mut obs = env.reset(Some(derive_seed(seed, STREAM_ENV, 0))).to_vec();
+    meta.begin_episode(&mut r);
+    let mut x = vec![0.0f32; od];
+    let mut rewards = Vec::new();
+    let mut prev = None;
+    let limit = task.spec.max_steps.unwrap_or(usize::MAX);
+    while ep.length < limit {
+        let (c, ran) = meta.choose(&obs, &mut r);
+        if ran {
+            selector.net().prepare_input(&obs, &mut x);
+            ep.inputs.extend_from_slice(&x);
+            ep.choices.push(c);
+            ep.steps.push(ep.length);
+        }
+        use caaps_core::Policy;
+        f.set.get(c).act(&obs, &mut action);
+        ep.usage[c] += 1;
+        let switched = prev.is_some_and(|p| p != c);
+        prev = Some(c);
+        let step = env.step(&action)?;
+        let aug = step.reward
+            - task.spec.w * f.costs[c]
+            - if switched {
+                task.spec.switch_penalty
+            } else {
+                0.0
+            };
+        ep.task_return += step.reward;
+        rewards.push(aug);
+        ep.length += 1;
+        obs.copy_from_slice(step.obs);
+        if step.terminated || step.truncated {
+            break;
+        }
+    }
+    let g = task.spec.gamma;
+    let mut to_go = vec![0.0; rewards.len() + 1];
+    for t in (0..rewards.len()).rev() {
+        to_go[t] = rewards[t] + g * to_go[t + 1];
+    }
+    ep.augmented_return = to_go[0];
+    ep.returns = ep.steps.iter().map(|t| to_go[*t]).collect();
+    let nd = ep.steps.len();
+    for i in 0..nd {
+        let t = ep.steps[i];
+        let (next, d) = match ep.steps.get(i + 1) {
+            Some(&t2) => (to_go[t2], g.powi((t2 - t) as i32)),
+            None => (0.0, 0.0),
+        };
+        ep.segment_rewards.push(to_go[t] - d * next);
+        ep.segment_discounts.push(d);
+    }
+    Ok(ep)
+}
+
+/// Runs one episode per seed in parallel, results in seed order.
+pub fn run_selector_episodes(
+    task: &SelectorTask,
+    selector: &MlpSelector,
+    mode: SelectMode,
+    seeds: &[u64],
+) -> Result<Vec<SelectorEpisode>> {
+    seeds
+        .par_iter()
+        .with_max_len(1)
+        .map(|s| run_selector_episode(task, selector, mode, *s))
+        .collect()
+}
+
+/// A learned state-value baseline `V(s, t / horizon)` fitted by least
+/// squares to standardised returns.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ValueBaseline {
+    /// The network: input = normalised observation and elapsed fraction.
+    pub net: Mlp,
+    /// Its Adam moments.
+    pub adam: Adam,
+    /// Running statistics of the returns (targets are standardised).
+    pub stats: ScalarStats,
+    /// Episode horizon used to scale the time input.
+    pub horizon: f64,
+}
+
+impl ValueBaseline {
+    /// A fresh baseline for `obs_dim` inputs.
+    pub fn new(obs_dim: usize, hidden: &[usize], horizon: f64, rng: &mut Rng) -> Self {
+        let mut net = Mlp::new(obs_dim + 1, hidden, 1, Activation::Tanh, Head::Linear);
+        net.init_orthogonal(1.0, rng);
+        let n = net.num_params();
+        ValueBaseline {
+            net,
+            adam: Adam::new(n),
+            stats: ScalarStats::default(),
+            horizon: horizon.max(1.0),
+        }
+    }
+
+    fn inputs(&self, episodes: &[SelectorEpisode]) -> (Vec<f32>, usize) {
+        let od = self.net.obs_dim() - 1;
+        let mut x = Vec::new();
+        let mut rows = 0;
+        for e in episodes {
+            for (row, t) in e.inputs.chunks_exact(od).zip(&e.steps) {
+                x.extend_from_slice(row);
+                x.push((*t as f64 / self.horizon) as f32);
+                rows += 1;
+            }
+        }
+        (x, rows)
+    }
+
+    /// Predicted returns of every decision of `episodes`, in order.
+    pub fn predict(&self, episodes: &[SelectorEpisode]) -> Vec<f64> {
+        let (x, rows) = self.inputs(episodes);
+        let mut tape = Tape::new();
+        let sd = self.stats.var.sqrt().max(1e-8);
+        grad::forward(&self.net, &x, rows, &mut tape)
+            .iter()
+            .map(|v| self.stats.mean + sd * *v as f64)
+            .collect()
+    }
+
+    /// Updates the return statistics with `episodes` and takes `epochs`
+    /// full-batch Adam steps on the squared error; returns the final loss
+    /// (in standardised units).
+    pub fn fit(&mut self, episodes: &[SelectorEpisode], lr: f64, epochs: usize) -> f64 {
+        let targets: Vec<f64> = episodes
+            .iter()
+            .flat_map(|e| e.returns.iter().copied())
+            .collect();
+        if targets.is_empty() {
+            return f64::NAN;
+        }
+        self.stats.update(&targets);
+        let sd = self.stats.var.sqrt().max(1e-8);
+        let z: Vec<f32> = targets
+            .iter()
+            .map(|t| ((t - self.stats.mean) / sd) as f32)
+            .collect();
+        let (x, rows) = self.inputs(episodes);
+        let mut tape = Tape::new();
+        let mut g = MlpGrad::zeros_like(&self.net);
+        let n = self.net.num_params();
+        let (mut flat_g, mut flat_p) = (vec![0.0f32; n], vec![0.0f32; n]);
+        let cfg = AdamConfig {
+            lr,
+            ..AdamConfig::default()
+        };
+        let mut loss = 0.0;
+        let mut dout = vec![0.0f32; rows];
+        for _ in 0..epochs {
+            let y = grad::forward(&self.net, &x, rows, &mut tape);
+            loss = 0.0;
+            for ((d, yv), zv) in dout.iter_mut().zip(y).zip(&z) {
+                let e = yv - zv;
+                loss += (e as f64) * (e as f64);
+                *d = 2.0 * e / rows as f32;
+            }
+            loss /= rows as f64;
+            g.zero();
+            grad::backward(&self.net, &mut tape, &dout, &mut g);
+            g.write_flat(&mut flat_g);
+            grad::clip_grad_norm(&mut flat_g, 1.0);
+            grad::read_params(&self.net, &mut flat_p);
+            self.adam.step(&cfg, lr, &mut flat_p, &flat_g);
+            grad::write_params(&mut self.net, &flat_p);
+        }
+        loss
+    }
+}
+
+/// The baseline's state.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum BaselineState {
+    /// No baseline.
+    None,
+    /// Running mean of the return per time step (`None`: not seen yet).
+    Mean(Vec<Option<f64>>),
+    /// A learned value network.
+    Value(Box<ValueBaseline>),
+}
+
+impl BaselineState {
+    /// A fresh baseline of kind `kind`.
+    pub fn new(kind: Baseline, cfg: &ReinforceConfig, task: &SelectorTask, rng: &mut Rng) -> Self {
+        match kind {
+            Baseline::None => BaselineState::None,
+            Baseline::Mean => BaselineState::Mean(Vec::new()),
+            Baseline::Value => {
+                let env = (task.maker)();
+                let horizon = task
+                    .spec
+                    .max_steps
+                    .or(env.max_episode_steps())
+                    .unwrap_or(1000) as f64;
+                BaselineState::Value(Box::new(ValueBaseline::new(
+                    task.factory.template.net().obs_dim(),
+                    &cfg.value_hidden,
+                    horizon,
+                    rng,
+                )))
+            }
+        }
+    }
+
+    /// Baseline values of every decision of `episodes`, in order.
+    pub fn predict(&self, episodes: &[SelectorEpisode]) -> Vec<f64> {
+        match self {
+            BaselineState::None => vec![0.0; episodes.iter().map(|e| e.returns.len()).sum()],
+            BaselineState::Mean(m) => {
+                // Before a step has been seen, the batch's own mean at that
+                // step stands in.
+                let batch = step_means(episodes);
+                episodes
+                    .iter()
+                    .flat_map(|e| e.steps.iter())
+                    .map(|t| {
+                        m.get(*t)
+                            .copied()
+                            .flatten()
+                            .unwrap_or_else(|| batch[*t].unwrap_or(0.0))
+                    })
+                    .collect()
+            }
+            BaselineState::Value(v) => v.predict(episodes),
+        }
+    }
+
+    /// Learns from `episodes` (after their advantages were computed);
+    /// returns the value loss for a value baseline.
+    pub fn learn(&mut self, episodes: &[SelectorEpisode], cfg: &ReinforceConfig) -> f64 {
+        match self {
+            BaselineState::None => f64::NAN,
+            BaselineState::Mean(m) => {
+                let batch = step_means(episodes);
+                if m.len() < batch.len() {
+                    m.resize(batch.len(), None);
+                }
+                for (mt, bt) in m.iter_mut().zip(&batch) {
+                    if let Some(b) = bt {
+                        *mt = Some(match mt {
+                            Some(old) => cfg.baseline_decay * *old + (1.0 - cfg.baseline_decay) * b,
+                            None => *b,
+                        });
+                    }
+                }
+                f64::NAN
+            }
+            BaselineState::Value(v) => v.fit(episodes, cfg.value_learning_rate, cfg.value_epochs),
+        }
+    }
+}
+
+fn step_means(episodes: &[SelectorEpisode]) -> Vec<Option<f64>> {
+    let len = episodes
+        .iter()
+        .flat_map(|e| e.steps.last())
+        .map(|t| t + 1)
+        .max()
+        .unwrap_or(0);
+    let mut sum = vec![0.0; len];
+    let mut cnt = vec![0usize; len];
+    for e in episodes {
+        for (t, g) in e.steps.iter().zip(&e.returns) {
+            sum[*t] += g;
+            cnt[*t] += 1;
+        }
+    }
+    sum.iter()
+        .zip(&cnt)
+        .map(|(s, c)| (*c > 0).then(|| s / *c as f64))
+        .collect()
+}
+
+/// The REINFORCE loss gradient with respect to the selector's flat
+/// parameters (order of [`Mlp::params_flat`]), for decisions with
+/// advantages `adv` (in the order of the episodes' decisions). Returns the
+/// gradient and the mean entropy of the choice distribution.
+pub fn selector_gradient(
+    selector: &MlpSelector,
+    episodes: &[SelectorEpisode],
+    adv: &[f64],
+    temperature: f64,
+    entropy_coef: f64,
+) -> (Vec<f32>, f64) {
+    let net = selector.net();
+    let k = net.out_dim();
+    let mut x = Vec::new();
+    let mut choices = Vec::new();
+    for e in episodes {
+        x.extend_from_slice(&e.inputs);
+        choices.extend_from_slice(&e.choices);
+    }
+    let rows = choices.len();
+    let mut g = MlpGrad::zeros_like(net);
+    let mut flat = vec![0.0f32; net.num_params()];
+    if rows == 0 {
+        return (flat, f64::NAN);
+    }
+    let mut tape = Tape::new();
+    let scores = grad::forward(net, &x, rows, &mut tape).to_vec();
+    let mut dout = vec![0.0f32; rows * k];
+    let nf = rows as f64;
+    let mut p = vec![0.0f64; k];
+    let mut ent_sum = 0.0;
+    for r in 0..rows {
+        let s = &scores[r * k..(r + 1) * k];
+        let mx = s.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+        let mut z = 0.0;
+        for (pi, si) in p.iter_mut().zip(s) {
+            *pi = ((*si as f64 - mx) / temperature).exp();
+            z += *pi;
+        }
+        p.iter_mut().for_each(|v| *v /= z);
+        let h: f64 = -p
+            .iter()
+            .map(|v| if *v > 0.0 { v * v.ln() } else { 0.0 })
+            .sum::<f64>();
+        ent_sum += h;
+        let d = &mut dout[r * k..(r + 1) * k];
+        for j in 0..k {
+            let ind = if j == choices[r] { 1.0 } else { 0.0 };
+            let dlogp = (ind - p[j]) / temperature;
+            let dh = -p[j] * (p[j].max(1e-300).ln() + h) / temperature;
+            d[j] = ((-adv[r] * dlogp - entropy_coef * dh) / nf) as f32;
+        }
+    }
+    grad::backward(net, &mut tape, &dout, &mut g);
+    g.write_flat(&mut flat);
+    (flat, ent_sum / nf)
+}
+
+/// Advantages of every decision, normalised over the batch when asked:
+/// `G_t - b_t` for `lambda = 1` (REINFORCE with a baseline), otherwise
+/// GAE(`lambda`) over decisions with the baseline as the value function,
+/// `A_i = sum_k (gamma lambda)^k delta_(i+k)`,
+/// `delta_i = R_i + gamma^(dt) b_(i+1) - b_i` (an actor-critic estimate:
+/// less variance, some bias).
+pub fn advantages(
+    episodes: &[SelectorEpisode],
+    baseline: &[f64],
+    lambda: f64,
+    normalize: bool,
+) -> Vec<f64> {
+    let mut a: Vec<f64> = if lambda >= 1.0 {
+        episodes
+            .iter()
+            .flat_map(|e| e.returns.iter())
+            .zip(baseline)
+            .map(|(g, b)| g - b)
+            .collect()
+    } else {
+        let mut out = Vec::with_capacity(baseline.len());
+        let mut k = 0;
+        for e in episodes {
+            let n = e.returns.len();
+            let v = &baseline[k..k + n];
+            let mut adv = vec![0.0; n];
+            let (mut next_v, mut gae) = (0.0, 0.0);
+            for i in (0..n).rev() {
+                let d = e.segment_discounts[i];
+                let delta = e.segment_rewards[i] + d * next_v - v[i];
+                gae = delta + d * lambda * gae;
+                adv[i] = gae;
+                next_v = v[i];
+            }
+            out.extend(adv);
+            k += n;
+        }
+        out
+    };
+    if normalize && a.len() > 1 {
+        let n = a.len() as f64;
+        let m = a.iter().sum::<f64>() / n;
+        let sd = (a.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        a.iter_mut().for_each(|v| *v = (*v - m) / (sd + 1e-8));
+    }
+    a
+}
+
+/// One Adam step of the selector on a REINFORCE gradient (clipped);
+/// returns the norm before clipping.
+pub(crate) fn apply_gradient(
+    selector: &mut MlpSelector,
+    adam: &mut Adam,
+    grad_flat: &mut [f32],
+    lr: f64,
+    max_grad_norm: f64,
+) -> f64 {
+    let norm = grad::clip_grad_norm(grad_flat, max_grad_norm);
+    let net = selector.net_mut();
+    let mut p = vec![0.0f32; net.num_params()];
+    grad::read_params(net, &mut p);
+    let cfg = AdamConfig {
+        lr,
+        eps: 1e-8,
+        ..AdamConfig::default()
+    };
+    adam.step(&cfg, lr, &mut p, grad_flat);
+    grad::write_params(net, &p);
+    norm
+}
+
+/// Everything REINFORCE needs to continue a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReinforceState {
+    /// The selector being trained.
+    pub selector: MlpSelector,
+    /// Adam over its parameters.
+    pub adam: Adam,
+    /// The baseline.
+    pub baseline: BaselineState,
+    /// Iterations done.
+    pub iters: usize,
+    /// Episodes collected.
+    pub episodes: u64,
+    /// Environment steps taken.
+    pub steps: u64,
+}
+
+impl ReinforceState {
+    /// The selector's flat parameters (for [`caaps_core::SelectorFactory`]).
+    pub fn params(&self) -> Vec<f64> {
+        self.selector.params_flat()
+    }
+}
+
+/// The REINFORCE trainer.
+pub struct Reinforce {
+    cfg: ReinforceConfig,
+}
+
+impl Reinforce {
+    /// A trainer; validates `cfg`.
+    pub fn new(cfg: ReinforceConfig) -> Result<Self> {
+        cfg.validate()?;
+        Ok(Reinforce { cfg })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ReinforceConfig {
+        &self.cfg
+    }
+
+    /// The choice mode used in training.
+    pub fn mode(&self) -> SelectMode {
+        SelectMode::Softmax {
+            temperature: self.cfg.temperature,
+        }
+    }
+}
+
+/// A selector of `task`'s shape, orthogonally initialised with output gain
+/// `gain` (near-uniform choice for a small gain).
+pub fn init_selector(task: &SelectorTask, gain: f64, rng: &mut Rng) -> MlpSelector {
+    let mut s = task.factory.template.clone();
+    s.net_mut().init_orthogonal(gain as f32, rng);
+    s
+}
+
+pub(crate) fn refresh_norm(s: &mut MlpSelector) {
+    if let Some(n) = &mut s.net_mut().norm {
+        n.refresh();
+    }
+}
+
+impl Trainer for Reinforce {
+    type Problem = SelectorTask;
+    type State = ReinforceState;
+
+    fn name(&self) -> &'static str {
+        "reinforce"
+    }
+
+    fn fingerprint(&self) -> String {
+        let mut c = self.cfg.clone();
+        c.iterations = 0;
+        serde_json::to_string(&c).unwrap_or_default()
+    }
+
+    fn max_iters(&self) -> usize {
+        self.cfg.iterations
+    }
+
+    fn init(&mut self, task: &SelectorTask, rng: &mut Rng) -> caaps_core::Result<ReinforceState> {
+        let selector = init_selector(task, self.cfg.init_gain, rng);
+        let n = selector.num_params();
+        Ok(ReinforceState {
+            selector,
+            adam: Adam::new(n),
+            baseline: BaselineState::new(self.cfg.baseline, &self.cfg, task, rng),
+            iters: 0,
+            episodes: 0,
+            steps: 0,
+        })
+    }
+
+    fn next_iter(
+        &mut self,
+        task: &SelectorTask,
+        state: &mut ReinforceState,
+        rng: &mut Rng,
+    ) -> caaps_core::Result<Metrics> {
+        let cfg = &self.cfg;
+        refresh_norm(&mut state.selector);
+        let seeds: Vec<u64> = (0..cfg.episodes_per_iter).map(|_| rng.random()).collect();
+        let eps = run_selector_episodes(task, &state.selector, self.mode(), &seeds)?;
+        let base = state.baseline.predict(&eps);
+        let adv = advantages(&eps, &base, cfg.gae_lambda, cfg.normalize_advantage);
+        let (mut g, entropy) = selector_gradient(
+            &state.selector,
+            &eps,
+            &adv,
+            cfg.temperature,
+            cfg.entropy_coef,
+        );
+        let norm = apply_gradient(
+            &mut state.selector,
+            &mut state.adam,
+            &mut g,
+            cfg.learning_rate,
+            cfg.max_grad_norm,
+        );
+        let vloss = state.baseline.learn(&eps, cfg);
+        if !norm.is_finite() || state.selector.net().find_non_finite().is_some() {
+            return Err(PgError::Diverged {
+                what: "selector gradient or weights".into(),
+                iter: state.iters,
+            }
+            .into());
+        }
+        state.iters += 1;
+        state.episodes += eps.len() as u64;
+        let steps: usize = eps.iter().map(|e| e.length).sum();
+        state.steps += steps as u64;
+        Ok(episode_metrics(&eps)
+            .with("entropy", entropy)
+            .with("grad_norm", norm)
+            .with("value_loss", vloss)
+            .with("steps", state.steps as f64))
+    }
+}
+
+/// Mean objective, task return and candidate usage of a batch of
+/// episodes.
+pub(crate) fn episode_metrics(eps: &[SelectorEpisode]) -> Metrics {
+    let n = eps.len().max(1) as f64;
+    let mut m = Metrics::new()
+        .with(
+            "augmented_return",
+            eps.iter().map(|e| e.augmented_return).sum::<f64>() / n,
+        )
+        .with(
+            "task_return",
+            eps.iter().map(|e| e.task_return).sum::<f64>() / n,
+        );
+    let steps: u64 = eps.iter().map(|e| e.length as u64).sum();
+    let k = eps.first().map(|e| e.usage.len()).unwrap_or(0);
+    for c in 0..k {
+        let u: u64 = eps.iter().map(|e| e.usage[c]).sum();
+        m.push(&format!("usage_{c}"), u as f64 / steps.max(1) as f64);
+    }
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// GAE with lambda -> 1 tends to the Monte-Carlo advantage `G - b`.
+    #[test]
+    fn gae_tends_to_monte_carlo() {
+        let ep = SelectorEpisode {
+            returns: vec![3.0, 2.0, 1.0],
+            segment_rewards: vec![1.0, 1.0, 1.0],
+            segment_discounts: vec![1.0, 1.0, 0.0],
+            steps: vec![0, 1, 2],
+            ..Default::default()
+        };
+        let b = [0.5, -0.2, 0.3];
+        let mc = advantages(std::slice::from_ref(&ep), &b, 1.0, false);
+        let gae = advantages(std::slice::from_ref(&ep), &b, 1.0 - 1e-9, false);
+        for (x, y) in mc.iter().zip(&gae) {
+            assert!((x - y).abs() < 1e-6, "{mc:?} vs {gae:?}");
+        }
+        let td = advantages(std::slice::from_ref(&ep), &b, 0.0, false);
+        assert!((td[0] - (1.0 - 0.2 - 0.5)).abs() < 1e-12);
+    }
+
+    /// Finite differences of the REINFORCE loss (score-function term and
+    /// entropy bonus, with temperature) against `selector_gradient`.
+    #[test]
+    fn selector_gradient_matches_finite_differences() {
+        let mut sel = MlpSelector::thesis(3, 3);
+        sel.net_mut().init_orthogonal(1.0, &mut rng(4));
+        let mut r = rng(5);
+        let rows = 10;
+        let ep = SelectorEpisode {
+            inputs: (0..rows * 3)
+                .map(|_| r.random::<f32>() * 2.0 - 1.0)
+                .collect(),
+            choices: (0..rows).map(|_| r.random_range(0..3)).collect(),
+            steps: (0..rows).collect(),
+            returns: vec![0.0; rows],
+            ..Default::default()
+        };
+        let adv: Vec<f64> = (0..rows).map(|_| r.random::<f64>() - 0.5).collect();
+        let (t, beta) = (0.7, 0.1);
+        let eps = [ep];
+        let (g, _) = selector_gradient(&sel, &eps, &adv, t, beta);
+        let loss = |s: &MlpSelector| -> f64 {
+            let net = s.net();
+            let y = grad::forward(net, &eps[0].inputs, rows, &mut Tape::new()).to_vec();
+            let mut l = 0.0;
+            for rr in 0..rows {
+                let sc: Vec<f64> = y[rr * 3..rr * 3 + 3]
+                    .iter()
+                    .map(|v| *v as f64 / t)
+                    .collect();
+                let m = sc.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                let z: f64 = sc.iter().map(|v| (v - m).exp()).sum();
+                let lp: Vec<f64> = sc.iter().map(|v| v - m - z.ln()).collect();
+                let h: f64 = -lp.iter().map(|v| v.exp() * v).sum::<f64>();
+                l += -adv[rr] * lp[eps[0].choices[rr]] - beta * h;
+            }
+            l / rows as f64
+        };
+        let mut p = vec![0.0f32; sel.num_params()];
+        grad::read_params(sel.net(), &mut p);
+        let e = 2e-3f32;
+        let mut worst = 0.0f64;
+        for k in 0..p.len() {
+            let mut s2 = sel.clone();
+            let mut q = p.clone();
+            q[k] += e;
+            grad::write_params(s2.net_mut(), &q);
+            let lp = loss(&s2);
+            q[k] -= 2.0 * e;
+            grad::write_params(s2.net_mut(), &q);
+            let lm = loss(&s2);
+            let fd = (lp - lm) / (2.0 * e as f64);
+            worst = worst.max((fd - g[k] as f64).abs() / (1.0 + fd.abs()));
+        }
+        assert!(worst < 2e-3, "worst relative error {worst}");
+    }
+}

@@ -1,0 +1,135 @@
+//! The CEM-RL style hybrid on the selector task whose answer is known.
+
+mod common;
+
+use caaps_core::Executor;
+use caaps_pg::{Hybrid, HybridConfig, PgError};
+
+/// A field name and a change that makes the config invalid in it.
+type Case<C> = (&'static str, Box<dyn Fn(&mut C)>);
+use common::{sign_accuracy, sign_task};
+
+#[test]
+fn solves_the_sign_task_deterministically_and_resumes() {
+    let task = sign_task(2);
+    let cfg = HybridConfig::default();
+    let run = |iters: Option<usize>, ck: Option<&std::path::Path>| {
+        let mut e = Executor::new(Hybrid::new(cfg.clone()).unwrap(), 4);
+        if let Some(n) = iters {
+            e = e.max_iters(n);
+        }
+        if let Some(p) = ck {
+            e = e.checkpoint(p, 1);
+        }
+        e.run(&task).unwrap()
+    };
+    let full = run(Some(10), None);
+    let sel = task
+        .factory
+        .selector(Hybrid::solution(&full.state))
+        .unwrap();
+    let acc = sign_accuracy(&sel);
+    assert!(acc >= 0.95, "accuracy {acc}");
+    // resume: 5 generations, then the rest from the checkpoint
+    let dir = tempfile::tempdir().unwrap();
+    let ck = dir.path().join("ck.json");
+    run(Some(5), Some(&ck));
+    let rest = run(Some(10), Some(&ck));
+    assert_eq!(
+        serde_json::to_string(&rest.state).unwrap(),
+        serde_json::to_string(&full.state).unwrap()
+    );
+    // the same on two threads
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let two = pool.install(|| run(Some(10), None));
+    assert_eq!(two.state, full.state);
+}
+
+#[test]
+fn hybrid_rejections_name_their_field() {
+    let cases: Vec<Case<HybridConfig>> = vec![
+        ("rl_fraction", Box::new(|c| c.rl_fraction = 1.5)),
+        ("pg_steps", Box::new(|c| c.pg_steps = 0)),
+        ("learning_rate", Box::new(|c| c.pg.learning_rate = 0.0)),
+        ("temperature", Box::new(|c| c.pg.temperature = -1.0)),
+        (
+            "episodes_per_iter",
+            Box::new(|c| c.pg.episodes_per_iter = 0),
+        ),
+        ("elites", Box::new(|c| c.cem.elites = 1000)),
+        ("samples", Box::new(|c| c.cem.samples = 0)),
+    ];
+    for (field, f) in cases {
+        let mut c = HybridConfig::default();
+        f(&mut c);
+        let e: PgError = c.validate().unwrap_err();
+        assert_eq!(e.field(), Some(field), "{e}");
+        assert!(Hybrid::new(c).is_err());
+    }
+}
+
+/// Sample efficiency on the sign task: environment steps until the
+/// deployed (argmax) selector is right on 95% of the inputs, for CEM alone,
+/// REINFORCE alone and the hybrid, over 10 seeds (the numbers of the crate
+/// docs). `cargo test -p caaps-pg --release --test hybrid -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn steps_to_solve_the_sign_task() {
+    use caaps_cem::{Cem, CemConfig};
+    use caaps_core::{BlackBox, SelectMode, SerialEvaluator};
+    use caaps_pg::{Reinforce, ReinforceConfig};
+    let task = sign_task(2);
+    let cem_cfg = CemConfig {
+        samples: 20,
+        elites: 5,
+        init_var: 1.0,
+        ..CemConfig::default()
+    };
+    let objective = task.objective(SelectMode::Argmax);
+    let first = |per_iter: usize, acc_after: &dyn Fn(usize) -> f64| -> Option<usize> {
+        (1..=40).find(|k| acc_after(*k) >= 0.95).map(|k| k * per_iter)
+    };
+    let mut rows = Vec::new();
+    for seed in 0..10u64 {
+        let cem = first(20 * 2 * 20, &|k| {
+            let c = Cem::new(CemConfig { epochs: k, ..cem_cfg.clone() }).unwrap();
+            let out = Executor::new(c, seed)
+                .run(&BlackBox::new(&objective, &SerialEvaluator))
+                .unwrap();
+            sign_accuracy(&task.factory.selector(&out.state.mean).unwrap())
+        });
+        let rf = first(8 * 20, &|k| {
+            let cfg = ReinforceConfig { iterations: k, ..Default::default() };
+            let out = Executor::new(Reinforce::new(cfg).unwrap(), seed).run(&task).unwrap();
+            sign_accuracy(&out.state.selector)
+        });
+        let hy = first(20 * 2 * 20 + 10 * 2 * 2 * 20, &|k| {
+            // CAAPS_HYBRID may hold a JSON HybridConfig to try variants
+            let mut cfg: HybridConfig = std::env::var("CAAPS_HYBRID")
+                .ok()
+                .map(|j| serde_json::from_str(&j).unwrap())
+                .unwrap_or_default();
+            cfg.cem = CemConfig { epochs: k, ..cem_cfg.clone() };
+            let out = Executor::new(Hybrid::new(cfg).unwrap(), seed).run(&task).unwrap();
+            sign_accuracy(&task.factory.selector(Hybrid::solution(&out.state)).unwrap())
+        });
+        eprintln!("seed {seed}: steps to 95% accuracy: CEM {cem:?}, REINFORCE {rf:?}, hybrid {hy:?}");
+        rows.push((cem, rf, hy));
+    }
+    let med = |mut v: Vec<usize>| {
+        v.sort();
+        v.get(v.len() / 2).copied()
+    };
+    eprintln!(
+        "solved: CEM {}/10 (median {:?}), REINFORCE {}/10 (median {:?}), hybrid {}/10 (median {:?})",
+        rows.iter().filter(|r| r.0.is_some()).count(),
+        med(rows.iter().filter_map(|r| r.0).collect()),
+        rows.iter().filter(|r| r.1.is_some()).count(),
+        med(rows.iter().filter_map(|r| r.1).collect()),
+        rows.iter().filter(|r| r.2.is_some()).count(),
+        med(rows.iter().filter_map(|r| r.2).collect()),
+    );
+}

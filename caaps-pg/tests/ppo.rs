@@ -1,0 +1,118 @@
+//! PPO: learning progress, exact resume, thread-independence, policy-set
+//! files.
+
+use caaps_core::model::load_policy;
+use caaps_core::{Executor, Head, JsonlObserver};
+use caaps_pg::{Ppo, PpoConfig, PpoProblem, evaluate_policy, train_policy_set};
+
+fn tiny(updates: usize) -> PpoConfig {
+    PpoConfig {
+        updates,
+        frames_per_update: 4000,
+        n_minibatches: 8,
+        clip_range_vf: None,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn learns_cartpole_in_seconds() {
+    let reg = caaps_envs::registry();
+    let problem = PpoProblem::new(&reg, "CartPole-v1").unwrap();
+    let out = Executor::new(Ppo::new(tiny(10), &[64]).unwrap(), 1)
+        .run(&problem)
+        .unwrap();
+    assert_eq!(out.state.frames, 40_000);
+    let rep = evaluate_policy(&problem.maker, &out.state.policy, 20, 7).unwrap();
+    eprintln!("CartPole after 40k frames: {:.1}", rep.task_return.mean);
+    // a random policy scores about 22
+    assert!(rep.task_return.mean > 150.0, "{}", rep.task_return.mean);
+}
+
+#[test]
+fn resume_gives_the_uninterrupted_result() {
+    let reg = caaps_envs::registry();
+    let problem = PpoProblem::new(&reg, "Pendulum-v1").unwrap();
+    let cfg = PpoConfig {
+        updates: 4,
+        frames_per_update: 400,
+        n_minibatches: 4,
+        n_epochs: 2,
+        num_envs: 2,
+        ..Default::default()
+    };
+    let full = Executor::new(Ppo::new(cfg.clone(), &[8]).unwrap(), 3)
+        .run(&problem)
+        .unwrap()
+        .state;
+    let dir = tempfile::tempdir().unwrap();
+    let ck = dir.path().join("ck.json");
+    let jl = dir.path().join("curve.jsonl");
+    Executor::new(Ppo::new(cfg.clone(), &[8]).unwrap(), 3)
+        .max_iters(2)
+        .checkpoint(&ck, 1)
+        .observe(JsonlObserver::new(&jl))
+        .run(&problem)
+        .unwrap();
+    let rest = Executor::new(Ppo::new(cfg, &[8]).unwrap(), 3)
+        .checkpoint(&ck, 1)
+        .observe(JsonlObserver::new(&jl))
+        .run(&problem)
+        .unwrap()
+        .state;
+    assert_eq!(
+        serde_json::to_string(&rest).unwrap(),
+        serde_json::to_string(&full).unwrap()
+    );
+    assert_eq!(std::fs::read_to_string(&jl).unwrap().lines().count(), 4);
+}
+
+#[test]
+fn policy_set_files_do_not_depend_on_threads_and_are_not_retrained() {
+    let reg = caaps_envs::registry();
+    let cfg = PpoConfig {
+        updates: 2,
+        frames_per_update: 600,
+        n_minibatches: 4,
+        n_epochs: 2,
+        ..Default::default()
+    };
+    let shapes = vec![vec![], vec![16]];
+    let mut models = Vec::new();
+    for threads in [1, 2] {
+        let dir = tempfile::tempdir().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let paths = pool
+            .install(|| train_policy_set(&cfg, &reg, "Pendulum-v1", &shapes, dir.path(), 5, false))
+            .unwrap();
+        assert_eq!(paths.len(), 2);
+        assert!(paths[0].ends_with("policy_linear.safetensors"));
+        assert!(paths[1].ends_with("policy_16.safetensors"));
+        let (m, meta) = load_policy(&paths[1]).unwrap();
+        assert_eq!(meta.env_id.as_deref(), Some("Pendulum-v1"));
+        assert_eq!(meta.name.as_deref(), Some("[16]"));
+        assert_eq!(meta.extra.get("trainer").map(String::as_str), Some("ppo"));
+        assert_eq!(m.head(), Head::Gaussian);
+        assert!(m.norm.is_some());
+        let curve = dir.path().join("policy_16.jsonl");
+        assert_eq!(std::fs::read_to_string(&curve).unwrap().lines().count(), 2);
+        // existing models are skipped: the curve is not rewritten
+        std::fs::remove_file(&curve).unwrap();
+        train_policy_set(&cfg, &reg, "Pendulum-v1", &shapes, dir.path(), 5, false).unwrap();
+        assert!(!curve.exists());
+        models.push(
+            paths
+                .iter()
+                .map(|p| load_policy(p).unwrap().0)
+                .collect::<Vec<_>>(),
+        );
+    }
+    // safetensors metadata order is not fixed; the networks are equal
+    assert!(
+        models[0] == models[1],
+        "policies differ between 1 and 2 threads"
+    );
+}

@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# The whole test suite, as CI runs it: fetches the MuJoCo library if it is
+# missing (scripts/setup-mujoco.sh, from PyPI), then runs every crate's tests
+# with every feature.
+#
+# usage: scripts/test.sh [extra cargo test arguments]
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+eval "$(scripts/setup-mujoco.sh --quiet)"
+export LD_LIBRARY_PATH="${MUJOCO_DYNAMIC_LINK_DIR}${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+cargo test --workspace --all-features "$@"

@@ -1,0 +1,535 @@
+//! The stages of a study: train (or load) the candidates, train one
+//! selector per `w`, evaluate everything on the same seeds, write the
+//! report. Every stage leaves its results in the output folder and is
+//! skipped when they are already there, so a killed run continues where it
+//! stopped; `force` redoes a stage.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+
+use caaps_cem::Cem;
+use caaps_core::model::{ModelMeta, load_policy, load_selector, save_selector};
+use caaps_core::{
+    Agent, BlackBox, EnvRegistry, EvalReport, Executor, JsonlObserver, MetaPolicy, MlpSelector,
+    PolicySet, ProgressObserver, RayonEvaluator, RolloutSpec, SelectMode, SelectorTask,
+    SinglePolicyAgent, StepRecord, derive_seed, evaluate, run_episode, write_json_atomic,
+};
+
+use super::config::{ExperimentConfig, PolicyTrainerConfig, SelectorConfig, SelectorTrainerConfig};
+use super::similarity::{Similarity, similarity};
+
+const STREAM_EVAL: u64 = 0xE7A1;
+const STREAM_SELECTOR: u64 = 0x5E1E;
+
+/// One single-policy baseline, evaluated.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BaselineEval {
+    /// Candidate name.
+    pub name: String,
+    /// Hidden widths.
+    pub shape: Vec<usize>,
+    /// FLOPs per forward pass.
+    pub flops: u64,
+    /// Normalised cost `p` under the configured model.
+    pub cost: f64,
+    /// Evaluation results.
+    pub report: EvalReport,
+    /// Wall-clock inference time per step, nanoseconds (median of repeats).
+    pub ns_per_step: f64,
+}
+
+/// One meta-policy, evaluated.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CaapsEval {
+    /// The cost weight it was trained with.
+    pub w: f64,
+    /// The trainer kind.
+    pub trainer: String,
+    /// Evaluation results.
+    pub report: EvalReport,
+    /// Wall-clock inference time per step (selector + chosen policy), ns.
+    pub ns_per_step: f64,
+    /// Seconds its training took (0 when it was trained in an earlier run
+    /// and the time was not recorded).
+    pub train_seconds: f64,
+}
+
+/// Everything the evaluation stage measured.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Evaluation {
+    /// Environment id.
+    pub env: String,
+    /// Candidate names in order.
+    pub candidates: Vec<String>,
+    /// Cost model name.
+    pub cost_model: String,
+    /// Cost model values `p`.
+    pub costs: Vec<f64>,
+    /// Raw cost model values before normalisation.
+    pub raw_costs: Vec<f64>,
+    /// Cost model warnings (collapsed costs).
+    pub cost_warnings: Vec<String>,
+    /// Selector FLOPs per evaluation.
+    pub selector_flops: u64,
+    /// Single-policy baselines.
+    pub baselines: Vec<BaselineEval>,
+    /// Meta-policies, one per `w`.
+    pub caaps: Vec<CaapsEval>,
+    /// Candidate similarity.
+    pub similarity: Similarity,
+    /// One evaluation episode of a chosen meta-policy, step by step.
+    pub trajectory: Trajectory,
+}
+
+/// A recorded episode of one meta-policy.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Trajectory {
+    /// The `w` of the meta-policy.
+    pub w: f64,
+    /// The steps.
+    pub steps: Vec<StepRecord>,
+}
+
+/// A study on disk.
+pub struct Study {
+    /// The configuration.
+    pub cfg: ExperimentConfig,
+    /// The output folder.
+    pub out: PathBuf,
+    /// The environment registry.
+    pub registry: EnvRegistry,
+    /// Redo stages even when their results exist.
+    pub force: bool,
+    /// Show progress bars.
+    pub progress: bool,
+}
+
+fn w_tag(w: f64) -> String {
+    format!("w{w}")
+}
+
+impl Study {
+    /// A study writing to the config's output folder.
+    pub fn new(cfg: ExperimentConfig, force: bool) -> Result<Self> {
+        let registry = caaps_envs::registry();
+        registry.maker(&cfg.env).context("`env`")?;
+        let out = cfg.out_dir();
+        std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+        let text = toml::to_string_pretty(&cfg).context("serialising the config")?;
+        std::fs::write(out.join("config.toml"), text).context("writing config.toml")?;
+        Ok(Study {
+            cfg,
+            out,
+            registry,
+            force,
+            progress: true,
+        })
+    }
+
+    /// Runs every stage.
+    pub fn run(&self) -> Result<()> {
+        let t = Instant::now();
+        self.train_policies()?;
+        self.train_selectors()?;
+        self.evaluate()?;
+        self.report()?;
+        println!(
+            "study {} done in {:.1} s: {}",
+            self.cfg.name,
+            t.elapsed().as_secs_f64(),
+            self.out.join("report.md").display()
+        );
+        Ok(())
+    }
+
+    fn policies_dir(&self) -> PathBuf {
+        self.out.join("policies")
+    }
+
+    fn selector_dir(&self, w: f64) -> PathBuf {
+        self.out.join("selectors").join(w_tag(w))
+    }
+
+    /// The candidate model files, in order (trained or given).
+    pub fn policy_files(&self) -> Vec<PathBuf> {
+        if !self.cfg.policies.files.is_empty() {
+            return self.cfg.policies.files.clone();
+        }
+        self.cfg
+            .policies
+            .shapes
+            .iter()
+            .map(|h| {
+                self.policies_dir()
+                    .join(format!("{}.safetensors", caaps_pg::ppo::shape_stem(h)))
+            })
+            .collect()
+    }
+
+    /// Stage 1: trains the candidates (or checks the given files).
+    pub fn train_policies(&self) -> Result<Vec<PathBuf>> {
+        let t = Instant::now();
+        let files = self.policy_files();
+        match &self.cfg.policies.trainer {
+            None => {
+                for f in &files {
+                    load_policy(f).with_context(|| format!("`policies.files`: {}", f.display()))?;
+                }
+                println!("[policies] {} given model files checked", files.len());
+            }
+            Some(PolicyTrainerConfig::Ppo(ppo)) => {
+                let dir = self.policies_dir();
+                if self.force && dir.exists() {
+                    std::fs::remove_dir_all(&dir)
+                        .with_context(|| format!("removing {}", dir.display()))?;
+                }
+                let todo = files.iter().filter(|f| !f.exists()).count();
+                caaps_pg::train_policy_set(
+                    ppo,
+                    &self.registry,
+                    &self.cfg.env,
+                    &self.cfg.policies.shapes,
+                    &dir,
+                    self.cfg.seed,
+                    self.progress,
+                )?;
+                println!(
+                    "[policies] {} trained, {} already there ({:.1} s) in {}",
+                    todo,
+                    files.len() - todo,
+                    t.elapsed().as_secs_f64(),
+                    dir.display()
+                );
+            }
+        }
+        Ok(files)
+    }
+
+    /// The candidate set, loaded from the model files.
+    pub fn policy_set(&self) -> Result<Arc<PolicySet>> {
+        let mut members = Vec::new();
+        for f in self.policy_files() {
+            let (m, meta) =
+                load_policy(&f).with_context(|| format!("loading candidate {}", f.display()))?;
+            if let Some(e) = &meta.env_id
+                && e != &self.cfg.env
+            {
+                bail!(
+                    "{}: trained on {e}, but the study's env is {}",
+                    f.display(),
+                    self.cfg.env
+                );
+            }
+            let name = meta
+                .name
+                .clone()
+                .unwrap_or_else(|| caaps_pg::ppo::shape_name(m.hidden()));
+            members.push((name, m));
+        }
+        Ok(Arc::new(PolicySet::new(members)?))
+    }
+
+    fn task(&self, set: Arc<PolicySet>, w: f64) -> Result<SelectorTask> {
+        let SelectorConfig::Mlp { hidden, min_dwell } = &self.cfg.selector;
+        let o = &self.cfg.objective;
+        let spec = RolloutSpec {
+            w,
+            gamma: o.gamma,
+            switch_penalty: o.switch_penalty,
+            max_steps: None,
+        };
+        let mut task = SelectorTask::new(
+            &self.registry,
+            &self.cfg.env,
+            set,
+            &self.cfg.cost,
+            spec,
+            o.rollouts_per_sample,
+            hidden.as_deref(),
+        )?;
+        task.factory.min_dwell = *min_dwell;
+        Ok(task)
+    }
+
+    /// Stage 2: one selector per `w`.
+    pub fn train_selectors(&self) -> Result<()> {
+        let set = self.policy_set()?;
+        for (i, w) in self.cfg.objective.w.iter().enumerate() {
+            let dir = self.selector_dir(*w);
+            let file = dir.join("selector.safetensors");
+            if self.force && dir.exists() {
+                std::fs::remove_dir_all(&dir)
+                    .with_context(|| format!("removing {}", dir.display()))?;
+            }
+            if file.exists() {
+                println!("[selector w={w}] already trained: {}", file.display());
+                continue;
+            }
+            std::fs::create_dir_all(&dir)?;
+            let t = Instant::now();
+            let task = self.task(set.clone(), *w)?;
+            let seed = derive_seed(self.cfg.seed, STREAM_SELECTOR, i as u64);
+            let params = self.train_one(&task, seed, &dir, *w)?;
+            let selector = task.factory.selector(&params)?;
+            let secs = t.elapsed().as_secs_f64();
+            let mut meta = ModelMeta {
+                env_id: Some(self.cfg.env.clone()),
+                name: Some(format!("selector {}", w_tag(*w))),
+                candidates: Some(set.names().to_vec()),
+                ..Default::default()
+            };
+            meta.extra.insert("w".into(), w.to_string());
+            meta.extra
+                .insert("trainer".into(), self.cfg.trainer.kind().into());
+            meta.extra
+                .insert("train_seconds".into(), format!("{secs:.3}"));
+            meta.extra
+                .insert("min_dwell".into(), task.factory.min_dwell.to_string());
+            save_selector(&file, &selector, &meta)?;
+            println!(
+                "[selector w={w}] trained with {} in {secs:.1} s: {}",
+                self.cfg.trainer.kind(),
+                file.display()
+            );
+        }
+        Ok(())
+    }
+
+    fn train_one(&self, task: &SelectorTask, seed: u64, dir: &Path, w: f64) -> Result<Vec<f64>> {
+        let label = format!("{} w={w}", self.cfg.trainer.kind());
+        let ck = dir.join("checkpoint.json");
+        let metrics = dir.join("metrics.jsonl");
+        match &self.cfg.trainer {
+            SelectorTrainerConfig::Cem(c) => {
+                let objective = task.objective(SelectMode::Argmax);
+                let evaluator = RayonEvaluator::global();
+                let problem = BlackBox::new(&objective, &evaluator);
+                let mut exec = Executor::new(Cem::new(c.clone())?, seed)
+                    .checkpoint(&ck, 1)
+                    .observe(JsonlObserver::new(&metrics));
+                if self.progress {
+                    exec = exec.observe(ProgressObserver::new(&label));
+                }
+                let out = exec.run(&problem)?;
+                Ok(Cem::new(c.clone())?.solution(&out.state).to_vec())
+            }
+            SelectorTrainerConfig::Reinforce(_) | SelectorTrainerConfig::Hybrid(_) => {
+                bail!("PENDING: pg selector trainers")
+            }
+        }
+    }
+
+    /// Loads the trained selector of `w`.
+    pub fn selector(&self, w: f64) -> Result<MlpSelector> {
+        let f = self.selector_dir(w).join("selector.safetensors");
+        let (s, _) = load_selector(&f)
+            .with_context(|| format!("loading {} (run train-selector first)", f.display()))?;
+        Ok(s)
+    }
+
+    fn eval_seeds(&self) -> Vec<u64> {
+        (0..self.cfg.evaluation.episodes as u64)
+            .map(|i| derive_seed(self.cfg.evaluation.seed, STREAM_EVAL, i))
+            .collect()
+    }
+
+    fn eval_file(&self) -> PathBuf {
+        self.out.join("evaluation.json")
+    }
+
+    /// Stage 3: evaluates baselines and meta-policies on the same seeds,
+    /// times their inference, measures candidate similarity.
+    pub fn evaluate(&self) -> Result<Evaluation> {
+        let file = self.eval_file();
+        if !self.force && file.exists() {
+            let text = std::fs::read_to_string(&file)?;
+            if let Ok(e) = serde_json::from_str::<Evaluation>(&text) {
+                println!("[evaluate] already done: {}", file.display());
+                return Ok(e);
+            }
+        }
+        let t = Instant::now();
+        let set = self.policy_set()?;
+        let costs = set.costs(&self.cfg.cost)?;
+        let costs_arc: Arc<[f64]> = costs.p.clone().into();
+        let maker = self.registry.maker(&self.cfg.env)?;
+        let seeds = self.eval_seeds();
+        let spec = RolloutSpec {
+            w: 0.0,
+            gamma: self.cfg.objective.gamma,
+            switch_penalty: 0.0,
+            max_steps: None,
+        };
+        let SelectorConfig::Mlp { min_dwell, .. } = &self.cfg.selector;
+        let min_dwell = *min_dwell;
+
+        // Observations for the timing: the largest policy's visited states.
+        let largest = set.largest();
+        let mut timing_obs: Vec<Vec<f64>> = Vec::new();
+        {
+            let mut env = maker();
+            let mut agent = SinglePolicyAgent::new(set.get_arc(largest), largest, 1.0);
+            let mut k = 0u64;
+            while timing_obs.len() < self.cfg.evaluation.timing_steps {
+                let mut rec = Vec::new();
+                run_episode(
+                    env.as_mut(),
+                    &mut agent,
+                    derive_seed(self.cfg.evaluation.seed, 77, k),
+                    &spec,
+                    Some(&mut rec),
+                )?;
+                timing_obs.extend(rec.into_iter().map(|r| r.obs));
+                k += 1;
+            }
+            timing_obs.truncate(self.cfg.evaluation.timing_steps);
+        }
+
+        let mut baselines = Vec::new();
+        for i in 0..set.len() {
+            let p = set.get_arc(i);
+            let c = costs.p[i];
+            let rep = evaluate(
+                &maker,
+                || Ok(Box::new(SinglePolicyAgent::new(p.clone(), i, c)) as Box<dyn Agent>),
+                &seeds,
+                &spec,
+            )?;
+            let mut agent = SinglePolicyAgent::new(p.clone(), i, c);
+            let ns = time_agent(&mut agent, &timing_obs, set.action_dim());
+            println!(
+                "[evaluate] {:<12} return {:9.2} ± {:7.2}  {:6} FLOPs/step  {:7.1} ns/step",
+                set.name(i),
+                rep.task_return.mean,
+                rep.task_return.ci95,
+                set.get(i).flops(),
+                ns
+            );
+            baselines.push(BaselineEval {
+                name: set.name(i).to_string(),
+                shape: set.get(i).hidden().to_vec(),
+                flops: set.get(i).flops(),
+                cost: c,
+                report: rep,
+                ns_per_step: ns,
+            });
+        }
+
+        let mut caaps = Vec::new();
+        let mut selector_flops = 0;
+        for w in &self.cfg.objective.w {
+            let sel = self.selector(*w)?;
+            selector_flops = caaps_core::Selector::flops(&sel);
+            let make = || {
+                Ok(Box::new(
+                    MetaPolicy::new(
+                        sel.clone(),
+                        set.clone(),
+                        costs_arc.clone(),
+                        SelectMode::Argmax,
+                    )
+                    .with_min_dwell(min_dwell),
+                ) as Box<dyn Agent>)
+            };
+            let rep = evaluate(&maker, make, &seeds, &spec)?;
+            let mut agent = MetaPolicy::new(
+                sel.clone(),
+                set.clone(),
+                costs_arc.clone(),
+                SelectMode::Argmax,
+            )
+            .with_min_dwell(min_dwell);
+            let ns = time_agent(&mut agent, &timing_obs, set.action_dim());
+            let train_seconds =
+                caaps_core::model::load_mlp(&self.selector_dir(*w).join("selector.safetensors"))
+                    .ok()
+                    .and_then(|(_, _, m)| m.extra.get("train_seconds").and_then(|s| s.parse().ok()))
+                    .unwrap_or(0.0);
+            println!(
+                "[evaluate] CAAPS w={w:<6} return {:9.2} ± {:7.2}  {:8.1} FLOPs/step (+{:.0} selector)  {:7.1} ns/step  usage {:?}",
+                rep.task_return.mean,
+                rep.task_return.ci95,
+                rep.policy_flops_per_step,
+                rep.selector_flops_per_step,
+                ns,
+                rep.usage
+                    .iter()
+                    .map(|u| (u * 1000.0).round() / 1000.0)
+                    .collect::<Vec<_>>()
+            );
+            caaps.push(CaapsEval {
+                w: *w,
+                trainer: self.cfg.trainer.kind().into(),
+                report: rep,
+                ns_per_step: ns,
+                train_seconds,
+            });
+        }
+
+        let sim = similarity(&maker, &set, &seeds[..seeds.len().min(10)], &spec)?;
+        let pick = super::report::best_tradeoff(&baselines, &caaps).unwrap_or(0);
+        let w = self.cfg.objective.w[pick];
+        let sel = self.selector(w)?;
+        let mut agent = MetaPolicy::new(sel, set.clone(), costs_arc.clone(), SelectMode::Argmax)
+            .with_min_dwell(min_dwell);
+        let mut env = maker();
+        let mut steps = Vec::new();
+        run_episode(env.as_mut(), &mut agent, seeds[0], &spec, Some(&mut steps))?;
+
+        let e = Evaluation {
+            env: self.cfg.env.clone(),
+            candidates: set.names().to_vec(),
+            cost_model: self.cfg.cost.name().into(),
+            costs: costs.p.clone(),
+            raw_costs: costs.raw.clone(),
+            cost_warnings: costs.warnings.clone(),
+            selector_flops,
+            baselines,
+            caaps,
+            similarity: sim,
+            trajectory: Trajectory { w, steps },
+        };
+        write_json_atomic(&file, &e)?;
+        println!(
+            "[evaluate] done in {:.1} s: {}",
+            t.elapsed().as_secs_f64(),
+            file.display()
+        );
+        Ok(e)
+    }
+
+    /// Stage 4: the report (markdown, JSON, plots) from the evaluation.
+    pub fn report(&self) -> Result<()> {
+        let file = self.eval_file();
+        let text = std::fs::read_to_string(&file)
+            .with_context(|| format!("reading {} (run evaluate first)", file.display()))?;
+        let e: Evaluation =
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", file.display()))?;
+        super::report::write_report(&self.out, &self.cfg, &e)?;
+        println!("[report] {}", self.out.join("report.md").display());
+        Ok(())
+    }
+}
+
+/// Median over repeats of the wall-clock time per step of `agent` acting on
+/// `obs` (inference only: no environment).
+fn time_agent(agent: &mut dyn Agent, obs: &[Vec<f64>], action_dim: usize) -> f64 {
+    let mut a = vec![0.0; action_dim];
+    let mut rng = caaps_core::rng::rng(0);
+    let mut times = Vec::new();
+    for _ in 0..7 {
+        agent.begin_episode(&mut rng);
+        let t = Instant::now();
+        for o in obs {
+            let d = agent.act(o, &mut a, &mut rng);
+            std::hint::black_box(d);
+        }
+        times.push(t.elapsed().as_nanos() as f64 / obs.len().max(1) as f64);
+    }
+    times.sort_by(|a, b| a.total_cmp(b));
+    times[times.len() / 2]
+}

@@ -1,0 +1,109 @@
+//! The experiment command end to end on a tiny budget: stages, resume,
+//! report files, and config errors that name the key and line.
+
+use caaps::experiment::{ExperimentConfig, Study};
+
+fn tiny(out: &std::path::Path, trainer: &str) -> String {
+    format!(
+        r#"
+name = "tiny"
+env = "Pendulum-v1"
+out_dir = "{}"
+[policies]
+shapes = [[], [64]]
+[policies.trainer]
+kind = "ppo"
+frames_per_update = 1000
+updates = 2
+n_minibatches = 4
+[trainer]
+{trainer}
+[objective]
+w = [0.0, 2.0]
+rollouts_per_sample = 2
+[evaluation]
+episodes = 4
+timing_steps = 400
+"#,
+        out.display()
+    )
+}
+
+const CEM: &str = "kind = \"cem\"\nsamples = 16\nelites = 4\nepochs = 2";
+
+#[test]
+fn a_tiny_study_runs_resumes_and_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = ExperimentConfig::from_toml(&tiny(dir.path(), CEM), "tiny.toml").unwrap();
+    let mut s = Study::new(cfg.clone(), false).unwrap();
+    s.progress = false;
+    s.run().unwrap();
+    for f in [
+        "report.md",
+        "report.json",
+        "evaluation.json",
+        "plots/return_vs_flops.svg",
+        "plots/return_vs_flops.png",
+        "plots/trajectory.svg",
+        "plots/trajectory.png",
+        "policies/policy_linear.safetensors",
+        "selectors/w2/selector.safetensors",
+        "selectors/w2/metrics.jsonl",
+    ] {
+        assert!(dir.path().join(f).exists(), "{f} missing");
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap()).unwrap();
+    let b = &report["baselines"][0];
+    for k in ["name", "shape", "flops", "return_mean", "return_ci95"] {
+        assert!(!b[k].is_null(), "baselines[0].{k}");
+    }
+    let c = &report["caaps"][1];
+    for k in ["w", "trainer", "policy_flops", "selector_flops", "return_mean", "return_ci95", "usage"] {
+        assert!(!c[k].is_null(), "caaps[1].{k}");
+    }
+    assert_eq!(c["w"], 2.0);
+    let usage: f64 = c["usage"].as_array().unwrap().iter().map(|u| u.as_f64().unwrap()).sum();
+    assert!((usage - 1.0).abs() < 1e-9);
+
+    // A second run finds every stage done and reproduces the report.
+    let before = std::fs::read_to_string(dir.path().join("evaluation.json")).unwrap();
+    let sel = std::fs::metadata(dir.path().join("selectors/w2/selector.safetensors")).unwrap().modified().unwrap();
+    let mut s2 = Study::new(cfg, false).unwrap();
+    s2.progress = false;
+    s2.run().unwrap();
+    let sel2 = std::fs::metadata(dir.path().join("selectors/w2/selector.safetensors")).unwrap().modified().unwrap();
+    assert_eq!(sel, sel2, "the selector was retrained");
+    assert_eq!(before, std::fs::read_to_string(dir.path().join("evaluation.json")).unwrap());
+}
+
+#[test]
+fn config_errors_name_the_key_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = tiny(dir.path(), CEM).replace("rollouts_per_sample = 2", "rollouts_per_sample = 2\nroll_outs = 3");
+    let e = ExperimentConfig::from_toml(&text, "x.toml").unwrap_err().to_string();
+    assert!(e.contains("roll_outs") && e.contains("line"), "{e}");
+
+    let text = tiny(dir.path(), "kind = \"cem\"\nsamples = 4\nelites = 8");
+    let e = format!("{:#}", ExperimentConfig::from_toml(&text, "x.toml").unwrap_err());
+    assert!(e.contains("elites"), "{e}");
+
+    let text = tiny(dir.path(), "kind = \"annealing\"");
+    let e = ExperimentConfig::from_toml(&text, "x.toml").unwrap_err().to_string();
+    assert!(e.contains("annealing"), "{e}");
+
+    let text = tiny(dir.path(), CEM).replace("w = [0.0, 2.0]", "w = []");
+    let e = format!("{:#}", ExperimentConfig::from_toml(&text, "x.toml").unwrap_err());
+    assert!(e.contains("objective.w"), "{e}");
+
+    let text = tiny(dir.path(), CEM).replace("Pendulum-v1", "Pendulum-v9");
+    let cfg = ExperimentConfig::from_toml(&text, "x.toml").unwrap();
+    let e = format!("{:#}", Study::new(cfg, false).err().unwrap());
+    assert!(e.contains("Pendulum-v9"), "{e}");
+}
+
+#[test]
+fn the_embedded_main_job_config_parses() {
+    let text = include_str!("../examples/configs/pendulum.toml");
+    ExperimentConfig::from_toml(text, "pendulum.toml").unwrap();
+}
