@@ -49,10 +49,7 @@ fn main() -> Result<()> {
         ..Default::default()
     };
     let objective = RolloutObjective::new(maker.clone(), factory.clone(), spec, 10)?;
-    let config = CemConfig::default()
-        .samples(200)
-        .elites(20)
-        .epochs(epochs);
+    let config = CemConfig::default().samples(200).elites(20).epochs(epochs);
     let cem = Cem::new(config)?;
     let trainer = cem.clone();
     println!(

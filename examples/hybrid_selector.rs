@@ -15,8 +15,13 @@
 //! take 2 REINFORCE steps of 2 episodes (16000 per generation). Each
 //! method is scored at B/2 and at B.
 //!
-//! Expected (measured, B = 480000, about a minute on two cores): see the
-//! table in the caaps-pg crate docs.
+//! Expected (measured, B = 480000, about 10 s on two cores once the
+//! candidates exist): mean augmented return over the three seeds at 480000
+//! steps: CEM -250.6, REINFORCE -253.7 (one run at -319.5), hybrid -229.5
+//! (all three within -229.0..-229.9); full table in the caaps-pg crate
+//! docs. Optional second argument: a JSON `HybridConfig` to try variants
+//! (its `cem` part is replaced by the comparison's); a third argument runs
+//! the hybrid only.
 
 use std::path::Path;
 use std::sync::Arc;

@@ -14,8 +14,12 @@
 #   ROUNDS                   alternations of Rust and Python per id (default 3); the
 #                            fastest of each is kept, as load from other work only slows
 #
-# Prints one line per id: Rust us/step (criterion's median estimate),
-# Gymnasium us/step, and the ratio of steps/s (Rust / Gymnasium).
+# Prints one line per id, twice: by wall-clock time, then by CPU time of the
+# stepping thread (robust to other work on the machine). Rust us/step is
+# criterion's median estimate (bench groups mujoco_step and mujoco_step_cpu);
+# Gymnasium us/step is what gym_step_peer.py prints, for the CPU figure run
+# with time.perf_counter replaced by time.thread_time. The ratio is of
+# steps/s, Rust over Gymnasium.
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -43,21 +47,44 @@ to_us() { # "<value> <unit>" -> microseconds
         printf "%.2f", v }'
 }
 
-printf "%-22s %12s %12s %8s\n" "env" "rust us/step" "gym us/step" "ratio"
 min() { awk -v a="$1" -v b="$2" 'BEGIN { print (a == "" || b + 0 < a + 0) ? b : a }'; }
 
-for id in "${ids[@]}"; do
-    rust_us=""
-    gym_us=""
-    for _ in $(seq "$rounds"); do
-        line="$(cargo bench -q -p caaps-envs --features mujoco --bench mujoco_step -- "mujoco_step/$id\$" 2>/dev/null |
-            grep -A1 -E "mujoco_step/$id" | grep -E "time:" | head -n 1)"
-        # time:   [lo unit mid unit hi unit]
-        read -r mid unit < <(echo "$line" | sed -E 's/.*\[([^ ]+) ([^ ]+) ([^ ]+) ([^ ]+) .*/\3 \4/')
-        rust_us="$(min "$rust_us" "$(to_us "$mid" "$unit")")"
-        gym_line="$("$peer_py" "$peers/gym_step_peer.py" "$id" "$peer_steps" 2>/dev/null | grep "steps/s")"
-        gym_us="$(min "$gym_us" "$(echo "$gym_line" | sed -E 's/.*\(([0-9.]+) us\/step\).*/\1/')")"
+# rust_us GROUP ID: criterion's median estimate in microseconds.
+rust_us() {
+    local line mid unit
+    line="$(cargo bench -q -p caaps-envs --features mujoco --bench mujoco_step -- "$1/$2\$" 2>/dev/null |
+        grep -A1 -E "$1/$2" | grep -E "time:" | head -n 1)"
+    # time:   [lo unit mid unit hi unit]
+    read -r mid unit < <(echo "$line" | sed -E 's/.*\[([^ ]+) ([^ ]+) ([^ ]+) ([^ ]+) .*/\3 \4/')
+    to_us "$mid" "${unit%(cpu)}"
+}
+
+# gym_us CLOCK ID: the peer's us/step, CLOCK = perf_counter (wall) or thread_time (cpu).
+gym_us() {
+    "$peer_py" -c 'import runpy, sys, time
+clock = sys.argv[1]
+time.perf_counter = getattr(time, clock)
+sys.argv = sys.argv[2:]
+runpy.run_path(sys.argv[0], run_name="__main__")' "$1" "$peers/gym_step_peer.py" "$2" "$peer_steps" 2>/dev/null |
+        grep "steps/s" | sed -E 's/.*\(([0-9.]+) us\/step\).*/\1/'
+}
+
+for clock in wall cpu; do
+    echo "== $clock time (best of $rounds)"
+    printf "%-22s %12s %12s %8s\n" "env" "rust us/step" "gym us/step" "ratio"
+    for id in "${ids[@]}"; do
+        r=""
+        g=""
+        for _ in $(seq "$rounds"); do
+            if [[ $clock == wall ]]; then
+                r="$(min "$r" "$(rust_us mujoco_step "$id")")"
+                g="$(min "$g" "$(gym_us perf_counter "$id")")"
+            else
+                r="$(min "$r" "$(rust_us mujoco_step_cpu "$id")")"
+                g="$(min "$g" "$(gym_us thread_time "$id")")"
+            fi
+        done
+        ratio="$(awk -v r="$r" -v g="$g" 'BEGIN { printf "%.2f", g / r }')"
+        printf "%-22s %12s %12s %7sx\n" "$id" "$r" "$g" "$ratio"
     done
-    ratio="$(awk -v r="$rust_us" -v g="$gym_us" 'BEGIN { printf "%.2f", g / r }')"
-    printf "%-22s %12s %12s %7sx\n" "$id" "$rust_us" "$gym_us" "$ratio"
 done

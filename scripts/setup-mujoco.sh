@@ -67,8 +67,16 @@ if [[ ! -f "$lib_dir/$LIB_NAME" ]]; then
     wheel="$(ls "$wheel_dir"/mujoco-"${MUJOCO_VERSION}"-*.whl 2>/dev/null | head -n 1 || true)"
     if [[ -z "$wheel" ]]; then
         say "downloading mujoco==${MUJOCO_VERSION} from PyPI into $wheel_dir"
-        "$python" -m pip download --quiet --no-deps --only-binary=:all: \
-            --dest "$wheel_dir" "mujoco==${MUJOCO_VERSION}" >&2
+        # The wheel for this interpreter; failing that (a Python without a
+        # mujoco 3.17.0 wheel), the CPython 3.11 one: only its C library is used.
+        if ! "$python" -m pip download --quiet --no-deps --only-binary=:all: \
+            --dest "$wheel_dir" "mujoco==${MUJOCO_VERSION}" >&2; then
+            say "no wheel for this Python; fetching the CPython 3.11 wheel instead"
+            "$python" -m pip download --quiet --no-deps --only-binary=:all: \
+                --python-version 3.11 --implementation cp --abi cp311 \
+                --platform "manylinux_2_28_$(uname -m)" \
+                --dest "$wheel_dir" "mujoco==${MUJOCO_VERSION}" >&2
+        fi
         wheel="$(ls "$wheel_dir"/mujoco-"${MUJOCO_VERSION}"-*.whl 2>/dev/null | head -n 1 || true)"
     fi
     if [[ -z "$wheel" ]]; then

@@ -7,6 +7,7 @@
 //! caaps train-selector CONFIG   stage 2: one selector per w
 //! caaps evaluate CONFIG         stage 3: baselines and meta-policies
 //! caaps report CONFIG           stage 4: report.md, report.json, plots
+//! caaps rover EXPERIMENT [CONFIG] the rover study: placement, traverse, select
 //! caaps envs                    the environment registry, with spaces
 //! caaps info FILE               a model file's architecture, parameters and FLOPs
 //! ```
@@ -43,6 +44,17 @@ enum Command {
     Evaluate(StudyArgs),
     /// Stage 4: write report.md, report.json and the plots.
     Report(StudyArgs),
+    /// The rover study (thesis chapter 4): ACE vs OBKS in an arc planner.
+    Rover {
+        /// `placement` (Fig. 4.1), `traverse` (Fig. 4.2) or `select`
+        /// (the learned checker selector, Fig. 4.3).
+        experiment: String,
+        /// A TOML config (default: the built-in defaults of caaps-obks).
+        config: Option<PathBuf>,
+        /// Output folder.
+        #[arg(long, default_value = "runs/rover")]
+        out: PathBuf,
+    },
     /// Show a model file's architecture, parameter count and FLOPs.
     Info {
         /// A `.safetensors` policy or selector file.
@@ -88,6 +100,28 @@ fn study(args: &StudyArgs) -> Result<Study> {
     let mut s = Study::new(cfg, args.force)?;
     s.progress = !args.quiet;
     Ok(s)
+}
+
+fn rover(experiment: &str, config: Option<&std::path::Path>, out: &std::path::Path) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{elapsed_precise}] {bar:30} {pos}/{len} eta {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let mut progress = |p: caaps::obks::experiments::Progress| {
+        bar.set_length(p.total as u64);
+        bar.set_position(p.done as u64);
+        bar.set_message(p.stage.to_string());
+    };
+    let t = std::time::Instant::now();
+    let files = caaps::obks::experiments::run_experiment_from_file(experiment, config, out, &mut progress)?;
+    bar.finish_and_clear();
+    println!("[rover {experiment}] done in {:.1} s", t.elapsed().as_secs_f64());
+    for f in files {
+        println!("  {}", f.display());
+    }
+    Ok(())
 }
 
 fn envs() -> Result<()> {
@@ -156,6 +190,7 @@ fn main() -> Result<()> {
         Some(Command::TrainSelector(a)) => study(&a)?.train_selectors(),
         Some(Command::Evaluate(a)) => study(&a)?.evaluate().map(|_| ()),
         Some(Command::Report(a)) => study(&a)?.report(),
+        Some(Command::Rover { experiment, config, out }) => rover(&experiment, config.as_deref(), &out),
         None => {
             println!(
                 "caaps: no command given, running the main job (the embedded Pendulum study; `caaps --help` lists the commands)"

@@ -64,7 +64,27 @@ const STREAM_EVAL: u64 = 0xCE3E;
 /// and update (CEM-RL: gradient steps on half of the population), add or
 /// drop members (any number `>= E` is accepted), or evaluate them its own
 /// way. Draw from the iteration's RNG in the same order to keep runs
-/// reproducible.
+/// reproducible. None of these methods needs the problem, so a hybrid
+/// trainer can hold a `Cem<'static>` and keep the [`CemState`] inside its
+/// own state:
+///
+/// ```
+/// use caaps_cem::{Cem, CemConfig};
+/// use caaps_core::rng::rng;
+///
+/// let cem: Cem<'static> = Cem::new(CemConfig::default().samples(10).elites(2))?;
+/// let mut state = cem.initial_state(3)?;
+/// let mut r = rng(0);
+/// let mut population = cem.sample_population(&state, &mut r);
+/// // e.g. a gradient step on the first half of the members
+/// for member in &mut population[..5] {
+///     member.iter_mut().for_each(|x| *x *= 0.5);
+/// }
+/// let fitness: Vec<f64> = population.iter().map(|p| -p.iter().map(|x| x * x).sum::<f64>()).collect();
+/// let stats = cem.update(&mut state, &population, &fitness)?;
+/// assert_eq!((state.epoch, stats.epoch), (1, 0));
+/// # Ok::<(), caaps_cem::CemError>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct Cem<'a> {
     config: ValidCemConfig,

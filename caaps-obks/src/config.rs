@@ -651,3 +651,301 @@ impl PlannerConfig {
         Ok(())
     }
 }
+
+/// Which planning time labels the selector's training maps: the measured
+/// wall time of each traversal, or the [`PlanningCostModel`] applied to its
+/// deterministic work counts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeBasis {
+    /// `cycles x cycle_us + pose_checks x check_us` (the default): the same
+    /// seed gives the same labels on any machine, load and thread count,
+    /// which wall time does not (at 1-5 % CFA the two checkers' measured
+    /// times are within noise of each other).
+    Modeled,
+    /// The measured planning wall time (the thesis' label; not
+    /// reproducible run to run).
+    Measured,
+}
+
+/// The deterministic planning-time model used for labels (and reported next
+/// to the measured time): a traversal costs `cycle_us` per planning cycle
+/// (enumerating and ranking the candidates) plus the checker's cost per pose
+/// check.
+///
+/// CHOICE, calibrated by least squares (`time = cycle_us x cycles +
+/// check_us x pose_checks`, R^2 = 0.87 over 672 traversals) on the measured
+/// times of the default `select` run (release build, 2 worker threads on
+/// the shared 2-core machine): 1126 us per cycle, 1.69 us per ACE check,
+/// 13.3 us per OBKS check (the per-check costs agree with the placement
+/// experiment's 1.6-1.9 us and 13-15 us). Labels by this model and by the
+/// measured times agreed on 94 % of those maps.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlanningCostModel {
+    /// Cost of one planning cycle without its checks (us).
+    pub cycle_us: f64,
+    /// Cost of one ACE pose check inside the planner (us).
+    pub ace_check_us: f64,
+    /// Cost of one OBKS pose check inside the planner (us).
+    pub obks_check_us: f64,
+}
+
+impl Default for PlanningCostModel {
+    fn default() -> Self {
+        Self {
+            cycle_us: 1100.0,
+            ace_check_us: 1.7,
+            obks_check_us: 13.3,
+        }
+    }
+}
+
+impl PlanningCostModel {
+    /// Every cost finite and >= 0, the per-check costs > 0.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name: &'static str, value: f64| Err(ObksError::InvalidSelect { name, value });
+        if !(self.cycle_us.is_finite() && self.cycle_us >= 0.0) {
+            return bad("cost_model.cycle_us", self.cycle_us);
+        }
+        if !finite_pos(self.ace_check_us) {
+            return bad("cost_model.ace_check_us", self.ace_check_us);
+        }
+        if !finite_pos(self.obks_check_us) {
+            return bad("cost_model.obks_check_us", self.obks_check_us);
+        }
+        Ok(())
+    }
+
+    /// Modeled planning time (s) of `cycles` cycles with `pose_checks`
+    /// checks by `checker`.
+    pub fn time_s(&self, checker: CheckerKind, cycles: usize, pose_checks: usize) -> f64 {
+        let per = match checker {
+            CheckerKind::Ace => self.ace_check_us,
+            CheckerKind::Obks => self.obks_check_us,
+        };
+        1e-6 * (cycles as f64 * self.cycle_us + pose_checks as f64 * per)
+    }
+}
+
+/// Full-batch softmax cross-entropy training of the selector with Adam
+/// (`caaps_pg::grad` backpropagation).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GradientTrainConfig {
+    /// Full-batch Adam steps.
+    pub epochs: usize,
+    /// Adam step size.
+    pub lr: f64,
+    /// L2 penalty on the weights (not the biases), added to the mean loss as
+    /// `weight_decay / 2 * ||w||^2`.
+    pub weight_decay: f64,
+}
+
+impl Default for GradientTrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 600,
+            lr: 0.02,
+            weight_decay: 1e-3,
+        }
+    }
+}
+
+/// How the selector is trained on the labelled maps.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum SelectTrainer {
+    /// Cross-entropy gradient with Adam (the default).
+    Gradient(GradientTrainConfig),
+    /// caaps-cem's `Cem` maximising training-set classification accuracy
+    /// (any `CemConfig` field; its default is the thesis' Table A.2).
+    Cem(caaps_cem::CemConfig),
+}
+
+impl Default for SelectTrainer {
+    fn default() -> Self {
+        SelectTrainer::Gradient(GradientTrainConfig::default())
+    }
+}
+
+/// The learned checker selector experiment (thesis Fig. 4.3).
+///
+/// Training maps have a CFA drawn uniformly from `train_cfa_range`; the
+/// held-out test maps sit at `test_cfas` (the thesis' levels),
+/// `test_maps_per_cfa` each. Both checkers drive every map; the label is the
+/// checker that reaches the goal in the least planning time (success first).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SelectConfig {
+    /// Training maps.
+    pub train_maps: usize,
+    /// CFA range of the training maps, `[lo, hi]`.
+    pub train_cfa_range: [f64; 2],
+    /// CFA levels of the held-out maps.
+    pub test_cfas: Vec<f64>,
+    /// Held-out maps per level.
+    pub test_maps_per_cfa: usize,
+    /// Run seed: maps, their CFAs and the selector's initial weights derive
+    /// from it.
+    pub seed: u64,
+    /// Worker threads for the maps and the CEM evaluator (0 = one per core).
+    /// Results do not depend on it (with `time_basis = "modeled"`).
+    pub threads: usize,
+    /// Selector hidden widths (`[]`: linear scores). Default `[8]`: the
+    /// thesis selector's `4 K` for `K = 2` checkers.
+    pub hidden: Vec<usize>,
+    /// Half-width (m) of the start-goal corridor the corridor features are
+    /// computed over. CHOICE: 3 m (the 6 m look-ahead's lateral reach).
+    pub corridor_half_width: f64,
+    /// Which planning time decides the label.
+    pub time_basis: TimeBasis,
+    /// The modeled planning time.
+    pub cost_model: PlanningCostModel,
+    /// The selector trainer.
+    pub trainer: SelectTrainer,
+    /// Terrain (its `cfa` is overridden per map).
+    pub terrain: TerrainConfig,
+    /// Rover and checkers.
+    pub rover: RoverConfig,
+    /// Planner and protocol.
+    pub planner: PlannerConfig,
+}
+
+impl Default for SelectConfig {
+    fn default() -> Self {
+        Self {
+            train_maps: 240,
+            train_cfa_range: [0.01, 0.20],
+            test_cfas: crate::experiments::THESIS_CFAS.to_vec(),
+            test_maps_per_cfa: 12,
+            seed: 3,
+            threads: 0,
+            hidden: vec![8],
+            corridor_half_width: 3.0,
+            time_basis: TimeBasis::Modeled,
+            cost_model: PlanningCostModel::default(),
+            trainer: SelectTrainer::default(),
+            terrain: TerrainConfig::default(),
+            rover: RoverConfig::default(),
+            planner: PlannerConfig::default(),
+        }
+    }
+}
+
+impl SelectConfig {
+    /// Check every field of the experiment (and its terrain, rover and
+    /// planner); the first bad one is returned as its own error.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name: &'static str, value: f64| Err(ObksError::InvalidSelect { name, value });
+        if self.train_maps < 2 {
+            return bad("train_maps", self.train_maps as f64);
+        }
+        let [lo, hi] = self.train_cfa_range;
+        if !(lo.is_finite() && (0.0..=0.5).contains(&lo)) {
+            return bad("train_cfa_range", lo);
+        }
+        if !(hi.is_finite() && hi >= lo && hi <= 0.5) {
+            return bad("train_cfa_range", hi);
+        }
+        if self.test_cfas.is_empty() {
+            return bad("test_cfas", 0.0);
+        }
+        if let Some(&c) = self.test_cfas.iter().find(|c| !(0.0..=0.5).contains(*c)) {
+            return bad("test_cfas", c);
+        }
+        if self.test_maps_per_cfa == 0 {
+            return bad("test_maps_per_cfa", 0.0);
+        }
+        if self.hidden.contains(&0) {
+            return bad("hidden", 0.0);
+        }
+        if !finite_pos(self.corridor_half_width) {
+            return bad("corridor_half_width", self.corridor_half_width);
+        }
+        self.cost_model.validate()?;
+        match &self.trainer {
+            SelectTrainer::Gradient(g) => {
+                if g.epochs == 0 {
+                    return bad("trainer.epochs", 0.0);
+                }
+                if !finite_pos(g.lr) {
+                    return bad("trainer.lr", g.lr);
+                }
+                if !(g.weight_decay.is_finite() && g.weight_decay >= 0.0) {
+                    return bad("trainer.weight_decay", g.weight_decay);
+                }
+            }
+            SelectTrainer::Cem(c) => c.check_ref()?,
+        }
+        let gd = self.planner.goal_distance;
+        if gd >= self.terrain.size_x - 4.0 {
+            return Err(ObksError::InvalidExperiment {
+                name: "planner.goal_distance",
+                value: gd,
+            });
+        }
+        self.terrain.validate()?;
+        self.rover.validate()?;
+        self.planner.validate()
+    }
+}
+
+/// Every experiment of the rover study in one file: what `caaps rover
+/// placement|traverse|select [CONFIG] --out DIR` reads. Each section is
+/// optional (missing sections and keys take their defaults) and unknown
+/// keys are errors:
+///
+/// ```toml
+/// [placement]
+/// maps_per_cfa = 2
+///
+/// [traverse]
+/// cfas = [0.01, 0.07, 0.15]
+///
+/// [select]
+/// train_maps = 120
+/// trainer = { kind = "gradient", epochs = 400 }
+/// ```
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StudyConfig {
+    /// Random placement (Fig. 4.1).
+    pub placement: crate::experiments::PlacementConfig,
+    /// 20 m traversals (Fig. 4.2).
+    pub traverse: crate::experiments::TraverseConfig,
+    /// The learned checker selector (Fig. 4.3).
+    pub select: SelectConfig,
+}
+
+impl StudyConfig {
+    /// Parse a TOML string (`what` names it in errors).
+    pub fn from_toml_str(text: &str, what: &str) -> Result<Self> {
+        toml::from_str(text).map_err(|e| ObksError::ConfigParse {
+            path: what.to_string(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Read a TOML file, or the defaults when `path` is `None`.
+    pub fn load(path: Option<&std::path::Path>) -> Result<Self> {
+        match path {
+            None => Ok(Self::default()),
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| ObksError::ConfigRead {
+                    path: p.display().to_string(),
+                    source: e,
+                })?;
+                Self::from_toml_str(&text, &p.display().to_string())
+            }
+        }
+    }
+
+    /// The whole config as TOML (what a run used, for its output folder).
+    pub fn to_toml_string(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| ObksError::ConfigParse {
+            path: "<serialise>".into(),
+            message: e.to_string(),
+        })
+    }
+}

@@ -157,6 +157,44 @@ pub enum ObksError {
         /// The offending value.
         value: f64,
     },
+    /// A selector-experiment parameter is out of range.
+    #[error("select.{name} is out of range: {value}")]
+    InvalidSelect {
+        /// Which parameter.
+        name: &'static str,
+        /// The offending value.
+        value: f64,
+    },
+    /// The selector's training data cannot be used (empty, ragged, a label
+    /// out of range, a non-finite feature).
+    #[error("selector training data: {0}")]
+    InvalidDataset(String),
+    /// A config file could not be read.
+    #[error("cannot read config {path}: {source}")]
+    ConfigRead {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A config file is not valid TOML for [`crate::config::StudyConfig`]
+    /// (syntax, a misspelt key, a wrong type).
+    #[error("config {path}: {message}")]
+    ConfigParse {
+        /// The file (or `<string>`).
+        path: String,
+        /// The parser's message (it names the key and line).
+        message: String,
+    },
+    /// An experiment name the CLI does not know.
+    #[error("unknown rover experiment {0:?} (expected placement, traverse or select)")]
+    UnknownExperiment(String),
+    /// caaps-core failed (model file, trainer loop, evaluator).
+    #[error("core: {0}")]
+    Core(#[from] caaps_core::CoreError),
+    /// The CEM configuration was rejected.
+    #[error("cem: {0}")]
+    Cem(#[from] caaps_cem::CemError),
     /// The box-constrained QP step could not be solved.
     #[error("box QP step failed: {0}")]
     QpFailed(String),

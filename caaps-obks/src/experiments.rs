@@ -4,6 +4,10 @@
 //! result into markdown + JSON tables and SVG + PNG plots (Figures 4.1 and
 //! 4.2).
 //!
+//! `caaps rover select` ([`run_select`], [`write_select`]) trains the learned
+//! checker selector of Fig. 4.3 on generated maps; [`run_experiment_from_file`]
+//! drives any of the three from one TOML file ([`StudyConfig`]).
+//!
 //! Every map is recorded with its [`MapFeatures`] next to each checker's
 //! outcome on it (success, planning time), so the results double as training
 //! data for a learned checker selector (Fig. 4.3).
@@ -17,12 +21,20 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use crate::ace::Ace;
-use crate::config::{CheckerKind, PlannerConfig, RoverConfig, TerrainConfig};
+use crate::config::{
+    CheckerKind, PlannerConfig, RoverConfig, SelectConfig, SelectTrainer, StudyConfig,
+    TerrainConfig, TimeBasis,
+};
 use crate::error::{ObksError, Result};
 use crate::obks::Obks;
 use crate::planner::{AceChecker, CostMap, ObksChecker, Planner, SafetyChecker, TraverseEnd};
 use crate::rover::PlanarPose;
+use crate::select::{
+    CHECKERS, FEATURE_NAMES, SelectorFeatures, accuracy, checker_index, predict, selector_features,
+    train_selector,
+};
 use crate::terrain::Terrain;
+use caaps_core::MlpSelector;
 
 /// The thesis' CFA levels.
 pub const THESIS_CFAS: [f64; 8] = [0.01, 0.03, 0.05, 0.07, 0.10, 0.12, 0.15, 0.20];
@@ -772,4 +784,598 @@ fn draw_panels<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, panels: &[Pane
             .map_err(perr)?;
     }
     Ok(())
+}
+
+// ---------------------------------------------------------------------------
+// The learned checker selector (Fig. 4.3).
+// ---------------------------------------------------------------------------
+
+const STREAM_TRAIN: u64 = 0x7A1;
+const STREAM_TEST: u64 = 0x7E5;
+const STREAM_TRAIN_CFA: u64 = 0xCFA;
+const STREAM_SELECTOR: u64 = 0x5E1;
+
+/// Whether a map trained the selector or was held out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Split {
+    /// A training map.
+    Train,
+    /// A held-out test map.
+    Test,
+}
+
+/// One map of the selector experiment: its features, both checkers'
+/// traversals, the label and the trained selector's pick.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SelectMapRecord {
+    /// Train or test.
+    pub split: Split,
+    /// CFA the map was generated with.
+    pub cfa: f64,
+    /// Map seed.
+    pub seed: u64,
+    /// The selector's input.
+    pub features: SelectorFeatures,
+    /// One traversal per checker, in [`CHECKERS`] order.
+    pub runs: Vec<TraverseRun>,
+    /// Modeled planning time (s) per checker, in [`CHECKERS`] order.
+    pub modeled_time_s: Vec<f64>,
+    /// The label: the checker that succeeds, then the faster (by
+    /// `time_basis`).
+    pub best: CheckerKind,
+    /// The trained selector's pick.
+    pub chosen: CheckerKind,
+}
+
+impl SelectMapRecord {
+    fn run(&self, k: CheckerKind) -> &TraverseRun {
+        &self.runs[checker_index(k)]
+    }
+}
+
+/// A way of choosing the checker per map.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SelectPolicy {
+    /// ACE on every map.
+    AlwaysAce,
+    /// OBKS on every map.
+    AlwaysObks,
+    /// The learned selector's pick.
+    Selector,
+    /// The label (the best checker, known only in hindsight).
+    Oracle,
+}
+
+impl SelectPolicy {
+    /// All four, in table order.
+    pub const ALL: [SelectPolicy; 4] = [
+        SelectPolicy::AlwaysAce,
+        SelectPolicy::AlwaysObks,
+        SelectPolicy::Selector,
+        SelectPolicy::Oracle,
+    ];
+
+    /// Short name.
+    pub fn name(self) -> &'static str {
+        match self {
+            SelectPolicy::AlwaysAce => "always ACE",
+            SelectPolicy::AlwaysObks => "always OBKS",
+            SelectPolicy::Selector => "selector",
+            SelectPolicy::Oracle => "oracle",
+        }
+    }
+
+    fn pick(self, m: &SelectMapRecord) -> CheckerKind {
+        match self {
+            SelectPolicy::AlwaysAce => CheckerKind::Ace,
+            SelectPolicy::AlwaysObks => CheckerKind::Obks,
+            SelectPolicy::Selector => m.chosen,
+            SelectPolicy::Oracle => m.best,
+        }
+    }
+}
+
+/// One (CFA, policy) row of the held-out table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SelectRow {
+    /// CFA.
+    pub cfa: f64,
+    /// How the checker was chosen.
+    pub policy: SelectPolicy,
+    /// Held-out maps at this CFA.
+    pub maps: usize,
+    /// Fraction of traversals that reached the goal.
+    pub success_rate: f64,
+    /// Mean measured total planning time per traversal (s).
+    pub mean_planning_time_s: f64,
+    /// Mean modeled planning time per traversal (s).
+    pub mean_modeled_time_s: f64,
+    /// Fraction of maps on which this policy picks the label.
+    pub accuracy: f64,
+    /// Fraction of maps on which it picks OBKS.
+    pub obks_fraction: f64,
+}
+
+/// Result of [`run_select`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SelectResults {
+    /// The config that produced it.
+    pub config: SelectConfig,
+    /// Names of the selector's inputs.
+    pub feature_names: Vec<String>,
+    /// The trained selector (scores for ACE, OBKS), with its normaliser.
+    pub selector: MlpSelector,
+    /// Accuracy on the training maps.
+    pub train_accuracy: f64,
+    /// Accuracy on the held-out maps (thesis: 81 % for success, 92 % for
+    /// planning time, with a CNN on the raw map).
+    pub test_accuracy: f64,
+    /// The training majority label.
+    pub majority_class: CheckerKind,
+    /// Held-out accuracy of always predicting `majority_class`.
+    pub majority_test_accuracy: f64,
+    /// Held-out maps on which the pick reaches the goal whenever some
+    /// checker does (success-prediction accuracy).
+    pub test_success_accuracy: f64,
+    /// Labels per checker on the training maps, in [`CHECKERS`] order.
+    pub train_label_counts: Vec<usize>,
+    /// Labels per checker on the held-out maps.
+    pub test_label_counts: Vec<usize>,
+    /// Held-out table, per CFA and policy.
+    pub rows: Vec<SelectRow>,
+    /// Every map.
+    pub maps: Vec<SelectMapRecord>,
+    /// Wall time of the training step alone (s).
+    pub train_time_s: f64,
+}
+
+/// The start and goal of the traversal protocol on a map of this config.
+fn protocol(terrain: &TerrainConfig, planner: &PlannerConfig) -> Result<(PlanarPose, [f64; 2])> {
+    let sx = terrain.size_x;
+    let gd = planner.goal_distance;
+    if gd >= sx - 4.0 {
+        return Err(ObksError::InvalidExperiment {
+            name: "planner.goal_distance",
+            value: gd,
+        });
+    }
+    let start = PlanarPose::new(0.5 * (sx - gd), 0.5 * terrain.size_y, 0.0);
+    Ok((start, [start.x + gd, start.y]))
+}
+
+struct MapJob {
+    split: Split,
+    cfa: f64,
+    seed: u64,
+}
+
+/// Generate one map, drive both checkers over it, label it.
+fn select_map(cfg: &SelectConfig, planner: &Planner, job: &MapJob) -> Result<SelectMapRecord> {
+    let (start, goal) = protocol(&cfg.terrain, &cfg.planner)?;
+    let tcfg = TerrainConfig {
+        cfa: job.cfa,
+        ..cfg.terrain.clone()
+    };
+    let mut terrain = Terrain::generate(&tcfg, cfg.rover.geometry.contact_patch_radius, job.seed)?;
+    clear_start(&mut terrain, &start);
+    let features = selector_features(
+        &terrain,
+        &start,
+        goal,
+        cfg.corridor_half_width,
+        cfg.planner.cost_cell,
+    );
+    let mut runs = Vec::new();
+    let mut modeled = Vec::new();
+    for kind in CHECKERS {
+        let mut checker = checker_for(kind, &cfg.rover)?;
+        let out = planner.traverse(&terrain, checker.as_mut(), start, goal)?;
+        let pose_checks = out.cycles.iter().map(|c| c.pose_checks).sum();
+        modeled.push(cfg.cost_model.time_s(kind, out.cycles.len(), pose_checks));
+        runs.push(TraverseRun {
+            checker: kind,
+            success: out.success,
+            end: out.end,
+            planning_time_s: out.planning_time_s,
+            cycles: out.cycles.len(),
+            mean_cycle_time_s: out.mean_cycle_time_s(),
+            pose_checks,
+            driven: out.driven,
+            inefficiency: out.inefficiency,
+        });
+    }
+    let time = |i: usize| match cfg.time_basis {
+        TimeBasis::Modeled => modeled[i],
+        TimeBasis::Measured => runs[i].planning_time_s,
+    };
+    // Success first, then time; exact ties go to ACE (the cheaper check).
+    let (a, o) = (&runs[0], &runs[1]);
+    let obks_better = (o.success && !a.success) || (o.success == a.success && time(1) < time(0));
+    let best = if obks_better {
+        CheckerKind::Obks
+    } else {
+        CheckerKind::Ace
+    };
+    Ok(SelectMapRecord {
+        split: job.split,
+        cfa: job.cfa,
+        seed: job.seed,
+        features,
+        runs,
+        modeled_time_s: modeled,
+        best,
+        chosen: best,
+    })
+}
+
+/// Run the selector experiment: generate and label the training and
+/// held-out maps (in parallel on `cfg.threads` workers), train the selector
+/// on the training maps, score it and the fixed policies on the held-out
+/// maps per CFA.
+///
+/// With `time_basis = "modeled"` every field but the measured times
+/// (`planning_time_s`, `mean_cycle_time_s`, `mean_planning_time_s`,
+/// `train_time_s`) depends on the seed only, not on the thread count.
+pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Result<SelectResults> {
+    cfg.validate()?;
+    let planner = Planner::new(&cfg.planner)?;
+    let mut jobs = Vec::new();
+    let mut cfa_rng = caaps_core::rng::rng(caaps_core::derive_seed(cfg.seed, STREAM_TRAIN_CFA, 0));
+    let [lo, hi] = cfg.train_cfa_range;
+    for i in 0..cfg.train_maps {
+        let u: f64 = cfa_rng.random();
+        jobs.push(MapJob {
+            split: Split::Train,
+            cfa: lo + (hi - lo) * u,
+            seed: caaps_core::derive_seed(cfg.seed, STREAM_TRAIN, i as u64),
+        });
+    }
+    for (ci, &cfa) in cfg.test_cfas.iter().enumerate() {
+        for m in 0..cfg.test_maps_per_cfa {
+            jobs.push(MapJob {
+                split: Split::Test,
+                cfa,
+                seed: caaps_core::derive_seed(cfg.seed, STREAM_TEST + ci as u64, m as u64),
+            });
+        }
+    }
+    let threads = if cfg.threads > 0 {
+        cfg.threads
+    } else {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|_| ObksError::InvalidSelect {
+            name: "threads",
+            value: threads as f64,
+        })?;
+    let total = jobs.len();
+    let mut maps = Vec::with_capacity(total);
+    for chunk in jobs.chunks(2 * threads) {
+        progress(Progress {
+            stage: "select: maps",
+            done: maps.len(),
+            total,
+        });
+        let done: Vec<Result<SelectMapRecord>> = pool.install(|| {
+            use rayon::prelude::*;
+            chunk
+                .par_iter()
+                .with_max_len(1)
+                .map(|j| select_map(cfg, &planner, j))
+                .collect()
+        });
+        for r in done {
+            maps.push(r?);
+        }
+    }
+    progress(Progress {
+        stage: "select: maps",
+        done: total,
+        total,
+    });
+
+    let xy = |split: Split| -> (Vec<Vec<f64>>, Vec<usize>) {
+        maps.iter()
+            .filter(|m| m.split == split)
+            .map(|m| (m.features.to_vec(), checker_index(m.best)))
+            .unzip()
+    };
+    let (xtr, ytr) = xy(Split::Train);
+    let (xte, yte) = xy(Split::Test);
+    let t0 = Instant::now();
+    let selector = train_selector(
+        &xtr,
+        &ytr,
+        &cfg.hidden,
+        &cfg.trainer,
+        caaps_core::derive_seed(cfg.seed, STREAM_SELECTOR, 0),
+        cfg.threads,
+    )?;
+    let train_time_s = t0.elapsed().as_secs_f64();
+    progress(Progress {
+        stage: "select: trained",
+        done: total,
+        total,
+    });
+    for m in maps.iter_mut() {
+        let p = predict(&selector, &[m.features.to_vec()])[0];
+        m.chosen = CHECKERS[p];
+    }
+    let counts = |y: &[usize]| -> Vec<usize> {
+        (0..CHECKERS.len())
+            .map(|k| y.iter().filter(|&&l| l == k).count())
+            .collect()
+    };
+    let train_label_counts = counts(&ytr);
+    let test_label_counts = counts(&yte);
+    // Majority label; a tie goes to ACE.
+    let majority = if train_label_counts[1] > train_label_counts[0] {
+        1
+    } else {
+        0
+    };
+    let frac = |n: usize, d: usize| n as f64 / d.max(1) as f64;
+    let test: Vec<&SelectMapRecord> = maps.iter().filter(|m| m.split == Split::Test).collect();
+    let test_success_accuracy = frac(
+        test.iter()
+            .filter(|m| m.run(m.chosen).success == m.run(m.best).success)
+            .count(),
+        test.len(),
+    );
+    let mut rows = Vec::new();
+    for &cfa in &cfg.test_cfas {
+        let at: Vec<&&SelectMapRecord> = test.iter().filter(|m| m.cfa == cfa).collect();
+        for policy in SelectPolicy::ALL {
+            let picks: Vec<(CheckerKind, &SelectMapRecord)> =
+                at.iter().map(|m| (policy.pick(m), **m)).collect();
+            rows.push(SelectRow {
+                cfa,
+                policy,
+                maps: at.len(),
+                success_rate: frac(
+                    picks.iter().filter(|(k, m)| m.run(*k).success).count(),
+                    at.len(),
+                ),
+                mean_planning_time_s: mean(
+                    &picks
+                        .iter()
+                        .map(|(k, m)| m.run(*k).planning_time_s)
+                        .collect::<Vec<_>>(),
+                ),
+                mean_modeled_time_s: mean(
+                    &picks
+                        .iter()
+                        .map(|(k, m)| m.modeled_time_s[checker_index(*k)])
+                        .collect::<Vec<_>>(),
+                ),
+                accuracy: frac(picks.iter().filter(|(k, m)| *k == m.best).count(), at.len()),
+                obks_fraction: frac(
+                    picks
+                        .iter()
+                        .filter(|(k, _)| *k == CheckerKind::Obks)
+                        .count(),
+                    at.len(),
+                ),
+            });
+        }
+    }
+    Ok(SelectResults {
+        config: cfg.clone(),
+        feature_names: FEATURE_NAMES.iter().map(|s| s.to_string()).collect(),
+        train_accuracy: accuracy(&selector, &xtr, &ytr),
+        test_accuracy: accuracy(&selector, &xte, &yte),
+        majority_class: CHECKERS[majority],
+        majority_test_accuracy: frac(yte.iter().filter(|&&l| l == majority).count(), yte.len()),
+        test_success_accuracy,
+        train_label_counts,
+        test_label_counts,
+        selector,
+        rows,
+        maps,
+        train_time_s,
+    })
+}
+
+/// Write `select.md`, `select.json`, `fig4_3.svg`, `fig4_3.png` and the
+/// trained selector as a core model file `selector.safetensors` into `dir`;
+/// returns the paths.
+pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir)?;
+    let c = &result.config;
+    let n_test: usize = result.test_label_counts.iter().sum();
+    let mut md = format!(
+        "# Learned checker selector (Fig. 4.3)\n\n\
+         {} training maps (CFA uniform in [{:.0}, {:.0}] %), {} held-out maps ({} per CFA level); \
+         label = the checker that reaches the goal, then the one with the lower {} planning time. \
+         Selector: {} features -> MLP {:?} -> 2 scores, trainer `{}`.\n\n\
+         | | ours (held out) | thesis (CNN, test) |\n|---|---|---|\n\
+         | best-checker accuracy | {:.1} % | 92 % (planning time) |\n\
+         | picks a succeeding checker when one exists | {:.1} % | 81 % (success) |\n\
+         | majority-class baseline (always {}) | {:.1} % | - |\n\
+         | training accuracy | {:.1} % | - |\n\n\
+         Labels (ACE / OBKS): training {} / {}, held out {} / {}.\n\n\
+         | CFA % | policy | maps | success rate | mean planning time (s, measured) | mean planning time (s, modeled) | picks the label | picks OBKS |\n\
+         |---|---|---|---|---|---|---|---|\n",
+        c.train_maps,
+        100.0 * c.train_cfa_range[0],
+        100.0 * c.train_cfa_range[1],
+        n_test,
+        c.test_maps_per_cfa,
+        match c.time_basis {
+            TimeBasis::Modeled => "modeled",
+            TimeBasis::Measured => "measured",
+        },
+        result.feature_names.len(),
+        c.hidden,
+        match c.trainer {
+            SelectTrainer::Gradient(_) => "gradient",
+            SelectTrainer::Cem(_) => "cem",
+        },
+        100.0 * result.test_accuracy,
+        100.0 * result.test_success_accuracy,
+        result.majority_class.name().to_uppercase(),
+        100.0 * result.majority_test_accuracy,
+        100.0 * result.train_accuracy,
+        result.train_label_counts[0],
+        result.train_label_counts[1],
+        result.test_label_counts[0],
+        result.test_label_counts[1],
+    );
+    for r in &result.rows {
+        md += &format!(
+            "| {:.0} | {} | {} | {:.2} | {} | {} | {:.2} | {:.2} |\n",
+            r.cfa * 100.0,
+            r.policy.name(),
+            r.maps,
+            r.success_rate,
+            fmt(r.mean_planning_time_s, 4),
+            fmt(r.mean_modeled_time_s, 4),
+            r.accuracy,
+            r.obks_fraction,
+        );
+    }
+    let p_md = dir.join("select.md");
+    let p_js = dir.join("select.json");
+    let p_model = dir.join("selector.safetensors");
+    std::fs::write(&p_md, md)?;
+    std::fs::write(&p_js, serde_json::to_string_pretty(result)?)?;
+    let mut extra = std::collections::BTreeMap::new();
+    extra.insert(
+        "features".to_string(),
+        serde_json::to_string(&result.feature_names)?,
+    );
+    extra.insert(
+        "test_accuracy".to_string(),
+        format!("{}", result.test_accuracy),
+    );
+    caaps_core::model::save_selector(
+        &p_model,
+        &result.selector,
+        &caaps_core::ModelMeta {
+            env_id: Some("rover-checker-select".into()),
+            name: Some(format!("rover selector {:?}", c.hidden)),
+            candidates: Some(CHECKERS.iter().map(|k| k.name().to_string()).collect()),
+            extra,
+        },
+    )?;
+    let series = |f: &dyn Fn(&SelectRow) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
+        [
+            SelectPolicy::AlwaysAce,
+            SelectPolicy::AlwaysObks,
+            SelectPolicy::Selector,
+        ]
+        .iter()
+        .map(|&p| {
+            (
+                p.name().to_string(),
+                result
+                    .rows
+                    .iter()
+                    .filter(|r| r.policy == p && f(r).is_finite())
+                    .map(|r| (100.0 * r.cfa, f(r)))
+                    .collect(),
+            )
+        })
+        .collect()
+    };
+    let panels = vec![
+        Panel {
+            title: "traversal success".into(),
+            y_label: "success rate".into(),
+            series: series(&|r| r.success_rate),
+        },
+        Panel {
+            title: "path generation (measured)".into(),
+            y_label: "mean planning time (s)".into(),
+            series: series(&|r| r.mean_planning_time_s),
+        },
+        Panel {
+            title: "path generation (modeled)".into(),
+            y_label: "mean planning time (s)".into(),
+            series: series(&|r| r.mean_modeled_time_s),
+        },
+    ];
+    let p_svg = dir.join("fig4_3.svg");
+    let p_png = dir.join("fig4_3.png");
+    plot_panels(&p_svg, &p_png, &panels)?;
+    Ok(vec![p_md, p_js, p_svg, p_png, p_model])
+}
+
+// ---------------------------------------------------------------------------
+// The CLI's entry point.
+// ---------------------------------------------------------------------------
+
+/// An experiment of the rover study, as named on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Experiment {
+    /// Random placement (Fig. 4.1): [`run_placement`], [`write_placement`].
+    Placement,
+    /// 20 m traversals (Fig. 4.2): [`run_traverse`], [`write_traverse`].
+    Traverse,
+    /// Learned checker selector (Fig. 4.3): [`run_select`], [`write_select`].
+    Select,
+}
+
+impl std::str::FromStr for Experiment {
+    type Err = ObksError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "placement" => Ok(Experiment::Placement),
+            "traverse" => Ok(Experiment::Traverse),
+            "select" => Ok(Experiment::Select),
+            other => Err(ObksError::UnknownExperiment(other.to_string())),
+        }
+    }
+}
+
+impl Experiment {
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Experiment::Placement => "placement",
+            Experiment::Traverse => "traverse",
+            Experiment::Select => "select",
+        }
+    }
+}
+
+/// Run one experiment from a [`StudyConfig`] and write its outputs (plus
+/// the config used, as `<name>_config.toml`) into `out`; returns the paths
+/// written.
+pub fn run_study(
+    which: Experiment,
+    cfg: &StudyConfig,
+    out: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Vec<PathBuf>> {
+    let mut files = match which {
+        Experiment::Placement => write_placement(&run_placement(&cfg.placement, progress)?, out)?,
+        Experiment::Traverse => write_traverse(&run_traverse(&cfg.traverse, progress)?, out)?,
+        Experiment::Select => write_select(&run_select(&cfg.select, progress)?, out)?,
+    };
+    let p_cfg = out.join(format!("{}_config.toml", which.name()));
+    std::fs::write(&p_cfg, cfg.to_toml_string()?)?;
+    files.push(p_cfg);
+    Ok(files)
+}
+
+/// What `caaps rover placement|traverse|select [CONFIG] --out DIR` calls:
+/// load the TOML `config` (or the defaults when `None`), run the experiment
+/// named `which`, write its tables, plots (and, for `select`, the model
+/// file) into `out`. Returns the paths written.
+pub fn run_experiment_from_file(
+    which: &str,
+    config: Option<&Path>,
+    out: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Vec<PathBuf>> {
+    let which: Experiment = which.parse()?;
+    let cfg = StudyConfig::load(config)?;
+    run_study(which, &cfg, out, progress)
 }

@@ -17,8 +17,12 @@
 //! bilinear interpolation), [`rover`] (geometry, forward kinematics,
 //! analytic Jacobian, safety criteria), [`obks`], [`ace`], [`planner`]
 //! (ENav-style arc-primitive planner over a [`planner::SafetyChecker`]),
-//! [`experiments`] (Figures 4.1 and 4.2 as library entry points),
-//! [`config`] (every CHOICE of `ROVER.md` as a documented, validated field)
+//! [`select`] (the learned checker selector of Fig. 4.3: map features,
+//! labels, training), [`experiments`] (Figures 4.1-4.3 as library entry
+//! points, and [`experiments::run_experiment_from_file`], what
+//! `caaps rover placement|traverse|select [CONFIG] --out DIR` calls),
+//! [`config`] (every CHOICE of `ROVER.md` as a documented, validated field;
+//! [`config::StudyConfig`] is the one TOML file of all three experiments)
 //! and [`error`].
 //!
 //! ```
@@ -105,6 +109,44 @@
 //! reaches the goal: the qualitative finding of thesis Figures 4.1 and 4.2.
 //! (At 1-5 % the two planners' times per cycle are within noise of each
 //! other here, about 1-2 ms, dominated by ranking the 1694 candidates.)
+//!
+//! # The learned checker selector (Fig. 4.3)
+//!
+//! Both checkers drive every map; the label is the one that reaches the
+//! goal, then the one with the lower planning time (by default the
+//! deterministic [`config::PlanningCostModel`], calibrated on measured
+//! times, so labels do not depend on machine load or thread count). A
+//! core [`caaps_core::MlpSelector`] (16 map features -> 8 tanh -> 2 scores,
+//! the thesis' CAAPS selector shape, with the training set's normaliser)
+//! is trained by softmax cross-entropy with Adam (`caaps_pg::grad`), or by
+//! caaps-cem on training accuracy (`select.trainer = { kind = "cem" }`),
+//! and saved as `selector.safetensors`. Default run (240 training maps
+//! with CFA uniform in 1-20 %, 96 held-out maps, 12 per thesis level;
+//! 45-85 s on the shared 2 cores):
+//!
+//! | held out | ours | thesis (CNN on the raw map) |
+//! |---|---|---|
+//! | picks the best checker | 92.7 % (majority class: 69.8 %) | 92 % (planning time) |
+//! | picks a checker that succeeds whenever one does | 99.0 % | 81 % (success) |
+//!
+//! | CFA % | 1 | 3 | 5 | 7 | 10 | 12 | 15 | 20 |
+//! |---|---|---|---|---|---|---|---|---|
+//! | success, always ACE | 1.00 | 1.00 | 0.75 | 0.17 | 0 | 0 | 0 | 0 |
+//! | success, always OBKS | 1.00 | 1.00 | 1.00 | 1.00 | 1.00 | 1.00 | 1.00 | 0.92 |
+//! | success, selector | 1.00 | 1.00 | 0.92 | 1.00 | 1.00 | 1.00 | 1.00 | 0.92 |
+//! | planning time (ms, measured), ACE | 36 | 32 | 107 | 106 | 28 | 12 | 5 | 3 |
+//! | planning time (ms, measured), OBKS | 35 | 38 | 39 | 43 | 49 | 50 | 60 | 39 |
+//! | planning time (ms, measured), selector | 36 | 32 | 61 | 43 | 49 | 50 | 60 | 39 |
+//!
+//! (ACE's small times from 10 % on are failed traversals that stop at the
+//! first cycle without a passing path.) The crossover sits at 3-5 % CFA
+//! here, lower than the thesis' 7 %: our ACE is more conservative than
+//! the flight one. Commands:
+//!
+//! ```text
+//! cargo run --release -p caaps-obks --example rover_study -- select /tmp/rover_select
+//! cargo run --release -p caaps-obks --example rover_study -- traverse /tmp/rover_traverse rover.toml
+//! ```
 
 pub mod ace;
 pub mod config;
@@ -113,11 +155,14 @@ pub mod experiments;
 pub mod obks;
 pub mod planner;
 pub mod rover;
+pub mod select;
 pub mod terrain;
 
 pub use ace::{Ace, AceMaps, AceReport};
 pub use config::{CheckerKind, RoverConfig, TerrainConfig};
+pub use config::{SelectConfig, StudyConfig};
 pub use error::{ObksError, Result};
+pub use experiments::{Experiment, run_experiment_from_file, run_select, write_select};
 pub use obks::{Obks, ObksReport, ObksSolver, ObksState, SettleProblem, Settled};
 pub use planner::{AceChecker, ObksChecker, Planner, SafetyChecker};
 pub use rover::{PlanarPose, Rover, Verdict};

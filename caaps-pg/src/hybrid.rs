@@ -88,7 +88,7 @@ impl Default for HybridConfig {
             pg_steps: 2,
             pg: ReinforceConfig {
                 episodes_per_iter: 2,
-                learning_rate: 1e-2,
+                learning_rate: 0.3,
                 gae_lambda: 0.9,
                 ..ReinforceConfig::default()
             },
@@ -251,7 +251,8 @@ impl Trainer for Hybrid {
                 for s in seeds {
                     let eps = run_selector_episodes(task, &sel, mode, s)?;
                     let base = baseline.predict(&eps);
-                    let adv = advantages(&eps, &base, cfg.pg.gae_lambda, cfg.pg.normalize_advantage);
+                    let adv =
+                        advantages(&eps, &base, cfg.pg.gae_lambda, cfg.pg.normalize_advantage);
                     let (mut g, _) = selector_gradient(
                         &sel,
                         &eps,

@@ -82,6 +82,7 @@
 //! | CartPole-v1 | `[64,64]` | 15 x 32000 | same | 500.0 +- 0.0 |
 //! | CartPole-v1 | `[64,64,64]` | 15 x 32000 | same | 500.0 +- 0.0 |
 //! | Pendulum-v1 | `[64,64]` | 30 x 8000 frames | Table A.1 | -162.4 +- 22.5 |
+//! | Pendulum-v1 | `[64,64]` | 40 x 32000 frames | Table A.1 | -148.9 +- 19.8 |
 //!
 //! With value clipping at 0.2 (the Table A.1 default) CartPole reaches 500
 //! during training and then falls back to about 250: the clip holds the
@@ -94,51 +95,78 @@
 //! policy `[64, 64, 64]`, value `[64, 64]`, 8000 frames per update, 32
 //! minibatches, 10 epochs, same machine at the same time):
 //! Stable-Baselines3 2.9.2 (`/work/shared/peers/sb3_ppo_peer.py
-//! Pendulum-v1 40000 64,64,64 1`) 1553 frames/s; caaps-pg 18742 frames/s
-//! (`ppo_train Pendulum-v1 64,64,64 5 8000`, `RAYON_NUM_THREADS=1`), 12x.
+//! Pendulum-v1 40000 64,64,64 1`) against caaps-pg (`ppo_train
+//! Pendulum-v1 64,64,64 5 8000`, `RAYON_NUM_THREADS=1`, wall clock
+//! including start-up):
+//!
+//! | machine load | SB3 | caaps-pg | ratio |
+//! |---|---|---|---|
+//! | busy (load average 5.5 on 2 cores) | 1553 frames/s | 18742 frames/s | 12x |
+//! | quiet (load average 1.4) | 2693 frames/s | 47949-51946 frames/s | 18-19x |
 //!
 //! ## REINFORCE ([`reinforce`])
 //!
 //! On the softmax selector with the augmented reward `r - w p(chosen)`
 //! (plus the switching penalty), a baseline (none, running mean per time
 //! step, or a learned value network of the state and the elapsed time,
-//! the default), an entropy bonus, normalised advantages and a clipped
-//! Adam step. On the test task whose answer is known (candidate A right for
-//! `x > 0`, B for `x < 0`, `tests/reinforce.rs`) it converges on 8 of 8
-//! seeds in 60 iterations of 8 episodes. On Pendulum-v1 over four PPO
-//! candidates (`w = 1`) it is less reliable: in the comparison below one run
-//! in three ends far below the others at each budget, the instability the
-//! thesis reported.
+//! the default), an entropy bonus, normalised advantages (Monte-Carlo, or
+//! GAE over decisions with `gae_lambda < 1`) and a clipped Adam step.
+//!
+//! Convergence on the test task whose answer is known (candidate A right
+//! for `x > 0`, B for `x < 0`; 8 episodes of 20 steps per iteration; a run
+//! converges when the argmax selector is right on 95% of a grid of `x`;
+//! `cargo test -p caaps-pg --release --test reinforce -- --ignored
+//! --nocapture`):
+//!
+//! | baseline | 30 iterations | 60 iterations |
+//! |---|---|---|
+//! | none | 13/20 seeds | 19/20 |
+//! | running mean | 19/20 | 20/20 |
+//! | value network (default) | 20/20 | 20/20 |
+//!
+//! On Pendulum-v1 over four PPO candidates (`w = 1`) it is less reliable:
+//! in the comparison below one run in three ends far below the others at
+//! each budget (-322.7, -319.5), the instability the thesis reported,
+//! while its best run (-210.2 at 7482 FLOPs per step) is the best selector
+//! of the table.
 //!
 //! ## Hybrid ([`hybrid`])
 //!
 //! CEM-RL's scheme on caaps-cem's sample/update split: half of each CEM
-//! population takes REINFORCE steps before evaluation, the moved members
-//! go back into the CEM update, and all members share one learned
-//! baseline (critic) fitted to every episode of the generation. See the
-//! module docs for why this design and not ERL.
+//! population takes REINFORCE steps (GAE(0.9) advantages from the shared
+//! critic) before evaluation, the moved members go back into the CEM
+//! update, and all members share one learned baseline fitted to every
+//! episode of the generation. See the module docs for why this design and
+//! not ERL. The gradient step size (0.3) is on the scale of the CEM
+//! distribution (initial variance 1): with 0.01 the members hardly moved
+//! and the hybrid was no better than CEM.
 //!
-//! Comparison (`cargo run --release --example hybrid_selector`, Pendulum-v1,
-//! four PPO candidates, `w = 1`, 20 CEM samples / 5 elites / 2 rollouts,
-//! argmax selector scored on 100 fresh episodes; augmented return, higher
-//! is better; seeds 0, 1, 2):
+//! Comparison at equal environment steps (`cargo run --release --example
+//! hybrid_selector`, Pendulum-v1, four PPO candidates, `w = 1`, thesis
+//! costs, CEM with 20 samples / 5 elites / 2 rollouts / common random
+//! numbers for both CEM and the hybrid; each trained selector scored as
+//! deployed, argmax, on 100 fresh episodes; augmented return, higher is
+//! better; seeds 0, 1, 2):
 //!
 //! | env steps | CEM | REINFORCE | hybrid |
 //! |---|---|---|---|
-//! | 240 000 | -236.1, -230.8, -249.0 | -228.8, -234.1, -322.7 | -250.9, -254.3, -243.8 |
-//! | 480 000 | -236.1, -231.6, -248.3 | -210.2, -319.5, -231.4 | -246.4, -239.3, -256.5 |
+//! | 240 000 | -271.7, -242.4, -237.1 (mean -250.4) | -228.8, -234.1, -322.7 (mean -261.9) | -236.1, -230.9, -229.8 (mean -232.3) |
+//! | 480 000 | -270.8, -243.1, -237.8 (mean -250.6) | -210.2, -319.5, -231.4 (mean -253.7) | -229.6, -229.9, -229.0 (mean -229.5) |
 //!
-//! On this task the hybrid is more reliable than REINFORCE (its worst run
-//! is -256.5 against -322.7 and -319.5) but does not beat CEM: CEM's
-//! population of 20 converges within the first 240 000 steps and the
-//! gradient members, whose CEM-sampled weights saturate the softmax, move
-//! little. It beats neither on final fitness here; see the report of the
-//! issue for what is left.
+//! The hybrid beats CEM alone on every seed at both budgets and REINFORCE
+//! alone on the mean and the worst case (REINFORCE's best run is better);
+//! it is the only method whose three runs agree within 7. What it finds is
+//! close to running the large candidate everywhere (about 16 000 FLOPs per
+//! step), not yet a cheaper mix. On the sign task, where REINFORCE needs a
+//! median of 480 steps, the hybrid and CEM both need a median of 3200
+//! (`cargo test -p caaps-pg --release --test hybrid -- --ignored
+//! --nocapture`): there the gradient alone is best.
 
 pub mod adam;
 pub mod config;
 pub mod error;
 pub mod grad;
+pub mod distill;
 pub mod hybrid;
 pub mod ppo;
 pub mod reinforce;
@@ -146,6 +174,7 @@ pub mod reinforce;
 pub use adam::{Adam, AdamConfig};
 pub use config::{Baseline, PgConfig, PpoConfig, ReinforceConfig};
 pub use error::{PgError, Result};
+pub use distill::{DistillConfig, DistillReport, distill};
 pub use hybrid::{Hybrid, HybridConfig, HybridState};
 pub use ppo::{
     Ppo, PpoProblem, PpoState, evaluate_policy, shape_name, shape_stem, thesis_shapes,

@@ -90,20 +90,31 @@ fn steps_to_solve_the_sign_task() {
     };
     let objective = task.objective(SelectMode::Argmax);
     let first = |per_iter: usize, acc_after: &dyn Fn(usize) -> f64| -> Option<usize> {
-        (1..=40).find(|k| acc_after(*k) >= 0.95).map(|k| k * per_iter)
+        (1..=40)
+            .find(|k| acc_after(*k) >= 0.95)
+            .map(|k| k * per_iter)
     };
     let mut rows = Vec::new();
     for seed in 0..10u64 {
         let cem = first(20 * 2 * 20, &|k| {
-            let c = Cem::new(CemConfig { epochs: k, ..cem_cfg.clone() }).unwrap();
+            let c = Cem::new(CemConfig {
+                epochs: k,
+                ..cem_cfg.clone()
+            })
+            .unwrap();
             let out = Executor::new(c, seed)
                 .run(&BlackBox::new(&objective, &SerialEvaluator))
                 .unwrap();
             sign_accuracy(&task.factory.selector(&out.state.mean).unwrap())
         });
         let rf = first(8 * 20, &|k| {
-            let cfg = ReinforceConfig { iterations: k, ..Default::default() };
-            let out = Executor::new(Reinforce::new(cfg).unwrap(), seed).run(&task).unwrap();
+            let cfg = ReinforceConfig {
+                iterations: k,
+                ..Default::default()
+            };
+            let out = Executor::new(Reinforce::new(cfg).unwrap(), seed)
+                .run(&task)
+                .unwrap();
             sign_accuracy(&out.state.selector)
         });
         let hy = first(20 * 2 * 20 + 10 * 2 * 2 * 20, &|k| {
@@ -112,11 +123,18 @@ fn steps_to_solve_the_sign_task() {
                 .ok()
                 .map(|j| serde_json::from_str(&j).unwrap())
                 .unwrap_or_default();
-            cfg.cem = CemConfig { epochs: k, ..cem_cfg.clone() };
-            let out = Executor::new(Hybrid::new(cfg).unwrap(), seed).run(&task).unwrap();
+            cfg.cem = CemConfig {
+                epochs: k,
+                ..cem_cfg.clone()
+            };
+            let out = Executor::new(Hybrid::new(cfg).unwrap(), seed)
+                .run(&task)
+                .unwrap();
             sign_accuracy(&task.factory.selector(Hybrid::solution(&out.state)).unwrap())
         });
-        eprintln!("seed {seed}: steps to 95% accuracy: CEM {cem:?}, REINFORCE {rf:?}, hybrid {hy:?}");
+        eprintln!(
+            "seed {seed}: steps to 95% accuracy: CEM {cem:?}, REINFORCE {rf:?}, hybrid {hy:?}"
+        );
         rows.push((cem, rf, hy));
     }
     let med = |mut v: Vec<usize>| {

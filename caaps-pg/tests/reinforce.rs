@@ -86,7 +86,9 @@ fn convergence_rate_over_20_seeds() {
                 ..Default::default()
             };
             let ok = (0..20).filter(|s| run(cfg.clone(), *s) >= 0.95).count();
-            eprintln!("{b:?} baseline, {iterations} iterations of 8 episodes: {ok}/20 seeds reach 95% accuracy");
+            eprintln!(
+                "{b:?} baseline, {iterations} iterations of 8 episodes: {ok}/20 seeds reach 95% accuracy"
+            );
         }
     }
 }

@@ -57,6 +57,11 @@ pub struct PoliciesConfig {
     /// How to train them (when `files` is not given).
     #[serde(default)]
     pub trainer: Option<PolicyTrainerConfig>,
+    /// Distil the largest shape (trained by `trainer`) into the smaller
+    /// ones by DAgger instead of training them independently (thesis future
+    /// work 5: similar candidates make switching cheap).
+    #[serde(default)]
+    pub distill: Option<caaps_pg::DistillConfig>,
     /// Model files to load instead of training (PyTorch exports welcome;
     /// see `caaps_core::model`). Relative paths are relative to the config
     /// file.
@@ -208,6 +213,12 @@ impl ExperimentConfig {
         }
         if let Some(PolicyTrainerConfig::Ppo(c)) = &p.trainer {
             c.validate().context("`policies.trainer`")?;
+        }
+        if let Some(d) = &p.distill {
+            if p.trainer.is_none() {
+                bail!("`policies.distill` needs `policies.trainer` (the largest shape is trained, the others distilled)");
+            }
+            d.validate().context("`policies.distill`")?;
         }
         match &self.trainer {
             SelectorTrainerConfig::Cem(c) => {

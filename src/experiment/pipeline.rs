@@ -24,6 +24,7 @@ use super::similarity::{Similarity, similarity};
 
 const STREAM_EVAL: u64 = 0xE7A1;
 const STREAM_SELECTOR: u64 = 0x5E1E;
+const STREAM_DISTILL: u64 = 0xD1D1;
 
 /// One single-policy baseline, evaluated.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -188,15 +189,57 @@ impl Study {
                         .with_context(|| format!("removing {}", dir.display()))?;
                 }
                 let todo = files.iter().filter(|f| !f.exists()).count();
-                caaps_pg::train_policy_set(
-                    ppo,
-                    &self.registry,
-                    &self.cfg.env,
-                    &self.cfg.policies.shapes,
-                    &dir,
-                    self.cfg.seed,
-                    self.progress,
-                )?;
+                let shapes = &self.cfg.policies.shapes;
+                match &self.cfg.policies.distill {
+                    None => {
+                        caaps_pg::train_policy_set(ppo, &self.registry, &self.cfg.env, shapes, &dir, self.cfg.seed, self.progress)?;
+                    }
+                    Some(d) => {
+                        // The teacher: the shape with the most FLOPs, by PPO.
+                        let env = self.registry.make(&self.cfg.env)?;
+                        let (od, ad) = (env.observation_space().flat_dim(), env.action_space().policy_output_dim());
+                        let flops = |h: &Vec<usize>| {
+                            let mut s = vec![od];
+                            s.extend(h);
+                            s.push(ad);
+                            s.windows(2).map(|w| w[0] * w[1]).sum::<usize>()
+                        };
+                        let big = (0..shapes.len()).max_by_key(|i| flops(&shapes[*i])).unwrap_or(0);
+                        let teacher_file = caaps_pg::train_policy(ppo, &self.registry, &self.cfg.env, &shapes[big], &dir, self.cfg.seed, self.progress)?;
+                        let (teacher, _) = load_policy(&teacher_file)?;
+                        let maker = self.registry.maker(&self.cfg.env)?;
+                        let trained: Vec<Vec<usize>> = shapes
+                            .iter()
+                            .enumerate()
+                            .filter(|(i, h)| *i != big && !d.distils(h))
+                            .map(|(_, h)| h.clone())
+                            .collect();
+                        caaps_pg::train_policy_set(ppo, &self.registry, &self.cfg.env, &trained, &dir, self.cfg.seed, self.progress)?;
+                        for (i, h) in shapes.iter().enumerate() {
+                            if i == big || files[i].exists() || !d.distils(h) {
+                                continue;
+                            }
+                            let seed = derive_seed(self.cfg.seed, STREAM_DISTILL, i as u64);
+                            let (student, rep) = caaps_pg::distill(d, &teacher, h, &maker, seed)?;
+                            let mut meta = ModelMeta {
+                                env_id: Some(self.cfg.env.clone()),
+                                name: Some(caaps_pg::ppo::shape_name(h)),
+                                ..Default::default()
+                            };
+                            meta.extra.insert("trainer".into(), "distill".into());
+                            meta.extra.insert("teacher".into(), caaps_pg::ppo::shape_name(&shapes[big]));
+                            meta.extra.insert("distill_mse".into(), format!("{:?}", rep.mse));
+                            caaps_core::model::save_policy(&files[i], &student, &meta)?;
+                            println!(
+                                "[policies] {} distilled from {} (DAgger, {} states, final MSE {:.5})",
+                                caaps_pg::ppo::shape_name(h),
+                                caaps_pg::ppo::shape_name(&shapes[big]),
+                                rep.states,
+                                rep.mse.last().copied().unwrap_or(f64::NAN)
+                            );
+                        }
+                    }
+                }
                 println!(
                     "[policies] {} trained, {} already there ({:.1} s) in {}",
                     todo,
@@ -317,8 +360,23 @@ impl Study {
                 let out = exec.run(&problem)?;
                 Ok(Cem::new(c.clone())?.solution(&out.state).to_vec())
             }
-            SelectorTrainerConfig::Reinforce(_) | SelectorTrainerConfig::Hybrid(_) => {
-                bail!("PENDING: pg selector trainers")
+            SelectorTrainerConfig::Reinforce(c) => {
+                let mut exec = Executor::new(caaps_pg::Reinforce::new(c.clone())?, seed)
+                    .checkpoint(&ck, 10)
+                    .observe(JsonlObserver::new(&metrics));
+                if self.progress {
+                    exec = exec.observe(ProgressObserver::new(&label));
+                }
+                Ok(exec.run(task)?.state.params())
+            }
+            SelectorTrainerConfig::Hybrid(c) => {
+                let mut exec = Executor::new(caaps_pg::Hybrid::new(c.clone())?, seed)
+                    .checkpoint(&ck, 1)
+                    .observe(JsonlObserver::new(&metrics));
+                if self.progress {
+                    exec = exec.observe(ProgressObserver::new(&label));
+                }
+                Ok(caaps_pg::Hybrid::solution(&exec.run(task)?.state).to_vec())
             }
         }
     }

@@ -51,7 +51,7 @@ pub fn similarity(
             states.extend(rec.into_iter().map(|r| r.obs));
         }
         counts[i] = states.len();
-        for j in 0..k {
+        for (j, cell) in m[i].iter_mut().enumerate() {
             let mut total = 0.0;
             for st in &states {
                 set.get(i).act(st, &mut ai);
@@ -75,7 +75,7 @@ pub fn similarity(
                     }
                 };
             }
-            m[i][j] = total / states.len().max(1) as f64;
+            *cell = total / states.len().max(1) as f64;
         }
     }
     Ok(Similarity {

@@ -1,0 +1,281 @@
+//! Configuration of the two selector variants and of the cascade's
+//! trainer.
+//!
+//! Both structs are serde tables with [`Default`], `deny_unknown_fields`
+//! and defaults for every missing key; [`SelectorVariant`] is the
+//! `kind`-tagged form (`kind = "cascade"` or `kind = "budget"`) that an
+//! experiment file uses. Values are checked once by `validate`, which
+//! returns a [`CascadeError`] naming the field; the checks that need the
+//! candidate set (stage indices, the largest achievable budget) run when a
+//! cascade or a budget task is built from it.
+
+use caaps_cem::CemConfig;
+use caaps_core::PolicySet;
+use caaps_pg::ReinforceConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{CascadeError, Result};
+
+/// The cascade (thesis future work 7; Bolukbasi et al. 2017, Guan et al.
+/// 2018): candidates run cheapest first, a gate after each stage decides to
+/// act with it or to escalate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CascadeConfig {
+    /// The candidates that form the stages, by index in the policy set,
+    /// cheapest first. `None` (the default): every candidate, sorted by
+    /// FLOPs (ties keep set order).
+    pub stages: Option<Vec<usize>>,
+    /// Hidden widths of each gate (tanh), `[]` for a linear gate. A gate
+    /// sees the normalised observation and its stage's action.
+    pub gate_hidden: Vec<usize>,
+    /// Whether the gates that ran are charged in the step's cost `p`, each
+    /// as `gate FLOPs / FLOPs of the largest candidate` (see
+    /// [`crate::Cascade`]). Their FLOPs are always reported.
+    pub charge_gates: bool,
+    /// Keep the exit stage for at least this many steps, running only that
+    /// stage in between (hysteresis; 1: off).
+    pub min_dwell: usize,
+}
+
+impl Default for CascadeConfig {
+    fn default() -> Self {
+        CascadeConfig {
+            stages: None,
+            gate_hidden: vec![8],
+            charge_gates: true,
+            min_dwell: 1,
+        }
+    }
+}
+
+impl CascadeConfig {
+    /// The `kind` of this variant in an experiment file.
+    pub const KIND: &'static str = "cascade";
+
+    /// Checks the values that do not depend on the candidates.
+    pub fn validate(&self) -> Result<()> {
+        if let Some(s) = &self.stages
+            && s.is_empty()
+        {
+            return Err(CascadeError::NoStages);
+        }
+        shape("gate_hidden", &self.gate_hidden)?;
+        if self.min_dwell == 0 {
+            return Err(CascadeError::Zero { field: "min_dwell" });
+        }
+        Ok(())
+    }
+
+    /// The stages for `set`: the configured ones, checked (in range, no
+    /// repeats, non-decreasing FLOPs), or every candidate sorted by FLOPs.
+    pub fn stages_for<P: caaps_core::Policy>(&self, set: &PolicySet<P>) -> Result<Vec<usize>> {
+        self.validate()?;
+        let flops = set.flops();
+        match &self.stages {
+            None => {
+                let mut order: Vec<usize> = (0..set.len()).collect();
+                order.sort_by_key(|i| flops[*i]);
+                Ok(order)
+            }
+            Some(s) => {
+                let mut seen = vec![false; set.len()];
+                for (j, &i) in s.iter().enumerate() {
+                    if i >= set.len() {
+                        return Err(CascadeError::StageOutOfRange {
+                            index: i,
+                            candidates: set.len(),
+                        });
+                    }
+                    if seen[i] {
+                        return Err(CascadeError::DuplicateStage { index: i });
+                    }
+                    seen[i] = true;
+                    if j > 0 && flops[i] < flops[s[j - 1]] {
+                        return Err(CascadeError::StagesNotByCost {
+                            index: i,
+                            flops: flops[i],
+                            previous: flops[s[j - 1]],
+                        });
+                    }
+                }
+                Ok(s.clone())
+            }
+        }
+    }
+}
+
+/// The budget-conditioned selector (thesis future work 8): the requested
+/// amortized budget is an input, one selector serves the whole range.
+///
+/// Budgets are fractions of the largest candidate's FLOPs per step: a
+/// budget `b` asks for `b * F_max` FLOPs per step on average over an
+/// episode, counting the selector's own FLOPs when `count_selector` is on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BudgetConfig {
+    /// Lowest budget trained on (fraction of the largest candidate's FLOPs).
+    pub budget_min: f64,
+    /// Highest budget trained on.
+    pub budget_max: f64,
+    /// Hidden widths of the selector; `None`: `[4 K]` as the thesis
+    /// selector.
+    pub hidden: Option<Vec<usize>>,
+    /// Weight `lambda` of the budget-gap penalty in the training fitness
+    /// (see [`crate::BudgetObjective`]), in reward units per step and per
+    /// unit of relative gap.
+    pub gap_penalty: f64,
+    /// Gaps smaller than this relative tolerance are not penalised
+    /// (a dead zone, so the selector may trade a little cost for reward).
+    pub tolerance: f64,
+    /// Whether the selector's FLOPs count towards the realised cost
+    /// (SPEC.md's amortized cost: selector + chosen policy).
+    pub count_selector: bool,
+    /// Keep every choice at least this many steps (hysteresis; 1: off).
+    pub min_dwell: usize,
+    /// Points of the evaluation curve, evenly spaced over the range.
+    pub curve_points: usize,
+}
+
+impl Default for BudgetConfig {
+    fn default() -> Self {
+        BudgetConfig {
+            budget_min: 0.1,
+            budget_max: 0.9,
+            hidden: None,
+            gap_penalty: 100.0,
+            tolerance: 0.02,
+            count_selector: true,
+            min_dwell: 1,
+            curve_points: 9,
+        }
+    }
+}
+
+impl BudgetConfig {
+    /// The `kind` of this variant in an experiment file.
+    pub const KIND: &'static str = "budget";
+
+    /// Checks every value that does not depend on the candidates.
+    pub fn validate(&self) -> Result<()> {
+        positive("budget_min", self.budget_min)?;
+        positive("budget_max", self.budget_max)?;
+        if self.budget_min >= self.budget_max {
+            return Err(CascadeError::EmptyBudgetRange {
+                min: self.budget_min,
+                max: self.budget_max,
+            });
+        }
+        if let Some(h) = &self.hidden {
+            shape("hidden", h)?;
+        }
+        positive("gap_penalty", self.gap_penalty)?;
+        non_negative("tolerance", self.tolerance)?;
+        if self.min_dwell == 0 {
+            return Err(CascadeError::Zero { field: "min_dwell" });
+        }
+        if self.curve_points == 0 {
+            return Err(CascadeError::Zero {
+                field: "curve_points",
+            });
+        }
+        Ok(())
+    }
+
+    /// The evaluation budgets: `curve_points` evenly spaced over
+    /// `[budget_min, budget_max]` (the midpoint for one point).
+    pub fn curve_budgets(&self) -> Vec<f64> {
+        let n = self.curve_points;
+        if n <= 1 {
+            return vec![0.5 * (self.budget_min + self.budget_max)];
+        }
+        (0..n)
+            .map(|i| {
+                self.budget_min + (self.budget_max - self.budget_min) * i as f64 / (n - 1) as f64
+            })
+            .collect()
+    }
+}
+
+/// A selector variant of this crate, as an experiment file names it
+/// (`[selector] kind = "cascade"` or `kind = "budget"`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum SelectorVariant {
+    /// [`CascadeConfig`].
+    Cascade(CascadeConfig),
+    /// [`BudgetConfig`].
+    Budget(BudgetConfig),
+}
+
+impl SelectorVariant {
+    /// Validates the inner configuration.
+    pub fn validate(&self) -> Result<()> {
+        match self {
+            SelectorVariant::Cascade(c) => c.validate(),
+            SelectorVariant::Budget(b) => b.validate(),
+        }
+    }
+}
+
+/// How the cascade's gates are trained (`kind = "cem"` or
+/// `kind = "reinforce"`, with the trainers' own configurations).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum CascadeTrainer {
+    /// Black box: CEM over the flat gate parameters, deterministic gates.
+    Cem(CemConfig),
+    /// Gates as stochastic stop/continue Bernoulli decisions, REINFORCE.
+    Reinforce(ReinforceConfig),
+}
+
+impl CascadeTrainer {
+    /// The `kind` name.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            CascadeTrainer::Cem(_) => "cem",
+            CascadeTrainer::Reinforce(_) => "reinforce",
+        }
+    }
+
+    /// Validates the trainer's configuration.
+    pub fn validate(&self) -> Result<()> {
+        match self {
+            CascadeTrainer::Cem(c) => {
+                c.check_ref()?;
+            }
+            CascadeTrainer::Reinforce(r) => r.validate()?,
+        }
+        Ok(())
+    }
+}
+
+impl Default for CascadeTrainer {
+    fn default() -> Self {
+        CascadeTrainer::Cem(CemConfig::default())
+    }
+}
+
+fn shape(field: &'static str, s: &[usize]) -> Result<()> {
+    if s.contains(&0) {
+        return Err(CascadeError::BadShape {
+            field,
+            shape: s.to_vec(),
+        });
+    }
+    Ok(())
+}
+
+fn positive(field: &'static str, value: f64) -> Result<()> {
+    if !(value.is_finite() && value > 0.0) {
+        return Err(CascadeError::NotPositive { field, value });
+    }
+    Ok(())
+}
+
+fn non_negative(field: &'static str, value: f64) -> Result<()> {
+    if !(value.is_finite() && value >= 0.0) {
+        return Err(CascadeError::Negative { field, value });
+    }
+    Ok(())
+}

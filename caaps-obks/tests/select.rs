@@ -1,0 +1,403 @@
+//! The learned checker selector: it learns a CFA-determined split better
+//! than the majority class, configs are rejected field by field, and the
+//! experiment is deterministic in its seed whatever the thread count.
+
+use caaps_obks::config::*;
+use caaps_obks::error::ObksError;
+use caaps_obks::experiments::*;
+use caaps_obks::select::*;
+use rand::RngExt;
+
+/// Feature rows that depend on a hidden CFA (noisy, monotone, plus pure
+/// noise columns) with the label "OBKS iff CFA >= 7 %", as in the rover
+/// data; CFA uniform in [1, 20] % makes OBKS the majority (about 68 %).
+fn synthetic(n: usize, seed: u64) -> (Vec<Vec<f64>>, Vec<usize>) {
+    let mut rng = caaps_core::rng::rng(seed);
+    let mut x = Vec::new();
+    let mut y = Vec::new();
+    for _ in 0..n {
+        let cfa: f64 = 0.01 + 0.19 * rng.random::<f64>();
+        let noise = |rng: &mut caaps_core::Rng, s: f64| s * (rng.random::<f64>() - 0.5);
+        x.push(vec![
+            cfa * (1.0 + noise(&mut rng, 0.3)),       // CFA estimate
+            200.0 * cfa + noise(&mut rng, 4.0),       // rocks per 100 m^2
+            0.02 + 2.0 * cfa + noise(&mut rng, 0.05), // roughness
+            noise(&mut rng, 1.0),                     // slope: uninformative
+            5.0 + noise(&mut rng, 10.0),              // uninformative
+        ]);
+        y.push((cfa >= 0.07) as usize);
+    }
+    (x, y)
+}
+
+fn majority_accuracy(train: &[usize], test: &[usize]) -> f64 {
+    let ones = train.iter().filter(|&&l| l == 1).count();
+    let maj = (2 * ones > train.len()) as usize;
+    test.iter().filter(|&&l| l == maj).count() as f64 / test.len() as f64
+}
+
+#[test]
+fn selector_beats_the_majority_class_on_a_cfa_split() {
+    let (xtr, ytr) = synthetic(200, 1);
+    let (xte, yte) = synthetic(300, 2);
+    let base = majority_accuracy(&ytr, &yte);
+    assert!(base > 0.55 && base < 0.8, "baseline {base}");
+    let cem = caaps_cem::CemConfig::default()
+        .samples(60)
+        .elites(6)
+        .epochs(25)
+        .init_var(1.0);
+    for trainer in [
+        SelectTrainer::Gradient(GradientTrainConfig::default()),
+        SelectTrainer::Cem(cem),
+    ] {
+        let sel = train_selector(&xtr, &ytr, &[8], &trainer, 5, 2).unwrap();
+        let acc = accuracy(&sel, &xte, &yte);
+        assert!(
+            acc > base + 0.1 && acc > 0.85,
+            "{trainer:?}: held-out accuracy {acc} vs majority {base}"
+        );
+    }
+}
+
+#[test]
+fn training_data_is_checked() {
+    let t = SelectTrainer::default();
+    let err = |x: Vec<Vec<f64>>, y: Vec<usize>| train_selector(&x, &y, &[4], &t, 0, 1);
+    assert!(matches!(
+        err(vec![], vec![]),
+        Err(ObksError::InvalidDataset(_))
+    ));
+    assert!(matches!(
+        err(vec![vec![1.0], vec![1.0, 2.0]], vec![0, 1]),
+        Err(ObksError::InvalidDataset(_))
+    ));
+    assert!(matches!(
+        err(vec![vec![f64::NAN]], vec![0]),
+        Err(ObksError::InvalidDataset(_))
+    ));
+    assert!(matches!(
+        err(vec![vec![1.0]], vec![2]),
+        Err(ObksError::InvalidDataset(_))
+    ));
+}
+
+fn tiny() -> SelectConfig {
+    SelectConfig {
+        train_maps: 8,
+        train_cfa_range: [0.01, 0.2],
+        test_cfas: vec![0.02, 0.15],
+        test_maps_per_cfa: 2,
+        terrain: TerrainConfig {
+            size_x: 10.0,
+            size_y: 8.0,
+            resolution: 0.1,
+            ..TerrainConfig::default()
+        },
+        planner: PlannerConfig {
+            headings: 3,
+            curvatures: 3,
+            goal_distance: 4.0,
+            ..PlannerConfig::default()
+        },
+        trainer: SelectTrainer::Gradient(GradientTrainConfig {
+            epochs: 100,
+            ..GradientTrainConfig::default()
+        }),
+        ..SelectConfig::default()
+    }
+}
+
+/// Everything but the measured wall times.
+fn deterministic_part(r: &SelectResults) -> String {
+    let mut r = r.clone();
+    r.train_time_s = 0.0;
+    for m in &mut r.maps {
+        for run in &mut m.runs {
+            run.planning_time_s = 0.0;
+            run.mean_cycle_time_s = 0.0;
+        }
+    }
+    for row in &mut r.rows {
+        row.mean_planning_time_s = 0.0;
+    }
+    r.config.threads = 0;
+    serde_json::to_string(&r).unwrap()
+}
+
+#[test]
+fn select_is_deterministic_across_threads_and_writes_its_outputs() {
+    let one = run_select(
+        &SelectConfig {
+            threads: 1,
+            ..tiny()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    let mut calls = 0;
+    let two = run_select(
+        &SelectConfig {
+            threads: 2,
+            ..tiny()
+        },
+        &mut |_| calls += 1,
+    )
+    .unwrap();
+    assert!(calls >= 2);
+    assert_eq!(deterministic_part(&one), deterministic_part(&two));
+    assert_eq!(one.maps.len(), 8 + 4);
+    assert_eq!(one.rows.len(), 2 * 4);
+    assert_eq!(one.train_label_counts.iter().sum::<usize>(), 8);
+    // The oracle is never worse than either fixed checker.
+    for cfa in [0.02, 0.15] {
+        let row = |p| {
+            one.rows
+                .iter()
+                .find(|r| r.cfa == cfa && r.policy == p)
+                .unwrap()
+        };
+        let o = row(SelectPolicy::Oracle);
+        assert_eq!(o.accuracy, 1.0);
+        assert!(o.success_rate >= row(SelectPolicy::AlwaysAce).success_rate);
+        assert!(o.success_rate >= row(SelectPolicy::AlwaysObks).success_rate);
+    }
+    let other_seed = run_select(
+        &SelectConfig {
+            seed: 99,
+            threads: 2,
+            ..tiny()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_ne!(deterministic_part(&one), deterministic_part(&other_seed));
+
+    let dir = tempfile::tempdir().unwrap();
+    let files = write_select(&one, dir.path()).unwrap();
+    assert_eq!(files.len(), 5);
+    for f in &files {
+        assert!(std::fs::metadata(f).unwrap().len() > 0, "{f:?}");
+    }
+    let (sel, meta) =
+        caaps_core::model::load_selector(&dir.path().join("selector.safetensors")).unwrap();
+    assert_eq!(
+        meta.candidates,
+        Some(vec!["ace".to_string(), "obks".to_string()])
+    );
+    let x: Vec<Vec<f64>> = one.maps.iter().map(|m| m.features.to_vec()).collect();
+    let chosen: Vec<usize> = one.maps.iter().map(|m| checker_index(m.chosen)).collect();
+    assert_eq!(predict(&sel, &x), chosen);
+}
+
+#[test]
+fn select_config_rejections() {
+    let ok = SelectConfig::default();
+    ok.validate().unwrap();
+    let bad = |c: SelectConfig| match c.validate() {
+        Err(ObksError::InvalidSelect { name, .. }) => name,
+        other => panic!("expected InvalidSelect, got {other:?}"),
+    };
+    assert_eq!(
+        bad(SelectConfig {
+            train_maps: 1,
+            ..ok.clone()
+        }),
+        "train_maps"
+    );
+    assert_eq!(
+        bad(SelectConfig {
+            train_cfa_range: [0.1, 0.05],
+            ..ok.clone()
+        }),
+        "train_cfa_range"
+    );
+    assert_eq!(
+        bad(SelectConfig {
+            test_cfas: vec![],
+            ..ok.clone()
+        }),
+        "test_cfas"
+    );
+    assert_eq!(
+        bad(SelectConfig {
+            test_cfas: vec![0.9],
+            ..ok.clone()
+        }),
+        "test_cfas"
+    );
+    assert_eq!(
+        bad(SelectConfig {
+            test_maps_per_cfa: 0,
+            ..ok.clone()
+        }),
+        "test_maps_per_cfa"
+    );
+    assert_eq!(
+        bad(SelectConfig {
+            hidden: vec![8, 0],
+            ..ok.clone()
+        }),
+        "hidden"
+    );
+    assert_eq!(
+        bad(SelectConfig {
+            corridor_half_width: -1.0,
+            ..ok.clone()
+        }),
+        "corridor_half_width"
+    );
+    assert_eq!(
+        bad(SelectConfig {
+            cost_model: PlanningCostModel {
+                obks_check_us: 0.0,
+                ..PlanningCostModel::default()
+            },
+            ..ok.clone()
+        }),
+        "cost_model.obks_check_us"
+    );
+    assert_eq!(
+        bad(SelectConfig {
+            trainer: SelectTrainer::Gradient(GradientTrainConfig {
+                lr: f64::NAN,
+                ..GradientTrainConfig::default()
+            }),
+            ..ok.clone()
+        }),
+        "trainer.lr"
+    );
+    assert!(matches!(
+        SelectConfig {
+            trainer: SelectTrainer::Cem(caaps_cem::CemConfig::default().elites(5000)),
+            ..ok.clone()
+        }
+        .validate(),
+        Err(ObksError::Cem(_))
+    ));
+    assert!(matches!(
+        SelectConfig {
+            terrain: TerrainConfig {
+                resolution: 0.0,
+                ..TerrainConfig::default()
+            },
+            ..ok.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidResolution(_))
+    ));
+    assert!(matches!(
+        SelectConfig {
+            planner: PlannerConfig {
+                goal_distance: 40.0,
+                ..PlannerConfig::default()
+            },
+            ..ok.clone()
+        }
+        .validate(),
+        Err(ObksError::InvalidExperiment { .. })
+    ));
+    // run_select validates before any work.
+    assert!(
+        run_select(
+            &SelectConfig {
+                train_maps: 0,
+                ..ok
+            },
+            &mut |_| {}
+        )
+        .is_err()
+    );
+}
+
+#[test]
+fn study_config_loads_from_toml_and_rejects_typos() {
+    let c = StudyConfig::from_toml_str(
+        r#"
+[placement]
+maps_per_cfa = 2
+
+[traverse]
+cfas = [0.01, 0.07]
+
+[select]
+train_maps = 50
+time_basis = "measured"
+trainer = { kind = "cem", samples = 100, elites = 10, epochs = 5 }
+cost_model = { ace_check_us = 2.0 }
+"#,
+        "test",
+    )
+    .unwrap();
+    assert_eq!(c.placement.maps_per_cfa, 2);
+    assert_eq!(c.traverse.cfas, vec![0.01, 0.07]);
+    assert_eq!(c.select.train_maps, 50);
+    assert_eq!(c.select.time_basis, TimeBasis::Measured);
+    assert_eq!(c.select.cost_model.ace_check_us, 2.0);
+    assert_eq!(
+        c.select.cost_model.obks_check_us,
+        PlanningCostModel::default().obks_check_us
+    );
+    match &c.select.trainer {
+        SelectTrainer::Cem(cem) => assert_eq!(cem.samples, 100),
+        t => panic!("{t:?}"),
+    }
+    // Empty file = defaults; the defaults round-trip through TOML.
+    assert_eq!(
+        StudyConfig::from_toml_str("", "empty").unwrap(),
+        StudyConfig::default()
+    );
+    let text = StudyConfig::default().to_toml_string().unwrap();
+    assert_eq!(
+        StudyConfig::from_toml_str(&text, "round trip").unwrap(),
+        StudyConfig::default()
+    );
+    for typo in [
+        "[select]\ntrain_map = 3\n",
+        "[selct]\n",
+        "[select.trainer]\nkind = \"gradient\"\nepoch = 3\n",
+        "[select]\ntrainer = { kind = \"sgd\" }\n",
+        "[traverse.planner]\nheadngs = 3\n",
+    ] {
+        assert!(
+            matches!(
+                StudyConfig::from_toml_str(typo, "typo"),
+                Err(ObksError::ConfigParse { .. })
+            ),
+            "{typo}"
+        );
+    }
+    assert!(matches!(
+        StudyConfig::load(Some(std::path::Path::new("/nonexistent/rover.toml"))),
+        Err(ObksError::ConfigRead { .. })
+    ));
+    assert!(matches!(
+        "selector".parse::<Experiment>(),
+        Err(ObksError::UnknownExperiment(_))
+    ));
+}
+
+#[test]
+fn cli_entry_point_runs_an_experiment_from_a_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("rover.toml");
+    std::fs::write(
+        &cfg,
+        r#"
+[placement]
+cfas = [0.02]
+maps_per_cfa = 1
+poses_per_map = 5
+terrain = { size_x = 10.0, size_y = 8.0, resolution = 0.1 }
+"#,
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let files = run_experiment_from_file("placement", Some(&cfg), &out, &mut |_| {}).unwrap();
+    assert!(files.iter().any(|f| f.ends_with("placement.md")));
+    assert!(files.iter().any(|f| f.ends_with("placement_config.toml")));
+    assert!(matches!(
+        run_experiment_from_file("nope", None, &out, &mut |_| {}),
+        Err(ObksError::UnknownExperiment(_))
+    ));
+}

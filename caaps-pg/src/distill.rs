@@ -1,0 +1,332 @@
+//! Distillation of a large policy into smaller ones (thesis future work 5:
+//! "candidate families made similar"), by DAgger (Ross, Gordon & Bagnell
+//! 2011).
+//!
+//! Candidates trained independently disagree in the states where a
+//! selector would like to swap them, so a switch in the middle of a
+//! manoeuvre costs reward. A student distilled from the largest policy acts
+//! like it wherever it can, which makes every switch cheap. DAgger
+//! collects states with a mixture of teacher and student (teacher with
+//! probability `beta`, decaying linearly from `beta0` to 0 over the rounds),
+//! labels every state with the teacher's output (Gaussian mean or logits),
+//! and fits the student to the aggregated data by mean squared error with
+//! Adam. The student keeps the teacher's observation normaliser, so it
+//! sees the inputs the teacher sees.
+
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+
+use caaps_core::rng::{derive_seed, rng};
+use caaps_core::{Activation, EnvMaker, ForwardBuf, Mlp, Policy};
+
+use crate::adam::{Adam, AdamConfig};
+use crate::error::{PgError, Result};
+use crate::grad::{MlpGrad, Tape, backward, forward, read_params, write_params};
+
+const STREAM_EPISODE: u64 = 0xD157;
+const STREAM_INIT: u64 = 0xD158;
+const STREAM_TRAIN: u64 = 0xD159;
+
+/// DAgger settings (`[policies.distill]` in a study config).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DistillConfig {
+    /// Rounds of collect-and-fit.
+    pub rounds: usize,
+    /// Episodes collected per round.
+    pub episodes_per_round: usize,
+    /// Passes over the aggregated data per round.
+    pub epochs: usize,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Adam step size.
+    pub learning_rate: f64,
+    /// Probability that the teacher acts in the first round (decays
+    /// linearly to 0 in the last).
+    pub beta0: f64,
+    /// Fraction of the data the student is fitted to, `(0, 1]`: after
+    /// each round only the states on which the student's error is in the
+    /// lowest `keep` quantile are kept for the next fit (trimmed least
+    /// squares). Below 1 the student becomes a *specialist* that copies the
+    /// teacher where it can (for a small network, the easy states) instead
+    /// of a compromise that copies it nowhere; the selector then uses it
+    /// there. 1: plain DAgger.
+    pub keep: f64,
+    /// Which shapes are distilled (the others are trained like the
+    /// teacher); `None`: every shape but the teacher's.
+    pub students: Option<Vec<Vec<usize>>>,
+}
+
+impl Default for DistillConfig {
+    fn default() -> Self {
+        DistillConfig {
+            rounds: 8,
+            episodes_per_round: 10,
+            epochs: 10,
+            batch_size: 256,
+            learning_rate: 1e-3,
+            beta0: 1.0,
+            keep: 1.0,
+            students: None,
+        }
+    }
+}
+
+impl DistillConfig {
+    /// Whether `hidden` is to be distilled.
+    pub fn distils(&self, hidden: &[usize]) -> bool {
+        self.students.as_ref().is_none_or(|s| s.iter().any(|h| h == hidden))
+    }
+
+    /// Checks every value.
+    pub fn validate(&self) -> Result<()> {
+        for (field, v) in [
+            ("distill.rounds", self.rounds),
+            ("distill.episodes_per_round", self.episodes_per_round),
+            ("distill.epochs", self.epochs),
+            ("distill.batch_size", self.batch_size),
+        ] {
+            if v == 0 {
+                return Err(PgError::Zero { field });
+            }
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(PgError::NotPositive {
+                field: "distill.learning_rate",
+                value: self.learning_rate,
+            });
+        }
+        if !(self.keep > 0.0 && self.keep <= 1.0) {
+            return Err(PgError::OutOfRange {
+                field: "distill.keep",
+                value: self.keep,
+                range: "(0, 1]",
+            });
+        }
+        if !(0.0..=1.0).contains(&self.beta0) {
+            return Err(PgError::OutOfRange {
+                field: "distill.beta0",
+                value: self.beta0,
+                range: "[0, 1]",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What a distillation run measured.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DistillReport {
+    /// Mean squared error of the student on the data it was fitted to (the
+    /// kept fraction) after each round.
+    pub mse: Vec<f64>,
+    /// States in the final data set.
+    pub states: usize,
+}
+
+/// Distils `teacher` into a new network of hidden widths `hidden` on the
+/// environments made by `maker`.
+pub fn distill(
+    cfg: &DistillConfig,
+    teacher: &Mlp,
+    hidden: &[usize],
+    maker: &EnvMaker,
+    seed: u64,
+) -> Result<(Mlp, DistillReport)> {
+    cfg.validate()?;
+    let (od, outd) = (teacher.obs_dim(), teacher.out_dim());
+    let mut student = Mlp::new(od, hidden, outd, Activation::Tanh, teacher.head());
+    student.init_orthogonal(1.0, &mut rng(derive_seed(seed, STREAM_INIT, 0)));
+    student.log_std = teacher.log_std.clone();
+    student.norm = teacher.norm.clone();
+    let np = student.num_params();
+    let mut params = vec![0.0f32; np];
+    read_params(&student, &mut params);
+    let mut adam = Adam::new(np);
+    let adam_cfg = AdamConfig {
+        lr: cfg.learning_rate,
+        ..AdamConfig::default()
+    };
+    let mut xs: Vec<f32> = Vec::new();
+    let mut ys: Vec<f32> = Vec::new();
+    let mut report = DistillReport::default();
+    let mut env = maker();
+    let ad = env.action_space().flat_dim();
+    let (mut buf, mut out, mut input) = (ForwardBuf::default(), vec![0.0f32; outd], vec![0.0f32; od]);
+    let mut action = vec![0.0; ad];
+    let (mut tape, mut grad) = (Tape::new(), MlpGrad::zeros_like(&student));
+    let mut flat = vec![0.0f32; np];
+    for round in 0..cfg.rounds {
+        let beta = if cfg.rounds > 1 {
+            cfg.beta0 * (1.0 - round as f64 / (cfg.rounds - 1) as f64)
+        } else {
+            cfg.beta0
+        };
+        let mut r = rng(derive_seed(seed, STREAM_EPISODE, round as u64));
+        for e in 0..cfg.episodes_per_round {
+            let mut obs = env
+                .reset(Some(derive_seed(seed, STREAM_EPISODE, (round * cfg.episodes_per_round + e) as u64 + 1_000_000)))
+                .to_vec();
+            loop {
+                teacher.prepare_input(&obs, &mut input);
+                teacher.forward_f32(&input, &mut buf, &mut out);
+                xs.extend_from_slice(&input);
+                ys.extend_from_slice(&out);
+                if r.random::<f64>() < beta {
+                    teacher.act(&obs, &mut action);
+                } else {
+                    student.act(&obs, &mut action);
+                }
+                let st = env.step(&action).map_err(PgError::from)?;
+                let done = st.terminated || st.truncated;
+                obs.copy_from_slice(st.obs);
+                if done {
+                    break;
+                }
+            }
+        }
+        let n = xs.len() / od;
+        let mut order: Vec<usize> = (0..n).collect();
+        if cfg.keep < 1.0 && round > 0 {
+            let pred = forward(&student, &xs, n, &mut tape);
+            let err: Vec<f32> = (0..n)
+                .map(|i| (0..outd).map(|o| (pred[i * outd + o] - ys[i * outd + o]).powi(2)).sum())
+                .collect();
+            order.sort_by(|a, b| err[*a].total_cmp(&err[*b]).then(a.cmp(b)));
+            order.truncate(((n as f64 * cfg.keep).ceil() as usize).max(1));
+            order.sort_unstable();
+        }
+        let m = order.len();
+        let mut tr = rng(derive_seed(seed, STREAM_TRAIN, round as u64));
+        let (mut bx, mut by) = (Vec::new(), Vec::new());
+        for _ in 0..cfg.epochs {
+            for i in (1..m).rev() {
+                order.swap(i, tr.random_range(0..=i));
+            }
+            for chunk in order.chunks(cfg.batch_size) {
+                bx.clear();
+                by.clear();
+                for &i in chunk {
+                    bx.extend_from_slice(&xs[i * od..(i + 1) * od]);
+                    by.extend_from_slice(&ys[i * outd..(i + 1) * outd]);
+                }
+                let rows = chunk.len();
+                let pred = forward(&student, &bx, rows, &mut tape);
+                let scale = 2.0 / (rows * outd) as f32;
+                let dout: Vec<f32> = pred.iter().zip(&by).map(|(p, y)| scale * (p - y)).collect();
+                grad.zero();
+                backward(&student, &mut tape, &dout, &mut grad);
+                grad.write_flat(&mut flat);
+                adam.step(&adam_cfg, cfg.learning_rate, &mut params, &flat);
+                write_params(&mut student, &params);
+            }
+        }
+        let pred = forward(&student, &xs, n, &mut tape);
+        let mse = order
+            .iter()
+            .map(|i| (0..outd).map(|o| ((pred[i * outd + o] - ys[i * outd + o]) as f64).powi(2)).sum::<f64>())
+            .sum::<f64>()
+            / (m * outd) as f64;
+        report.mse.push(mse);
+        report.states = n;
+    }
+    Ok((student, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use caaps_core::{EnvRegistry, Head};
+
+    #[test]
+    fn a_student_learns_its_teacher() {
+        let mut reg = EnvRegistry::new();
+        caaps_envs_stub(&mut reg);
+        let maker = reg.maker("Lin-v0").unwrap();
+        let mut teacher = Mlp::new(2, &[8], 1, Activation::Tanh, Head::Gaussian);
+        teacher.init_orthogonal(1.0, &mut rng(3));
+        let cfg = DistillConfig {
+            rounds: 3,
+            episodes_per_round: 4,
+            epochs: 200,
+            batch_size: 64,
+            learning_rate: 3e-3,
+            ..Default::default()
+        };
+        let (student, rep) = distill(&cfg, &teacher, &[16], &maker, 1).unwrap();
+        assert_eq!(rep.mse.len(), 3);
+        assert!(rep.mse[2] < 2e-3 && rep.mse[2] < rep.mse[0], "{:?}", rep.mse);
+        assert_eq!(student.hidden(), &[16]);
+        let again = distill(&cfg, &teacher, &[16], &maker, 1).unwrap().0;
+        assert_eq!(student, again);
+        let bad = DistillConfig {
+            beta0: 2.0,
+            ..Default::default()
+        };
+        assert!(matches!(bad.validate(), Err(PgError::OutOfRange { field: "distill.beta0", .. })));
+    }
+
+    /// A 2-D toy environment: state drifts by the action.
+    fn caaps_envs_stub(reg: &mut EnvRegistry) {
+        use caaps_core::{Env, Space, Step};
+        struct Lin {
+            s: [f64; 2],
+            t: usize,
+            r: caaps_core::Rng,
+            os: Space,
+            acs: Space,
+        }
+        impl Env for Lin {
+            fn id(&self) -> &str {
+                "Lin-v0"
+            }
+            fn observation_space(&self) -> &Space {
+                &self.os
+            }
+            fn action_space(&self) -> &Space {
+                &self.acs
+            }
+            fn max_episode_steps(&self) -> Option<usize> {
+                Some(50)
+            }
+            fn reset(&mut self, seed: Option<u64>) -> &[f64] {
+                if let Some(s) = seed {
+                    self.r = rng(s);
+                }
+                self.s = [self.r.random_range(-1.0..1.0), self.r.random_range(-1.0..1.0)];
+                self.t = 0;
+                &self.s
+            }
+            fn step(&mut self, a: &[f64]) -> caaps_core::Result<Step<'_>> {
+                self.s[0] = (self.s[0] + 0.1 * a[0].clamp(-1.0, 1.0)).clamp(-2.0, 2.0);
+                self.s[1] = (0.9 * self.s[1] + 0.1 * self.s[0]).clamp(-2.0, 2.0);
+                self.t += 1;
+                Ok(Step {
+                    obs: &self.s,
+                    reward: 0.0,
+                    terminated: false,
+                    truncated: self.t >= 50,
+                })
+            }
+            fn state(&self) -> Vec<f64> {
+                self.s.to_vec()
+            }
+            fn set_state(&mut self, s: &[f64]) -> caaps_core::Result<()> {
+                self.s = [s[0], s[1]];
+                Ok(())
+            }
+            fn obs(&self) -> &[f64] {
+                &self.s
+            }
+        }
+        reg.register("Lin-v0", "toy", || {
+            Box::new(Lin {
+                s: [0.0; 2],
+                t: 0,
+                r: rng(0),
+                os: Space::uniform_box(2, -2.0, 2.0),
+                acs: Space::uniform_box(1, -1.0, 1.0),
+            })
+        });
+    }
+}
