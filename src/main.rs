@@ -106,8 +106,10 @@ fn rover(experiment: &str, config: Option<&std::path::Path>, out: &std::path::Pa
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{elapsed_precise}] {bar:30} {pos}/{len} eta {eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(
+            "{msg} [{elapsed_precise}] {bar:30} {pos}/{len} eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let mut progress = |p: caaps::obks::experiments::Progress| {
         bar.set_length(p.total as u64);
@@ -115,9 +117,13 @@ fn rover(experiment: &str, config: Option<&std::path::Path>, out: &std::path::Pa
         bar.set_message(p.stage.to_string());
     };
     let t = std::time::Instant::now();
-    let files = caaps::obks::experiments::run_experiment_from_file(experiment, config, out, &mut progress)?;
+    let files =
+        caaps::obks::experiments::run_experiment_from_file(experiment, config, out, &mut progress)?;
     bar.finish_and_clear();
-    println!("[rover {experiment}] done in {:.1} s", t.elapsed().as_secs_f64());
+    println!(
+        "[rover {experiment}] done in {:.1} s",
+        t.elapsed().as_secs_f64()
+    );
     for f in files {
         println!("  {}", f.display());
     }
@@ -190,7 +196,11 @@ fn main() -> Result<()> {
         Some(Command::TrainSelector(a)) => study(&a)?.train_selectors(),
         Some(Command::Evaluate(a)) => study(&a)?.evaluate().map(|_| ()),
         Some(Command::Report(a)) => study(&a)?.report(),
-        Some(Command::Rover { experiment, config, out }) => rover(&experiment, config.as_deref(), &out),
+        Some(Command::Rover {
+            experiment,
+            config,
+            out,
+        }) => rover(&experiment, config.as_deref(), &out),
         None => {
             println!(
                 "caaps: no command given, running the main job (the embedded Pendulum study; `caaps --help` lists the commands)"

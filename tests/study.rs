@@ -53,47 +53,83 @@ fn a_tiny_study_runs_resumes_and_reports() {
         assert!(dir.path().join(f).exists(), "{f} missing");
     }
     let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
+            .unwrap();
     let b = &report["baselines"][0];
     for k in ["name", "shape", "flops", "return_mean", "return_ci95"] {
         assert!(!b[k].is_null(), "baselines[0].{k}");
     }
     let c = &report["caaps"][1];
-    for k in ["w", "trainer", "policy_flops", "selector_flops", "return_mean", "return_ci95", "usage"] {
+    for k in [
+        "w",
+        "trainer",
+        "policy_flops",
+        "selector_flops",
+        "return_mean",
+        "return_ci95",
+        "usage",
+    ] {
         assert!(!c[k].is_null(), "caaps[1].{k}");
     }
     assert_eq!(c["w"], 2.0);
-    let usage: f64 = c["usage"].as_array().unwrap().iter().map(|u| u.as_f64().unwrap()).sum();
+    let usage: f64 = c["usage"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|u| u.as_f64().unwrap())
+        .sum();
     assert!((usage - 1.0).abs() < 1e-9);
 
     // A second run finds every stage done and reproduces the report.
     let before = std::fs::read_to_string(dir.path().join("evaluation.json")).unwrap();
-    let sel = std::fs::metadata(dir.path().join("selectors/w2/selector.safetensors")).unwrap().modified().unwrap();
+    let sel = std::fs::metadata(dir.path().join("selectors/w2/selector.safetensors"))
+        .unwrap()
+        .modified()
+        .unwrap();
     let mut s2 = Study::new(cfg, false).unwrap();
     s2.progress = false;
     s2.run().unwrap();
-    let sel2 = std::fs::metadata(dir.path().join("selectors/w2/selector.safetensors")).unwrap().modified().unwrap();
+    let sel2 = std::fs::metadata(dir.path().join("selectors/w2/selector.safetensors"))
+        .unwrap()
+        .modified()
+        .unwrap();
     assert_eq!(sel, sel2, "the selector was retrained");
-    assert_eq!(before, std::fs::read_to_string(dir.path().join("evaluation.json")).unwrap());
+    assert_eq!(
+        before,
+        std::fs::read_to_string(dir.path().join("evaluation.json")).unwrap()
+    );
 }
 
 #[test]
 fn config_errors_name_the_key_and_line() {
     let dir = tempfile::tempdir().unwrap();
-    let text = tiny(dir.path(), CEM).replace("rollouts_per_sample = 2", "rollouts_per_sample = 2\nroll_outs = 3");
-    let e = ExperimentConfig::from_toml(&text, "x.toml").unwrap_err().to_string();
+    let text = tiny(dir.path(), CEM).replace(
+        "rollouts_per_sample = 2",
+        "rollouts_per_sample = 2\nroll_outs = 3",
+    );
+    let e = ExperimentConfig::from_toml(&text, "x.toml")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("roll_outs") && e.contains("line"), "{e}");
 
     let text = tiny(dir.path(), "kind = \"cem\"\nsamples = 4\nelites = 8");
-    let e = format!("{:#}", ExperimentConfig::from_toml(&text, "x.toml").unwrap_err());
+    let e = format!(
+        "{:#}",
+        ExperimentConfig::from_toml(&text, "x.toml").unwrap_err()
+    );
     assert!(e.contains("elites"), "{e}");
 
     let text = tiny(dir.path(), "kind = \"annealing\"");
-    let e = ExperimentConfig::from_toml(&text, "x.toml").unwrap_err().to_string();
+    let e = ExperimentConfig::from_toml(&text, "x.toml")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("annealing"), "{e}");
 
     let text = tiny(dir.path(), CEM).replace("w = [0.0, 2.0]", "w = []");
-    let e = format!("{:#}", ExperimentConfig::from_toml(&text, "x.toml").unwrap_err());
+    let e = format!(
+        "{:#}",
+        ExperimentConfig::from_toml(&text, "x.toml").unwrap_err()
+    );
     assert!(e.contains("objective.w"), "{e}");
 
     let text = tiny(dir.path(), CEM).replace("Pendulum-v1", "Pendulum-v9");
@@ -106,4 +142,88 @@ fn config_errors_name_the_key_and_line() {
 fn the_embedded_main_job_config_parses() {
     let text = include_str!("../examples/configs/pendulum.toml");
     ExperimentConfig::from_toml(text, "pendulum.toml").unwrap();
+}
+
+#[test]
+fn cascade_and_budget_variants_run_through_the_same_command() {
+    for (variant, rows) in [
+        ("[selector]\nkind = \"cascade\"\n", 2usize),
+        ("[selector]\nkind = \"budget\"\ncurve_points = 3\n", 3),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let text = tiny(dir.path(), CEM).replace("[trainer]", &format!("{variant}[trainer]"));
+        let cfg = ExperimentConfig::from_toml(&text, "tiny.toml").unwrap();
+        let mut s = Study::new(cfg, false).unwrap();
+        s.progress = false;
+        s.run().unwrap();
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
+                .unwrap();
+        let caaps = report["caaps"].as_array().unwrap();
+        assert_eq!(caaps.len(), rows, "{variant}");
+        for c in caaps {
+            let usage: f64 = c["usage"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|u| u.as_f64().unwrap())
+                .sum();
+            assert!((usage - 1.0).abs() < 1e-9);
+            assert!(c["policy_flops"].as_f64().unwrap() > 0.0);
+        }
+        let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+        assert!(md.contains("Table B.2"));
+    }
+    // a budget selector needs CEM
+    let dir = tempfile::tempdir().unwrap();
+    let text = tiny(dir.path(), "kind = \"reinforce\"")
+        .replace("[trainer]", "[selector]\nkind = \"budget\"\n[trainer]");
+    let e = format!(
+        "{:#}",
+        ExperimentConfig::from_toml(&text, "x.toml").unwrap_err()
+    );
+    assert!(e.contains("cem"), "{e}");
+}
+
+#[test]
+fn reinforce_and_hybrid_train_selectors_through_the_same_command() {
+    for trainer in [
+        "kind = \"reinforce\"\niterations = 2\nepisodes_per_iter = 2",
+        "kind = \"hybrid\"\npg_steps = 1\n[trainer.cem]\nsamples = 8\nelites = 2\nepochs = 2",
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let text = tiny(dir.path(), trainer);
+        let cfg = match ExperimentConfig::from_toml(&text, "tiny.toml") {
+            Ok(c) => c,
+            Err(e) => panic!("{trainer}: {e:#}"),
+        };
+        let mut s = Study::new(cfg, false).unwrap();
+        s.progress = false;
+        s.train_policies().unwrap();
+        s.train_selectors().unwrap();
+        assert!(
+            dir.path()
+                .join("selectors/w2/selector.safetensors")
+                .exists(),
+            "{trainer}"
+        );
+    }
+}
+
+#[test]
+fn every_shipped_config_parses() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs");
+    let mut n = 0;
+    for dir in [root.clone(), root.join("ablations")] {
+        for f in std::fs::read_dir(&dir).unwrap() {
+            let p = f.unwrap().path();
+            if p.extension().is_some_and(|e| e == "toml") {
+                if let Err(e) = ExperimentConfig::from_file(&p) {
+                    panic!("{}: {e:#}", p.display());
+                }
+                n += 1;
+            }
+        }
+    }
+    assert!(n >= 5, "found only {n} configs");
 }

@@ -94,7 +94,9 @@ pub fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
         for i in full..x.len() {
             acc = w[i * out + o].mul_add(x[i], acc);
         }
-        y[o] = acc + ((part[0] + part[4]) + (part[1] + part[5])) + ((part[2] + part[6]) + (part[3] + part[7]));
+        y[o] = acc
+            + ((part[0] + part[4]) + (part[1] + part[5]))
+            + ((part[2] + part[6]) + (part[3] + part[7]));
     }
 }
 

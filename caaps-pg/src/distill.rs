@@ -75,7 +75,9 @@ impl Default for DistillConfig {
 impl DistillConfig {
     /// Whether `hidden` is to be distilled.
     pub fn distils(&self, hidden: &[usize]) -> bool {
-        self.students.as_ref().is_none_or(|s| s.iter().any(|h| h == hidden))
+        self.students
+            .as_ref()
+            .is_none_or(|s| s.iter().any(|h| h == hidden))
     }
 
     /// Checks every value.
@@ -152,7 +154,8 @@ pub fn distill(
     let mut report = DistillReport::default();
     let mut env = maker();
     let ad = env.action_space().flat_dim();
-    let (mut buf, mut out, mut input) = (ForwardBuf::default(), vec![0.0f32; outd], vec![0.0f32; od]);
+    let (mut buf, mut out, mut input) =
+        (ForwardBuf::default(), vec![0.0f32; outd], vec![0.0f32; od]);
     let mut action = vec![0.0; ad];
     let (mut tape, mut grad) = (Tape::new(), MlpGrad::zeros_like(&student));
     let mut flat = vec![0.0f32; np];
@@ -165,7 +168,11 @@ pub fn distill(
         let mut r = rng(derive_seed(seed, STREAM_EPISODE, round as u64));
         for e in 0..cfg.episodes_per_round {
             let mut obs = env
-                .reset(Some(derive_seed(seed, STREAM_EPISODE, (round * cfg.episodes_per_round + e) as u64 + 1_000_000)))
+                .reset(Some(derive_seed(
+                    seed,
+                    STREAM_EPISODE,
+                    (round * cfg.episodes_per_round + e) as u64 + 1_000_000,
+                )))
                 .to_vec();
             loop {
                 teacher.prepare_input(&obs, &mut input);
@@ -190,7 +197,11 @@ pub fn distill(
         if cfg.keep < 1.0 && round > 0 {
             let pred = forward(&student, &xs, n, &mut tape);
             let err: Vec<f32> = (0..n)
-                .map(|i| (0..outd).map(|o| (pred[i * outd + o] - ys[i * outd + o]).powi(2)).sum())
+                .map(|i| {
+                    (0..outd)
+                        .map(|o| (pred[i * outd + o] - ys[i * outd + o]).powi(2))
+                        .sum()
+                })
                 .collect();
             order.sort_by(|a, b| err[*a].total_cmp(&err[*b]).then(a.cmp(b)));
             order.truncate(((n as f64 * cfg.keep).ceil() as usize).max(1));
@@ -224,7 +235,11 @@ pub fn distill(
         let pred = forward(&student, &xs, n, &mut tape);
         let mse = order
             .iter()
-            .map(|i| (0..outd).map(|o| ((pred[i * outd + o] - ys[i * outd + o]) as f64).powi(2)).sum::<f64>())
+            .map(|i| {
+                (0..outd)
+                    .map(|o| ((pred[i * outd + o] - ys[i * outd + o]) as f64).powi(2))
+                    .sum::<f64>()
+            })
             .sum::<f64>()
             / (m * outd) as f64;
         report.mse.push(mse);
@@ -255,7 +270,11 @@ mod tests {
         };
         let (student, rep) = distill(&cfg, &teacher, &[16], &maker, 1).unwrap();
         assert_eq!(rep.mse.len(), 3);
-        assert!(rep.mse[2] < 2e-3 && rep.mse[2] < rep.mse[0], "{:?}", rep.mse);
+        assert!(
+            rep.mse[2] < 2e-3 && rep.mse[2] < rep.mse[0],
+            "{:?}",
+            rep.mse
+        );
         assert_eq!(student.hidden(), &[16]);
         let again = distill(&cfg, &teacher, &[16], &maker, 1).unwrap().0;
         assert_eq!(student, again);
@@ -263,7 +282,13 @@ mod tests {
             beta0: 2.0,
             ..Default::default()
         };
-        assert!(matches!(bad.validate(), Err(PgError::OutOfRange { field: "distill.beta0", .. })));
+        assert!(matches!(
+            bad.validate(),
+            Err(PgError::OutOfRange {
+                field: "distill.beta0",
+                ..
+            })
+        ));
     }
 
     /// A 2-D toy environment: state drifts by the action.
@@ -293,7 +318,10 @@ mod tests {
                 if let Some(s) = seed {
                     self.r = rng(s);
                 }
-                self.s = [self.r.random_range(-1.0..1.0), self.r.random_range(-1.0..1.0)];
+                self.s = [
+                    self.r.random_range(-1.0..1.0),
+                    self.r.random_range(-1.0..1.0),
+                ];
                 self.t = 0;
                 &self.s
             }

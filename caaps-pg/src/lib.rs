@@ -164,17 +164,17 @@
 
 pub mod adam;
 pub mod config;
+pub mod distill;
 pub mod error;
 pub mod grad;
-pub mod distill;
 pub mod hybrid;
 pub mod ppo;
 pub mod reinforce;
 
 pub use adam::{Adam, AdamConfig};
 pub use config::{Baseline, PgConfig, PpoConfig, ReinforceConfig};
-pub use error::{PgError, Result};
 pub use distill::{DistillConfig, DistillReport, distill};
+pub use error::{PgError, Result};
 pub use hybrid::{Hybrid, HybridConfig, HybridState};
 pub use ppo::{
     Ppo, PpoProblem, PpoState, evaluate_policy, shape_name, shape_stem, thesis_shapes,

@@ -90,6 +90,41 @@ pub enum SelectorConfig {
         #[serde(default = "one")]
         min_dwell: usize,
     },
+    /// Cascade: candidates in cost order, a gate after each stage decides
+    /// to act or escalate (caaps-cascade); one cascade per `w`, trained by
+    /// `cem` or `reinforce`.
+    Cascade(caaps_cascade::CascadeConfig),
+    /// Budget-conditioned selector (caaps-cascade): trained once by `cem`
+    /// over a range of budgets, evaluated at `curve_points` budgets of the
+    /// range; `objective.w` is not used.
+    Budget(caaps_cascade::BudgetConfig),
+}
+
+impl SelectorConfig {
+    /// The `kind` name.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            SelectorConfig::Mlp { .. } => "mlp",
+            SelectorConfig::Cascade(_) => "cascade",
+            SelectorConfig::Budget(_) => "budget",
+        }
+    }
+
+    /// Hidden widths of the plain selector (`None`: the thesis' `[4 K]`).
+    pub fn hidden(&self) -> Option<&[usize]> {
+        match self {
+            SelectorConfig::Mlp { hidden, .. } => hidden.as_deref(),
+            _ => None,
+        }
+    }
+
+    /// Minimum dwell of the plain selector (the variants carry their own).
+    pub fn min_dwell(&self) -> usize {
+        match self {
+            SelectorConfig::Mlp { min_dwell, .. } => *min_dwell,
+            _ => 1,
+        }
+    }
 }
 
 fn one() -> usize {
@@ -216,7 +251,9 @@ impl ExperimentConfig {
         }
         if let Some(d) = &p.distill {
             if p.trainer.is_none() {
-                bail!("`policies.distill` needs `policies.trainer` (the largest shape is trained, the others distilled)");
+                bail!(
+                    "`policies.distill` needs `policies.trainer` (the largest shape is trained, the others distilled)"
+                );
             }
             d.validate().context("`policies.distill`")?;
         }
@@ -246,14 +283,29 @@ impl ExperimentConfig {
         if self.evaluation.episodes < 2 {
             bail!("`evaluation.episodes` must be at least 2 (for a confidence interval)");
         }
-        let SelectorConfig::Mlp { hidden, min_dwell } = &self.selector;
-        if *min_dwell == 0 {
-            bail!("`selector.min_dwell` must be at least 1");
-        }
-        if let Some(h) = hidden
-            && h.contains(&0)
-        {
-            bail!("`selector.hidden` has a zero width");
+        match &self.selector {
+            SelectorConfig::Mlp { hidden, min_dwell } => {
+                if *min_dwell == 0 {
+                    bail!("`selector.min_dwell` must be at least 1");
+                }
+                if let Some(h) = hidden
+                    && h.contains(&0)
+                {
+                    bail!("`selector.hidden` has a zero width");
+                }
+            }
+            SelectorConfig::Cascade(c) => {
+                c.validate().context("`selector`")?;
+                if matches!(self.trainer, SelectorTrainerConfig::Hybrid(_)) {
+                    bail!("`trainer`: a cascade is trained by `cem` or `reinforce`, not `hybrid`");
+                }
+            }
+            SelectorConfig::Budget(c) => {
+                c.validate().context("`selector`")?;
+                if !matches!(self.trainer, SelectorTrainerConfig::Cem(_)) {
+                    bail!("`trainer`: a budget-conditioned selector is trained by `cem`");
+                }
+            }
         }
         Ok(())
     }

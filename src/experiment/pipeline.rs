@@ -192,20 +192,41 @@ impl Study {
                 let shapes = &self.cfg.policies.shapes;
                 match &self.cfg.policies.distill {
                     None => {
-                        caaps_pg::train_policy_set(ppo, &self.registry, &self.cfg.env, shapes, &dir, self.cfg.seed, self.progress)?;
+                        caaps_pg::train_policy_set(
+                            ppo,
+                            &self.registry,
+                            &self.cfg.env,
+                            shapes,
+                            &dir,
+                            self.cfg.seed,
+                            self.progress,
+                        )?;
                     }
                     Some(d) => {
                         // The teacher: the shape with the most FLOPs, by PPO.
                         let env = self.registry.make(&self.cfg.env)?;
-                        let (od, ad) = (env.observation_space().flat_dim(), env.action_space().policy_output_dim());
+                        let (od, ad) = (
+                            env.observation_space().flat_dim(),
+                            env.action_space().policy_output_dim(),
+                        );
                         let flops = |h: &Vec<usize>| {
                             let mut s = vec![od];
                             s.extend(h);
                             s.push(ad);
                             s.windows(2).map(|w| w[0] * w[1]).sum::<usize>()
                         };
-                        let big = (0..shapes.len()).max_by_key(|i| flops(&shapes[*i])).unwrap_or(0);
-                        let teacher_file = caaps_pg::train_policy(ppo, &self.registry, &self.cfg.env, &shapes[big], &dir, self.cfg.seed, self.progress)?;
+                        let big = (0..shapes.len())
+                            .max_by_key(|i| flops(&shapes[*i]))
+                            .unwrap_or(0);
+                        let teacher_file = caaps_pg::train_policy(
+                            ppo,
+                            &self.registry,
+                            &self.cfg.env,
+                            &shapes[big],
+                            &dir,
+                            self.cfg.seed,
+                            self.progress,
+                        )?;
                         let (teacher, _) = load_policy(&teacher_file)?;
                         let maker = self.registry.maker(&self.cfg.env)?;
                         let trained: Vec<Vec<usize>> = shapes
@@ -214,7 +235,15 @@ impl Study {
                             .filter(|(i, h)| *i != big && !d.distils(h))
                             .map(|(_, h)| h.clone())
                             .collect();
-                        caaps_pg::train_policy_set(ppo, &self.registry, &self.cfg.env, &trained, &dir, self.cfg.seed, self.progress)?;
+                        caaps_pg::train_policy_set(
+                            ppo,
+                            &self.registry,
+                            &self.cfg.env,
+                            &trained,
+                            &dir,
+                            self.cfg.seed,
+                            self.progress,
+                        )?;
                         for (i, h) in shapes.iter().enumerate() {
                             if i == big || files[i].exists() || !d.distils(h) {
                                 continue;
@@ -227,8 +256,10 @@ impl Study {
                                 ..Default::default()
                             };
                             meta.extra.insert("trainer".into(), "distill".into());
-                            meta.extra.insert("teacher".into(), caaps_pg::ppo::shape_name(&shapes[big]));
-                            meta.extra.insert("distill_mse".into(), format!("{:?}", rep.mse));
+                            meta.extra
+                                .insert("teacher".into(), caaps_pg::ppo::shape_name(&shapes[big]));
+                            meta.extra
+                                .insert("distill_mse".into(), format!("{:?}", rep.mse));
                             caaps_core::model::save_policy(&files[i], &student, &meta)?;
                             println!(
                                 "[policies] {} distilled from {} (DAgger, {} states, final MSE {:.5})",
@@ -277,7 +308,7 @@ impl Study {
     }
 
     fn task(&self, set: Arc<PolicySet>, w: f64) -> Result<SelectorTask> {
-        let SelectorConfig::Mlp { hidden, min_dwell } = &self.cfg.selector;
+        let (hidden, min_dwell) = (self.cfg.selector.hidden(), self.cfg.selector.min_dwell());
         let o = &self.cfg.objective;
         let spec = RolloutSpec {
             w,
@@ -292,15 +323,118 @@ impl Study {
             &self.cfg.cost,
             spec,
             o.rollouts_per_sample,
-            hidden.as_deref(),
+            hidden,
         )?;
-        task.factory.min_dwell = *min_dwell;
+        task.factory.min_dwell = min_dwell;
         Ok(task)
     }
 
-    /// Stage 2: one selector per `w`.
+    /// The `w` values (or budgets) the study trains and evaluates.
+    fn points(&self) -> Vec<f64> {
+        match &self.cfg.selector {
+            SelectorConfig::Budget(b) => b.curve_budgets(),
+            _ => self.cfg.objective.w.clone(),
+        }
+    }
+
+    fn variant_meta(&self, set: &PolicySet, w: f64, secs: f64) -> ModelMeta {
+        let mut meta = ModelMeta {
+            env_id: Some(self.cfg.env.clone()),
+            name: Some(format!("{} {}", self.cfg.selector.kind(), w_tag(w))),
+            candidates: Some(set.names().to_vec()),
+            ..Default::default()
+        };
+        meta.extra.insert("w".into(), w.to_string());
+        meta.extra
+            .insert("trainer".into(), self.cfg.trainer.kind().into());
+        meta.extra
+            .insert("train_seconds".into(), format!("{secs:.3}"));
+        meta
+    }
+
+    /// Stage 2: one selector per `w` (one cascade per `w`; one
+    /// budget-conditioned selector for all budgets).
     pub fn train_selectors(&self) -> Result<()> {
         let set = self.policy_set()?;
+        match &self.cfg.selector {
+            SelectorConfig::Mlp { .. } => {}
+            SelectorConfig::Cascade(cc) => {
+                let trainer = match &self.cfg.trainer {
+                    SelectorTrainerConfig::Cem(c) => caaps_cascade::CascadeTrainer::Cem(c.clone()),
+                    SelectorTrainerConfig::Reinforce(c) => {
+                        caaps_cascade::CascadeTrainer::Reinforce(c.clone())
+                    }
+                    SelectorTrainerConfig::Hybrid(_) => {
+                        bail!("`trainer`: a cascade is trained by `cem` or `reinforce`")
+                    }
+                };
+                for (i, w) in self.cfg.objective.w.iter().enumerate() {
+                    let dir = self.selector_dir(*w);
+                    if self.force && dir.exists() {
+                        std::fs::remove_dir_all(&dir)
+                            .with_context(|| format!("removing {}", dir.display()))?;
+                    }
+                    if caaps_cascade::gate_path(&dir, 0).exists() {
+                        println!("[cascade w={w}] already trained: {}", dir.display());
+                        continue;
+                    }
+                    std::fs::create_dir_all(&dir)?;
+                    let t = Instant::now();
+                    let task = self.task(set.clone(), *w)?;
+                    let seed = derive_seed(self.cfg.seed, STREAM_SELECTOR, i as u64);
+                    let trained = caaps_cascade::train_cascade(
+                        cc,
+                        &task,
+                        &trainer,
+                        seed,
+                        Some(&dir.join("checkpoint.json")),
+                        Some(&dir.join("metrics.jsonl")),
+                    )?;
+                    let secs = t.elapsed().as_secs_f64();
+                    trained.save(&dir, &self.variant_meta(&set, *w, secs))?;
+                    println!(
+                        "[cascade w={w}] trained with {} in {secs:.1} s: {}",
+                        self.cfg.trainer.kind(),
+                        dir.display()
+                    );
+                }
+                return Ok(());
+            }
+            SelectorConfig::Budget(bc) => {
+                let SelectorTrainerConfig::Cem(cem) = &self.cfg.trainer else {
+                    bail!("`trainer`: a budget-conditioned selector is trained by `cem`");
+                };
+                let dir = self.out.join("selectors").join("budget");
+                let file = dir.join("selector.safetensors");
+                if self.force && dir.exists() {
+                    std::fs::remove_dir_all(&dir)
+                        .with_context(|| format!("removing {}", dir.display()))?;
+                }
+                if file.exists() {
+                    println!("[budget selector] already trained: {}", file.display());
+                    return Ok(());
+                }
+                std::fs::create_dir_all(&dir)?;
+                let t = Instant::now();
+                let task = self.task(set.clone(), 0.0)?;
+                let seed = derive_seed(self.cfg.seed, STREAM_SELECTOR, 0);
+                let trained = caaps_cascade::train_budget(
+                    bc,
+                    &task,
+                    cem,
+                    seed,
+                    Some(&dir.join("checkpoint.json")),
+                    Some(&dir.join("metrics.jsonl")),
+                )?;
+                let secs = t.elapsed().as_secs_f64();
+                trained.save(&file, &self.variant_meta(&set, 0.0, secs))?;
+                println!(
+                    "[budget selector] trained with cem in {secs:.1} s: {}",
+                    file.display()
+                );
+                return Ok(());
+            }
+        }
         for (i, w) in self.cfg.objective.w.iter().enumerate() {
             let dir = self.selector_dir(*w);
             let file = dir.join("selector.safetensors");
@@ -389,6 +523,89 @@ impl Study {
         Ok(s)
     }
 
+    fn train_seconds(&self, w: f64) -> f64 {
+        let file = match &self.cfg.selector {
+            SelectorConfig::Mlp { .. } => self.selector_dir(w).join("selector.safetensors"),
+            SelectorConfig::Cascade(_) => caaps_cascade::gate_path(&self.selector_dir(w), 0),
+            SelectorConfig::Budget(_) => self
+                .out
+                .join("selectors")
+                .join("budget")
+                .join("selector.safetensors"),
+        };
+        caaps_core::model::load_mlp(&file)
+            .ok()
+            .and_then(|(_, _, m)| m.extra.get("train_seconds").and_then(|s| s.parse().ok()))
+            .unwrap_or(0.0)
+    }
+
+    /// One constructor of meta-policy agents per evaluation point (`w`,
+    /// or budget for the budget-conditioned selector).
+    #[allow(clippy::type_complexity)]
+    fn agent_makers(
+        &self,
+        set: &Arc<PolicySet>,
+        costs: &Arc<[f64]>,
+        points: &[f64],
+    ) -> Result<Vec<Box<dyn Fn() -> caaps_core::Result<Box<dyn Agent>> + Sync>>> {
+        let mut out: Vec<Box<dyn Fn() -> caaps_core::Result<Box<dyn Agent>> + Sync>> = Vec::new();
+        match &self.cfg.selector {
+            SelectorConfig::Mlp { min_dwell, .. } => {
+                for w in points {
+                    let sel = self.selector(*w)?;
+                    let (set, costs, d) = (set.clone(), costs.clone(), *min_dwell);
+                    out.push(Box::new(move || {
+                        Ok(Box::new(
+                            MetaPolicy::new(
+                                sel.clone(),
+                                set.clone(),
+                                costs.clone(),
+                                SelectMode::Argmax,
+                            )
+                            .with_min_dwell(d),
+                        ) as Box<dyn Agent>)
+                    }));
+                }
+            }
+            SelectorConfig::Cascade(_) => {
+                for w in points {
+                    let task = self.task(set.clone(), *w)?;
+                    let dir = self.selector_dir(*w);
+                    let trained = caaps_cascade::load_cascade(&dir, &task).with_context(|| {
+                        format!(
+                            "loading the cascade in {} (run train-selector first)",
+                            dir.display()
+                        )
+                    })?;
+                    out.push(Box::new(move || trained.agent().map_err(Into::into)));
+                }
+            }
+            SelectorConfig::Budget(_) => {
+                let file = self
+                    .out
+                    .join("selectors")
+                    .join("budget")
+                    .join("selector.safetensors");
+                let trained = Arc::new(caaps_cascade::load_budget(&file).with_context(|| {
+                    format!("loading {} (run train-selector first)", file.display())
+                })?);
+                for b in points {
+                    let (set, costs, trained, b) =
+                        (set.clone(), costs.clone(), trained.clone(), *b);
+                    out.push(Box::new(move || {
+                        Ok(Box::new(caaps_cascade::budget_agent(
+                            &trained,
+                            set.clone(),
+                            costs.clone(),
+                            b,
+                        )?) as Box<dyn Agent>)
+                    }));
+                }
+            }
+        }
+        Ok(out)
+    }
+
     fn eval_seeds(&self) -> Vec<u64> {
         (0..self.cfg.evaluation.episodes as u64)
             .map(|i| derive_seed(self.cfg.evaluation.seed, STREAM_EVAL, i))
@@ -422,8 +639,6 @@ impl Study {
             switch_penalty: 0.0,
             max_steps: None,
         };
-        let SelectorConfig::Mlp { min_dwell, .. } = &self.cfg.selector;
-        let min_dwell = *min_dwell;
 
         // Observations for the timing: the largest policy's visited states.
         let largest = set.largest();
@@ -479,36 +694,26 @@ impl Study {
 
         let mut caaps = Vec::new();
         let mut selector_flops = 0;
-        for w in &self.cfg.objective.w {
-            let sel = self.selector(*w)?;
-            selector_flops = caaps_core::Selector::flops(&sel);
-            let make = || {
-                Ok(Box::new(
-                    MetaPolicy::new(
-                        sel.clone(),
-                        set.clone(),
-                        costs_arc.clone(),
-                        SelectMode::Argmax,
-                    )
-                    .with_min_dwell(min_dwell),
-                ) as Box<dyn Agent>)
-            };
+        let points = self.points();
+        let makers = self.agent_makers(&set, &costs_arc, &points)?;
+        for (w, make) in points.iter().zip(&makers) {
             let rep = evaluate(&maker, make, &seeds, &spec)?;
-            let mut agent = MetaPolicy::new(
-                sel.clone(),
-                set.clone(),
-                costs_arc.clone(),
-                SelectMode::Argmax,
-            )
-            .with_min_dwell(min_dwell);
-            let ns = time_agent(&mut agent, &timing_obs, set.action_dim());
-            let train_seconds =
-                caaps_core::model::load_mlp(&self.selector_dir(*w).join("selector.safetensors"))
-                    .ok()
-                    .and_then(|(_, _, m)| m.extra.get("train_seconds").and_then(|s| s.parse().ok()))
-                    .unwrap_or(0.0);
+            let mut agent = make()?;
+            let ns = time_agent(agent.as_mut(), &timing_obs, set.action_dim());
+            let train_seconds = self.train_seconds(*w);
+            if selector_flops == 0 {
+                selector_flops = match &self.cfg.selector {
+                    SelectorConfig::Mlp { .. } => caaps_core::Selector::flops(&self.selector(*w)?),
+                    _ => rep.selector_flops_per_step.round() as u64,
+                };
+            }
+            let label = if matches!(self.cfg.selector, SelectorConfig::Budget(_)) {
+                "budget"
+            } else {
+                "w"
+            };
             println!(
-                "[evaluate] CAAPS w={w:<6} return {:9.2} ± {:7.2}  {:8.1} FLOPs/step (+{:.0} selector)  {:7.1} ns/step  usage {:?}",
+                "[evaluate] CAAPS {label}={w:<6} return {:9.2} ± {:7.2}  {:8.1} FLOPs/step (+{:.0} selector)  {:7.1} ns/step  usage {:?}",
                 rep.task_return.mean,
                 rep.task_return.ci95,
                 rep.policy_flops_per_step,
@@ -521,7 +726,7 @@ impl Study {
             );
             caaps.push(CaapsEval {
                 w: *w,
-                trainer: self.cfg.trainer.kind().into(),
+                trainer: format!("{} ({})", self.cfg.trainer.kind(), self.cfg.selector.kind()),
                 report: rep,
                 ns_per_step: ns,
                 train_seconds,
@@ -530,13 +735,17 @@ impl Study {
 
         let sim = similarity(&maker, &set, &seeds[..seeds.len().min(10)], &spec)?;
         let pick = super::report::best_tradeoff(&baselines, &caaps).unwrap_or(0);
-        let w = self.cfg.objective.w[pick];
-        let sel = self.selector(w)?;
-        let mut agent = MetaPolicy::new(sel, set.clone(), costs_arc.clone(), SelectMode::Argmax)
-            .with_min_dwell(min_dwell);
+        let w = points[pick];
+        let mut agent = makers[pick]()?;
         let mut env = maker();
         let mut steps = Vec::new();
-        run_episode(env.as_mut(), &mut agent, seeds[0], &spec, Some(&mut steps))?;
+        run_episode(
+            env.as_mut(),
+            agent.as_mut(),
+            seeds[0],
+            &spec,
+            Some(&mut steps),
+        )?;
 
         let e = Evaluation {
             env: self.cfg.env.clone(),

@@ -207,13 +207,19 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
 
     writeln!(
         md,
-        "\n## Table B.2: meta-policies (selector FLOPs: {} per evaluation)\n",
+        "\n## Table B.2: meta-policies, selector `{}` (selector FLOPs: {} per evaluation)\n",
+        cfg.selector.kind(),
         e.selector_flops
     )?;
     let names = e.candidates.join(" / ");
+    let wname = if cfg.selector.kind() == "budget" {
+        "budget"
+    } else {
+        "w"
+    };
     writeln!(
         md,
-        "| w | return | ± 95% CI | policy FLOPs/step | selector FLOPs/step | total | % of best's FLOPs | usage ({names}) | switches/step | inference ns/step | % of best's time |\n|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|"
+        "| {wname} | return | ± 95% CI | policy FLOPs/step | selector FLOPs/step | total | % of best's FLOPs | usage ({names}) | switches/step | inference ns/step | % of best's time |\n|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|"
     )?;
     for (i, c) in e.caaps.iter().enumerate() {
         let r = &c.report;
