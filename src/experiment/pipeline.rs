@@ -332,7 +332,12 @@ impl Study {
     /// The `w` values (or budgets) the study trains and evaluates.
     fn points(&self) -> Vec<f64> {
         match &self.cfg.selector {
-            SelectorConfig::Budget(b) => b.curve_budgets(),
+            // Rounded so that 0.1 + 0.2 prints as 0.3 in tables and names.
+            SelectorConfig::Budget(b) => b
+                .curve_budgets()
+                .iter()
+                .map(|x| (x * 1e9).round() / 1e9)
+                .collect(),
             _ => self.cfg.objective.w.clone(),
         }
     }
