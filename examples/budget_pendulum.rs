@@ -17,10 +17,9 @@ use std::sync::Arc;
 use anyhow::Result;
 use caaps::cascade::{BudgetConfig, evaluate_budget_curve, train_budget};
 use caaps::cem::CemConfig;
-use caaps::core::model::load_policy;
+use caaps::core::model::load_policy_set;
 use caaps::core::{
-    Agent, CostModel, PolicySet, RolloutSpec, SelectorTask, SinglePolicyAgent, evaluate,
-    rng::derive_seed,
+    Agent, CostModel, RolloutSpec, SelectorTask, SinglePolicyAgent, evaluate, rng::derive_seed,
 };
 use caaps::pg::{PpoConfig, thesis_shapes, train_policy_set};
 
@@ -38,14 +37,7 @@ fn main() -> Result<()> {
     };
     let dir = Path::new("runs/pendulum-v1-set");
     let paths = train_policy_set(&ppo, &reg, env_id, &thesis_shapes(), dir, 0, false)?;
-    let members = paths
-        .iter()
-        .map(|p| {
-            let (m, meta) = load_policy(p)?;
-            Ok((meta.name.unwrap_or_default(), m))
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let set = Arc::new(PolicySet::new(members)?);
+    let set = Arc::new(load_policy_set(&paths)?);
     let spec = RolloutSpec::default();
     let task = SelectorTask::new(&reg, env_id, set.clone(), &CostModel::Thesis, spec, 8, None)?;
     let cfg = BudgetConfig {

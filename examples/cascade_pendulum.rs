@@ -18,10 +18,10 @@ use std::sync::Arc;
 use anyhow::Result;
 use caaps::cascade::{CascadeConfig, CascadeTrainer, train_cascade};
 use caaps::cem::{Cem, CemConfig};
-use caaps::core::model::load_policy;
+use caaps::core::model::load_policy_set;
 use caaps::core::{
-    Agent, BlackBox, CostModel, EvalReport, Executor, PolicySet, RayonEvaluator, RolloutSpec,
-    SelectMode, SelectorTask, SinglePolicyAgent, evaluate, rng::derive_seed,
+    Agent, BlackBox, CostModel, EvalReport, Executor, RayonEvaluator, RolloutSpec, SelectMode,
+    SelectorTask, SinglePolicyAgent, evaluate, rng::derive_seed,
 };
 use caaps::pg::{PpoConfig, ReinforceConfig, thesis_shapes, train_policy_set};
 
@@ -60,14 +60,7 @@ fn main() -> Result<()> {
     };
     let dir = Path::new("runs/pendulum-v1-set");
     let paths = train_policy_set(&ppo, &reg, env_id, &thesis_shapes(), dir, 0, false)?;
-    let members = paths
-        .iter()
-        .map(|p| {
-            let (m, meta) = load_policy(p)?;
-            Ok((meta.name.unwrap_or_default(), m))
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let set = Arc::new(PolicySet::new(members)?);
+    let set = Arc::new(load_policy_set(&paths)?);
     let spec = RolloutSpec {
         w,
         ..Default::default()

@@ -28,10 +28,10 @@ use std::sync::Arc;
 
 use anyhow::Result;
 use caaps::cem::{Cem, CemConfig};
-use caaps::core::model::load_policy;
+use caaps::core::model::load_policy_set;
 use caaps::core::{
-    Agent, BlackBox, CostModel, Executor, PolicySet, RayonEvaluator, RolloutSpec, SelectMode,
-    SelectorTask, evaluate, rng::derive_seed,
+    Agent, BlackBox, CostModel, Executor, RayonEvaluator, RolloutSpec, SelectMode, SelectorTask,
+    evaluate, rng::derive_seed,
 };
 use caaps::pg::{
     Hybrid, HybridConfig, PpoConfig, Reinforce, ReinforceConfig, thesis_shapes, train_policy_set,
@@ -80,14 +80,7 @@ fn main() -> Result<()> {
         0,
         false,
     )?;
-    let members = paths
-        .iter()
-        .map(|p| {
-            let (m, meta) = load_policy(p)?;
-            Ok((meta.name.unwrap_or_default(), m))
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let set = Arc::new(PolicySet::new(members)?);
+    let set = Arc::new(load_policy_set(&paths)?);
     let spec = RolloutSpec {
         w: 1.0,
         ..Default::default()

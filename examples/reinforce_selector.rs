@@ -25,9 +25,9 @@ use std::path::Path;
 use std::sync::Arc;
 
 use anyhow::Result;
-use caaps::core::model::load_policy;
+use caaps::core::model::load_policy_set;
 use caaps::core::{
-    Agent, CostModel, Executor, LogObserver, PolicySet, RolloutSpec, SelectMode, SelectorTask,
+    Agent, CostModel, Executor, LogObserver, RolloutSpec, SelectMode, SelectorTask,
     SinglePolicyAgent, evaluate, rng::derive_seed,
 };
 use caaps::pg::{PpoConfig, Reinforce, ReinforceConfig, thesis_shapes, train_policy_set};
@@ -52,14 +52,7 @@ fn main() -> Result<()> {
         0,
         false,
     )?;
-    let members = paths
-        .iter()
-        .map(|p| {
-            let (m, meta) = load_policy(p)?;
-            Ok((meta.name.unwrap_or_default(), m))
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let set = Arc::new(PolicySet::new(members)?);
+    let set = Arc::new(load_policy_set(&paths)?);
     let spec = RolloutSpec {
         w,
         ..Default::default()

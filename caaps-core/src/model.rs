@@ -63,6 +63,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{CoreError, Result};
 use crate::mlp::{Activation, Head, Layer, Mlp};
 use crate::normalizer::RunningNorm;
+use crate::policy_set::PolicySet;
 use crate::selector::MlpSelector;
 
 /// What a model file holds.
@@ -442,6 +443,25 @@ pub fn load_policy(path: &Path) -> Result<(Mlp, ModelMeta)> {
         return Err(err(path, "a policy needs a gaussian or categorical head"));
     }
     Ok((m, meta))
+}
+
+/// Reads candidate policy files into a [`PolicySet`], in order, each named
+/// by its `name` metadata (or its file stem).
+pub fn load_policy_set<P: AsRef<Path>>(paths: &[P]) -> Result<PolicySet> {
+    let members = paths
+        .iter()
+        .map(|p| {
+            let p = p.as_ref();
+            let (m, meta) = load_policy(p)?;
+            let name = meta.name.unwrap_or_else(|| {
+                p.file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            });
+            Ok((name, m))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    PolicySet::new(members)
 }
 
 /// Writes a policy file.
