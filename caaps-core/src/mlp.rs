@@ -10,7 +10,7 @@
 //!
 //! FLOPs of one forward pass follow the thesis: `2 x sum fan_in x fan_out`
 //! over the weight matrices; biases, activations and normalisation are not
-//! counted (see [`crate::flops`]).
+//! counted.
 
 use rand::RngExt;
 use rand_distr::StandardNormal;
