@@ -131,12 +131,16 @@ impl ForwardBuf {
         }
     }
 
-    fn ensure(&mut self, mlp: &Mlp) {
+    fn ensure_hidden(&mut self, mlp: &Mlp) {
         let w = mlp.max_width();
         if self.a.len() < w {
             self.a.resize(w, 0.0);
             self.b.resize(w, 0.0);
         }
+    }
+
+    fn ensure(&mut self, mlp: &Mlp) {
+        self.ensure_hidden(mlp);
         if self.input.len() < mlp.obs_dim() {
             self.input.resize(mlp.obs_dim(), 0.0);
         }
@@ -386,7 +390,9 @@ impl Mlp {
     /// in `out` (`out_dim` long).
     #[inline]
     pub fn forward_f32(&self, x: &[f32], buf: &mut ForwardBuf, out: &mut [f32]) {
-        buf.ensure(self);
+        // Only the hidden buffers: `forward` has taken `buf.input` out while
+        // it runs, and resizing it here would allocate on every call.
+        buf.ensure_hidden(self);
         let n = self.layers.len();
         if n == 1 {
             dense(&self.layers[0].w, &self.layers[0].b, x, out);
