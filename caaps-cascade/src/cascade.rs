@@ -505,13 +505,7 @@ pub fn run_cascade_episode(
         let switched = prev.is_some_and(|p| p != d.candidate);
         prev = Some(d.candidate);
         let step = env.step(&action)?;
-        let aug = step.reward
-            - task.spec.w * d.cost
-            - if switched {
-                task.spec.switch_penalty
-            } else {
-                0.0
-            };
+        let aug = task.spec.augmented_reward(step.reward, d.cost, switched);
         e.task_return += step.reward;
         rewards.push(aug);
         e.length += 1;
@@ -520,22 +514,7 @@ pub fn run_cascade_episode(
             break;
         }
     }
-    let g = task.spec.gamma;
-    let mut to_go = vec![0.0; rewards.len() + 1];
-    for t in (0..rewards.len()).rev() {
-        to_go[t] = rewards[t] + g * to_go[t + 1];
-    }
-    e.augmented_return = to_go[0];
-    e.returns = e.steps.iter().map(|t| to_go[*t]).collect();
-    for i in 0..e.steps.len() {
-        let t = e.steps[i];
-        let (next, disc) = match e.steps.get(i + 1) {
-            Some(&t2) => (to_go[t2], g.powi((t2 - t) as i32)),
-            None => (0.0, 0.0),
-        };
-        e.segment_rewards.push(to_go[t] - disc * next);
-        e.segment_discounts.push(disc);
-    }
+    e.finish_returns(&rewards, task.spec.gamma);
     Ok(ep)
 }
 

@@ -44,6 +44,12 @@ impl Default for RolloutSpec {
 }
 
 impl RolloutSpec {
+    /// The augmented reward of one step: `r - w p - s [switched]`.
+    #[inline]
+    pub fn augmented_reward(&self, reward: f64, cost: f64, switched: bool) -> f64 {
+        reward - self.w * cost - if switched { self.switch_penalty } else { 0.0 }
+    }
+
     /// Checks the values.
     pub fn validate(&self) -> Result<()> {
         if !self.w.is_finite() || self.w < 0.0 {
@@ -153,7 +159,7 @@ pub fn run_episode(
                 reward: step.reward,
             });
         }
-        let aug = step.reward - spec.w * d.cost - if switched { spec.switch_penalty } else { 0.0 };
+        let aug = spec.augmented_reward(step.reward, d.cost, switched);
         st.task_return += step.reward;
         st.augmented_return += discount * aug;
         discount *= spec.gamma;

@@ -70,6 +70,31 @@ pub struct SelectorEpisode {
     pub usage: Vec<u64>,
 }
 
+impl SelectorEpisode {
+    /// Fills the return fields (`augmented_return`, `returns`,
+    /// `segment_rewards`, `segment_discounts`) from the per-step augmented
+    /// rewards of the episode and the decision steps already in `steps`.
+    pub fn finish_returns(&mut self, rewards: &[f64], gamma: f64) {
+        let mut to_go = vec![0.0; rewards.len() + 1];
+        for t in (0..rewards.len()).rev() {
+            to_go[t] = rewards[t] + gamma * to_go[t + 1];
+        }
+        self.augmented_return = to_go[0];
+        self.returns = self.steps.iter().map(|t| to_go[*t]).collect();
+        self.segment_rewards.clear();
+        self.segment_discounts.clear();
+        for i in 0..self.steps.len() {
+            let t = self.steps[i];
+            let (next, d) = match self.steps.get(i + 1) {
+                Some(&t2) => (to_go[t2], gamma.powi((t2 - t) as i32)),
+                None => (0.0, 0.0),
+            };
+            self.segment_rewards.push(to_go[t] - d * next);
+            self.segment_discounts.push(d);
+        }
+    }
+}
+
 /// Runs one episode of `selector` over `task`'s candidates with choice
 /// mode `mode`; every draw derives from `seed`.
 pub fn run_selector_episode(
@@ -110,13 +135,9 @@ pub fn run_selector_episode(
         let switched = prev.is_some_and(|p| p != c);
         prev = Some(c);
         let step = env.step(&action)?;
-        let aug = step.reward
-            - task.spec.w * f.costs[c]
-            - if switched {
-                task.spec.switch_penalty
-            } else {
-                0.0
-            };
+        let aug = task
+            .spec
+            .augmented_reward(step.reward, f.costs[c], switched);
         ep.task_return += step.reward;
         rewards.push(aug);
         ep.length += 1;
@@ -125,23 +146,7 @@ pub fn run_selector_episode(
             break;
         }
     }
-    let g = task.spec.gamma;
-    let mut to_go = vec![0.0; rewards.len() + 1];
-    for t in (0..rewards.len()).rev() {
-        to_go[t] = rewards[t] + g * to_go[t + 1];
-    }
-    ep.augmented_return = to_go[0];
-    ep.returns = ep.steps.iter().map(|t| to_go[*t]).collect();
-    let nd = ep.steps.len();
-    for i in 0..nd {
-        let t = ep.steps[i];
-        let (next, d) = match ep.steps.get(i + 1) {
-            Some(&t2) => (to_go[t2], g.powi((t2 - t) as i32)),
-            None => (0.0, 0.0),
-        };
-        ep.segment_rewards.push(to_go[t] - d * next);
-        ep.segment_discounts.push(d);
-    }
+    ep.finish_returns(&rewards, task.spec.gamma);
     Ok(ep)
 }
 
