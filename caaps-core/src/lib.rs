@@ -42,6 +42,7 @@ pub mod rng;
 pub mod rollout;
 pub mod selector;
 pub mod space;
+pub mod testing;
 pub mod trainer;
 
 pub use agent::{Agent, Decision, MetaPolicy, SinglePolicyAgent};

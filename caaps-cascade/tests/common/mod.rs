@@ -7,96 +7,14 @@
 
 use std::sync::Arc;
 
-use caaps_core::rng::{Rng, rng};
-use caaps_core::{
-    Activation, CostModel, Env, EnvRegistry, Head, Mlp, PolicySet, RolloutSpec, SelectorTask,
-    Space, Step,
-};
-use rand::RngExt;
+pub use caaps_core::testing::{SignEnv, constant_policy};
 
-pub const STEPS: usize = 20;
+use caaps_core::{CostModel, EnvRegistry, PolicySet, RolloutSpec, SelectorTask};
 
-pub struct SignEnv {
-    obs_space: Space,
-    act_space: Space,
-    rng: Rng,
-    x: [f64; 1],
-    t: usize,
-}
-
-impl SignEnv {
-    pub const ID: &'static str = "Sign-v0";
-    pub fn new() -> Self {
-        SignEnv {
-            obs_space: Space::uniform_box(1, -1.0, 1.0),
-            act_space: Space::uniform_box(1, -1.0, 1.0),
-            rng: rng(0),
-            x: [0.0],
-            t: 0,
-        }
-    }
-}
-
-impl Env for SignEnv {
-    fn id(&self) -> &str {
-        Self::ID
-    }
-    fn observation_space(&self) -> &Space {
-        &self.obs_space
-    }
-    fn action_space(&self) -> &Space {
-        &self.act_space
-    }
-    fn max_episode_steps(&self) -> Option<usize> {
-        Some(STEPS)
-    }
-    fn reset(&mut self, seed: Option<u64>) -> &[f64] {
-        if let Some(s) = seed {
-            self.rng = rng(s);
-        }
-        self.t = 0;
-        self.x[0] = self.rng.random::<f64>() * 2.0 - 1.0;
-        &self.x
-    }
-    fn step(&mut self, action: &[f64]) -> caaps_core::Result<Step<'_>> {
-        let reward = if action[0] * self.x[0] > 0.0 {
-            1.0
-        } else {
-            0.0
-        };
-        self.t += 1;
-        self.x[0] = self.rng.random::<f64>() * 2.0 - 1.0;
-        Ok(Step {
-            obs: &self.x,
-            reward,
-            terminated: false,
-            truncated: self.t >= STEPS,
-        })
-    }
-    fn state(&self) -> Vec<f64> {
-        vec![self.x[0], self.t as f64]
-    }
-    fn set_state(&mut self, s: &[f64]) -> caaps_core::Result<()> {
-        self.x[0] = s[0];
-        self.t = s[1] as usize;
-        Ok(())
-    }
-    fn obs(&self) -> &[f64] {
-        &self.x
-    }
-}
-
-fn constant_policy(hidden: &[usize], a: f32) -> Mlp {
-    let mut m = Mlp::new(1, hidden, 1, Activation::Tanh, Head::Gaussian);
-    let last = m.layers_mut().len() - 1;
-    m.layers_mut()[last].b[0] = a;
-    m
-}
+pub const STEPS: usize = SignEnv::STEPS;
 
 pub fn registry() -> EnvRegistry {
-    let mut reg = EnvRegistry::new();
-    reg.register(SignEnv::ID, "sign test task", || Box::new(SignEnv::new()));
-    reg
+    caaps_core::testing::sign_registry()
 }
 
 pub fn sign_set() -> Arc<PolicySet> {
