@@ -607,21 +607,12 @@ pub fn write_placement(result: &PlacementResult, dir: &Path) -> Result<Vec<PathB
     let p_js = dir.join("placement.json");
     std::fs::write(&p_md, md)?;
     std::fs::write(&p_js, serde_json::to_string_pretty(result)?)?;
-    let series = |f: &dyn Fn(&PlacementRow) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
-        [CheckerKind::Ace, CheckerKind::Obks]
-            .iter()
-            .map(|&k| {
-                (
-                    k.name().to_uppercase(),
-                    result
-                        .rows
-                        .iter()
-                        .filter(|r| r.checker == k)
-                        .map(|r| (100.0 * r.cfa, f(r)))
-                        .collect(),
-                )
-            })
-            .collect()
+    let keys: Vec<(CheckerKind, String)> = [CheckerKind::Ace, CheckerKind::Obks]
+        .iter()
+        .map(|&k| (k, k.name().to_uppercase()))
+        .collect();
+    let series = |f: &dyn Fn(&PlacementRow) -> f64| {
+        cfa_lines(&result.rows, &keys, |r| r.checker, |r| r.cfa, f)
     };
     let panels = vec![
         Panel {
@@ -664,23 +655,14 @@ pub fn write_traverse(result: &TraverseResult, dir: &Path) -> Result<Vec<PathBuf
     let p_js = dir.join("traverse.json");
     std::fs::write(&p_md, md)?;
     std::fs::write(&p_js, serde_json::to_string_pretty(result)?)?;
-    let series = |f: &dyn Fn(&TraverseRow) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
-        result
-            .config
-            .checkers
-            .iter()
-            .map(|&k| {
-                (
-                    k.name().to_uppercase(),
-                    result
-                        .rows
-                        .iter()
-                        .filter(|r| r.checker == k && f(r).is_finite())
-                        .map(|r| (100.0 * r.cfa, f(r)))
-                        .collect(),
-                )
-            })
-            .collect()
+    let keys: Vec<(CheckerKind, String)> = result
+        .config
+        .checkers
+        .iter()
+        .map(|&k| (k, k.name().to_uppercase()))
+        .collect();
+    let series = |f: &dyn Fn(&TraverseRow) -> f64| {
+        cfa_lines(&result.rows, &keys, |r| r.checker, |r| r.cfa, f)
     };
     let panels = vec![
         Panel {
@@ -703,6 +685,27 @@ pub fn write_traverse(result: &TraverseResult, dir: &Path) -> Result<Vec<PathBuf
     let p_png = dir.join("fig4_2.png");
     plot_panels(&p_svg, &p_png, &panels)?;
     Ok(vec![p_md, p_js, p_svg, p_png])
+}
+
+/// One line per key over CFA (%): the rows of that key whose value is
+/// finite, as `(100 cfa, value)` points in row order.
+fn cfa_lines<R, K: Copy + PartialEq>(
+    rows: &[R],
+    keys: &[(K, String)],
+    key_of: impl Fn(&R) -> K,
+    cfa_of: impl Fn(&R) -> f64,
+    value: &dyn Fn(&R) -> f64,
+) -> Vec<(String, Vec<(f64, f64)>)> {
+    keys.iter()
+        .map(|(k, name)| {
+            let pts = rows
+                .iter()
+                .filter(|r| key_of(r) == *k && value(r).is_finite())
+                .map(|r| (100.0 * cfa_of(r), value(r)))
+                .collect();
+            (name.clone(), pts)
+        })
+        .collect()
 }
 
 /// One plot panel: lines over CFA (%).
@@ -1263,26 +1266,16 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
             extra,
         },
     )?;
-    let series = |f: &dyn Fn(&SelectRow) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
-        [
-            SelectPolicy::AlwaysAce,
-            SelectPolicy::AlwaysObks,
-            SelectPolicy::Selector,
-        ]
-        .iter()
-        .map(|&p| {
-            (
-                p.name().to_string(),
-                result
-                    .rows
-                    .iter()
-                    .filter(|r| r.policy == p && f(r).is_finite())
-                    .map(|r| (100.0 * r.cfa, f(r)))
-                    .collect(),
-            )
-        })
-        .collect()
-    };
+    let keys: Vec<(SelectPolicy, String)> = [
+        SelectPolicy::AlwaysAce,
+        SelectPolicy::AlwaysObks,
+        SelectPolicy::Selector,
+    ]
+    .iter()
+    .map(|&p| (p, p.name().to_string()))
+    .collect();
+    let series =
+        |f: &dyn Fn(&SelectRow) -> f64| cfa_lines(&result.rows, &keys, |r| r.policy, |r| r.cfa, f);
     let panels = vec![
         Panel {
             title: "traversal success".into(),
