@@ -10,6 +10,11 @@
 //! The candidates come from `runs/pendulum-v1-set` (trained on first use
 //! with PPO, 30 updates of 8000 frames per shape). Budgets are fractions
 //! of the largest candidate's FLOPs per step, selector FLOPs included.
+//!
+//! Measured (`-- 150 200 100`, default pacing gain 1 over 10 steps): the
+//! realised cost is within 1.7% of the request at every budget from 0.1 to
+//! 0.9, and the return never decreases as the budget grows (-823 at 0.1,
+//! -161 at 0.9 against -151 for the largest policy alone).
 
 use std::path::Path;
 use std::sync::Arc;

@@ -227,3 +227,28 @@ fn every_shipped_config_parses() {
     }
     assert!(n >= 5, "found only {n} configs");
 }
+
+#[test]
+fn a_distillation_teacher_must_be_one_of_the_shapes() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = tiny(dir.path(), CEM).replace(
+        "[trainer]",
+        "[policies.distill]\nteacher = [32]\nstudents = [[]]\n[trainer]",
+    );
+    let e = format!(
+        "{:#}",
+        ExperimentConfig::from_toml(&text, "tiny.toml").unwrap_err()
+    );
+    assert!(e.contains("policies.distill.teacher"), "{e}");
+    // keep per student needs one value per student
+    let text = tiny(dir.path(), CEM).replace(
+        "[trainer]",
+        "[policies.distill]\nstudents = [[]]\nstudent_keep = [0.3, 1.0]\n[trainer]",
+    );
+    let e = ExperimentConfig::from_toml(&text, "tiny.toml")
+        .and_then(|c| Study::new(c, false))
+        .err()
+        .map(|e| format!("{e:#}"))
+        .unwrap_or_default();
+    assert!(e.contains("student_keep"), "{e}");
+}

@@ -28,8 +28,35 @@
 //! jumping between two regimes. Without it (a plain MLP on `[obs, x_b]`)
 //! CEM found selectors whose realised cost jumped from 0.58 to 0.89 of
 //! the largest candidate between budgets 0.7 and 0.8 (15-24% worst gaps).
-//! The multiplier is not adapted by dual ascent as in RCPO, it is two
-//! parameters that CEM learns with the network, as a function of `b`.
+//! The base multiplier is two parameters that CEM learns with the
+//! network, as a function of `b`.
+//!
+//! # Pacing: a feedback on the price within the episode
+//!
+//! A price that is fixed per budget only tracks the request on average
+//! over the states the training episodes visited, and CEM's ranking
+//! cannot make it exact: on Pendulum the fixed price missed budgets 0.1,
+//! 0.7 and 0.9 by 12-17% (docs/RESULTS.md). So the price also reacts to
+//! what the episode has spent so far, in the manner of RCPO's dual ascent
+//! on the multiplier (and of budget pacing in ad auctions), but inside the
+//! episode and at deployment:
+//!
+//! ```text
+//! mu_t = exp(theta_a + theta_c x_b + kappa E_t / H)
+//! E_t  = (S_t - b t) / b            (overspend so far, in steps of budget)
+//! S_t  = sum over the steps so far of f_chosen (+ the selector's FLOPs
+//!        fraction on the steps it ran, with `count_selector`)
+//! ```
+//!
+//! `kappa` (`pacing_gain`) and `H` (`pacing_horizon`) are configuration:
+//! overspending by `H` steps of budget multiplies the price by `e^kappa`,
+//! underspending lowers it the same way. It is an integral controller on
+//! the log-price, so the episode's average spend settles on the request
+//! whatever the state distribution, and the network only has to rank the
+//! states by how much they need the dear candidates. The state lives in
+//! the selector and is driven by core's [`Selector::begin_episode`] and
+//! [`Selector::observe`], which [`MetaPolicy`] calls; `pacing_gain = 0`
+//! gives back the fixed price.
 //! The scores go through core's [`MetaPolicy`], so argmax / softmax,
 //! `min_dwell` and the accounting are core's; the price's `K` multiply-adds
 //! are not counted in the selector's FLOPs (like biases and activations).
@@ -99,6 +126,15 @@ pub struct BudgetSelector {
     budget_min: f64,
     budget_max: f64,
     budget: f64,
+    /// Pacing: `(gain kappa, horizon H)` of the feedback on the price.
+    pacing: [f64; 2],
+    /// What one run of the selector costs, as a fraction of the largest
+    /// candidate's FLOPs (0 when the selector is not charged).
+    selector_frac: f64,
+    /// Pacing state: the fractions spent so far in this episode.
+    spent: f64,
+    /// Pacing state: steps so far in this episode.
+    steps: f64,
 }
 
 impl BudgetSelector {
@@ -134,7 +170,45 @@ impl BudgetSelector {
             budget_min,
             budget_max,
             budget: 0.5 * (budget_min + budget_max),
+            pacing: [0.0, 1.0],
+            selector_frac: 0.0,
+            spent: 0.0,
+            steps: 0.0,
         }
+    }
+
+    /// Turns on pacing with gain `kappa` over a horizon of `horizon` steps
+    /// (module docs; `kappa = 0`: a fixed price per budget), charging
+    /// `selector_frac` (the selector's FLOPs over the largest candidate's)
+    /// for every step the selector runs.
+    pub fn with_pacing(mut self, kappa: f64, horizon: f64, selector_frac: f64) -> Result<Self> {
+        if !(kappa.is_finite() && kappa >= 0.0) {
+            return Err(CascadeError::Negative {
+                field: "pacing_gain",
+                value: kappa,
+            });
+        }
+        if !(horizon.is_finite() && horizon > 0.0) {
+            return Err(CascadeError::NotPositive {
+                field: "pacing_horizon",
+                value: horizon,
+            });
+        }
+        self.pacing = [kappa, horizon];
+        self.selector_frac = selector_frac;
+        Ok(self)
+    }
+
+    /// The pacing `(gain, horizon)`.
+    pub fn pacing(&self) -> [f64; 2] {
+        self.pacing
+    }
+
+    /// The spending error of the episode so far in steps of the budget,
+    /// `E_t = (S_t - b t) / b`: positive when the selector has spent more
+    /// than `b` per step on average.
+    pub fn overspend(&self) -> f64 {
+        (self.spent - self.budget * self.steps) / self.budget
     }
 
     /// Wraps a network of input `obs_dim + 1` (the last input is the budget
@@ -169,6 +243,10 @@ impl BudgetSelector {
             budget_min,
             budget_max,
             budget: 0.5 * (budget_min + budget_max),
+            pacing: [0.0, 1.0],
+            selector_frac: 0.0,
+            spent: 0.0,
+            steps: 0.0,
         })
     }
 
@@ -208,10 +286,16 @@ impl BudgetSelector {
         2.0 * (self.budget - self.budget_min) / (self.budget_max - self.budget_min) - 1.0
     }
 
-    /// The compute price at the current budget,
-    /// `mu(b) = exp(theta_a + theta_c x_b)`.
+    /// The compute price at the current budget and pacing state,
+    /// `mu_t = exp(theta_a + theta_c x_b + kappa E_t / H)`.
     pub fn price(&self) -> f64 {
-        (self.price[0] + self.price[1] * self.feature())
+        let [kappa, horizon] = self.pacing;
+        let pace = if kappa > 0.0 {
+            kappa * self.overspend() / horizon
+        } else {
+            0.0
+        };
+        (self.price[0] + self.price[1] * self.feature() + pace)
             .clamp(-30.0, 30.0)
             .exp()
     }
@@ -284,6 +368,17 @@ impl Selector for BudgetSelector {
             *s -= (mu * f) as f32;
         }
     }
+    fn begin_episode(&mut self) {
+        self.spent = 0.0;
+        self.steps = 0.0;
+    }
+    fn observe(&mut self, chosen: usize, ran: bool) {
+        self.spent += self.flops_frac.get(chosen).copied().unwrap_or(0.0);
+        if ran {
+            self.spent += self.selector_frac;
+        }
+        self.steps += 1.0;
+    }
 }
 
 /// The budget selector's training problem: the task, the configuration
@@ -328,6 +423,7 @@ impl BudgetTask {
         } else {
             0.0
         };
+        let template = template.with_pacing(cfg.pacing_gain, cfg.pacing_horizon, sel)?;
         let top = 1.0 + sel;
         for (field, v) in [
             ("budget_min", cfg.budget_min),
@@ -485,6 +581,9 @@ impl TrainedBudget {
             ("min_dwell", c.min_dwell.to_string()),
             ("gap_penalty", c.gap_penalty.to_string()),
             ("tolerance", c.tolerance.to_string()),
+            ("pacing_gain", c.pacing_gain.to_string()),
+            ("pacing_horizon", c.pacing_horizon.to_string()),
+            ("selector_frac", self.selector.selector_frac.to_string()),
             (
                 "price",
                 serde_json::to_string(&self.selector.price_params()).unwrap_or_default(),
@@ -530,6 +629,17 @@ pub fn load_budget(path: &Path) -> Result<TrainedBudget> {
         tolerance: num("tolerance")?,
         count_selector: get("count_selector")? == "true",
         min_dwell: num("min_dwell")? as usize,
+        // files written before pacing existed have a fixed price
+        pacing_gain: if meta.extra.contains_key("pacing_gain") {
+            num("pacing_gain")?
+        } else {
+            0.0
+        },
+        pacing_horizon: if meta.extra.contains_key("pacing_horizon") {
+            num("pacing_horizon")?
+        } else {
+            1.0
+        },
         ..BudgetConfig::default()
     };
     cfg.validate()?;
@@ -538,6 +648,13 @@ pub fn load_budget(path: &Path) -> Result<TrainedBudget> {
     let frac: Vec<f64> =
         serde_json::from_str(&get("flops_frac")?).map_err(|e| bad(format!("flops_frac: {e}")))?;
     let selector = BudgetSelector::from_parts(net, frac, price, cfg.budget_min, cfg.budget_max)?;
+    let sel_frac = if cfg.count_selector {
+        // the selector's FLOPs over the largest candidate's, as saved
+        num("selector_frac").unwrap_or(0.0)
+    } else {
+        0.0
+    };
+    let selector = selector.with_pacing(cfg.pacing_gain, cfg.pacing_horizon, sel_frac)?;
     Ok(TrainedBudget {
         selector,
         cfg,

@@ -135,6 +135,13 @@ pub struct BudgetConfig {
     pub min_dwell: usize,
     /// Points of the evaluation curve, evenly spaced over the range.
     pub curve_points: usize,
+    /// Gain `kappa` of the pacing feedback on the price of compute
+    /// (see [`crate::BudgetSelector`]): the log-price rises by `kappa` for
+    /// every `pacing_horizon` steps of budget overspent so far in the
+    /// episode. 0 turns pacing off (a fixed price per budget).
+    pub pacing_gain: f64,
+    /// Horizon `H` of the pacing feedback, in steps.
+    pub pacing_horizon: f64,
 }
 
 impl Default for BudgetConfig {
@@ -148,6 +155,8 @@ impl Default for BudgetConfig {
             count_selector: true,
             min_dwell: 1,
             curve_points: 9,
+            pacing_gain: 1.0,
+            pacing_horizon: 10.0,
         }
     }
 }
@@ -179,6 +188,8 @@ impl BudgetConfig {
                 field: "curve_points",
             });
         }
+        non_negative("pacing_gain", self.pacing_gain)?;
+        positive("pacing_horizon", self.pacing_horizon)?;
         Ok(())
     }
 

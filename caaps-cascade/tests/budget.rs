@@ -141,3 +141,62 @@ fn budget_selectors_round_trip_through_model_files() {
         .unwrap();
     assert!(load_budget(&plain).is_err());
 }
+
+/// Runs `steps` choices of `s` (argmax of its scores, then `observe`) and
+/// returns the average FLOPs fraction spent per step.
+fn paced_spend(s: &mut BudgetSelector, steps: usize) -> f64 {
+    s.begin_episode();
+    let frac = s.flops_frac().to_vec();
+    let (mut spent, mut sc) = (0.0, [0.0f32; 2]);
+    for _ in 0..steps {
+        s.scores(&[0.0], &mut Default::default(), &mut sc);
+        let k = usize::from(sc[1] > sc[0]);
+        spent += frac[k];
+        s.observe(k, true);
+    }
+    spent / steps as f64
+}
+
+#[test]
+fn pacing_makes_the_realised_cost_track_the_budget() {
+    // The network prefers the dear candidate everywhere (bias +1 on its
+    // score); at the base price 1 it wins, so without pacing the selector
+    // spends the whole largest candidate at every budget.
+    let base = BudgetSelector::new(1, &[], vec![0.1, 1.0], 0.2, 0.8, None);
+    let mut p = vec![0.0; base.num_params()];
+    p[5] = 1.0; // bias of candidate 1's score (weights 0..4, biases 4..6)
+    let mut fixed = base.clone();
+    fixed.set_params_flat(&p).unwrap();
+    for b in [0.3, 0.5, 0.7] {
+        fixed.set_budget(b).unwrap();
+        assert_eq!(paced_spend(&mut fixed, 400), 1.0);
+    }
+    // With pacing the price rises while the episode overspends, and the
+    // average spend settles on the request.
+    let mut paced = base.with_pacing(1.0, 10.0, 0.0).unwrap();
+    paced.set_params_flat(&p).unwrap();
+    for b in [0.3, 0.5, 0.7] {
+        paced.set_budget(b).unwrap();
+        let c = paced_spend(&mut paced, 400);
+        assert!((c - b).abs() / b < 0.05, "budget {b}: spent {c}");
+        assert!(paced.overspend().abs() < 20.0, "{}", paced.overspend());
+    }
+    // begin_episode clears the pacing state
+    paced.begin_episode();
+    assert_eq!(paced.overspend(), 0.0);
+    // bad pacing settings are refused with their field's name
+    let e = BudgetSelector::new(1, &[], vec![0.1, 1.0], 0.2, 0.8, None)
+        .with_pacing(-1.0, 10.0, 0.0)
+        .unwrap_err();
+    assert!(e.to_string().contains("pacing_gain"), "{e}");
+    let bad = BudgetConfig {
+        pacing_horizon: 0.0,
+        ..cfg()
+    };
+    assert!(
+        bad.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("pacing_horizon")
+    );
+}

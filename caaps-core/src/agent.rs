@@ -140,6 +140,7 @@ impl<S: Selector, P: Policy> MetaPolicy<S, P> {
             && self.held < self.min_dwell
         {
             self.held += 1;
+            self.selector.observe(c, false);
             return (c, false);
         }
         self.selector.scores(obs, &mut self.buf, &mut self.scores);
@@ -170,6 +171,7 @@ impl<S: Selector, P: Policy> MetaPolicy<S, P> {
             self.held += 1;
         }
         self.current = Some(k);
+        self.selector.observe(k, true);
         (k, true)
     }
 }
@@ -181,6 +183,7 @@ impl<S: Selector, P: Policy> Agent for MetaPolicy<S, P> {
     fn begin_episode(&mut self, _rng: &mut Rng) {
         self.current = None;
         self.held = 0;
+        self.selector.begin_episode();
     }
     #[inline]
     fn act(&mut self, obs: &[f64], action: &mut [f64], rng: &mut Rng) -> Decision {

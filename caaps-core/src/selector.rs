@@ -35,6 +35,15 @@ pub trait Selector: Send + Sync {
     fn flops(&self) -> u64;
     /// Writes the `K` scores for `obs` into `scores`.
     fn scores(&self, obs: &[f64], buf: &mut ForwardBuf, scores: &mut [f32]);
+    /// Called by [`crate::MetaPolicy`] at the start of every episode. A
+    /// stateful selector (a budget pacer, a recurrent selector) resets its
+    /// state here; the default does nothing.
+    fn begin_episode(&mut self) {}
+    /// Called by [`crate::MetaPolicy`] after every step's choice with the
+    /// candidate that acts and whether the selector ran this step (it does
+    /// not while a minimum dwell holds the choice), so that a stateful
+    /// selector can account for what was spent. The default does nothing.
+    fn observe(&mut self, _chosen: usize, _ran: bool) {}
 }
 
 /// The thesis selector: a one-hidden-layer tanh MLP.

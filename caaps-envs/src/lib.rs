@@ -76,6 +76,7 @@ mod mountain_car;
 pub mod mujoco;
 mod pendulum;
 mod util;
+pub mod wrappers;
 
 use caaps_core::EnvRegistry;
 

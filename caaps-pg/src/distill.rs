@@ -42,8 +42,14 @@ pub struct DistillConfig {
     /// Adam step size.
     pub learning_rate: f64,
     /// Probability that the teacher acts in the first round (decays
-    /// linearly to 0 in the last).
+    /// linearly to `beta_min` in the last).
     pub beta0: f64,
+    /// Probability that the teacher acts in the last round. 1 (with
+    /// `beta0 = 1`) collects every state under the teacher: behaviour
+    /// cloning on the teacher's own state distribution, which is where a
+    /// specialist acts when a selector calls it between the teacher's
+    /// steps.
+    pub beta_min: f64,
     /// Fraction of the data the student is fitted to, `(0, 1]`: after
     /// each round only the states on which the student's error is in the
     /// lowest `keep` quantile are kept for the next fit (trimmed least
@@ -55,6 +61,15 @@ pub struct DistillConfig {
     /// Which shapes are distilled (the others are trained like the
     /// teacher); `None`: every shape but the teacher's.
     pub students: Option<Vec<Vec<usize>>>,
+    /// The teacher's shape (one of the study's shapes, trained by the
+    /// study's policy trainer); `None`: the shape with the most FLOPs. On
+    /// tasks where a smaller network is the best policy (Hopper-v5 at a
+    /// small PPO budget) the best one is the teacher to copy.
+    pub teacher: Option<Vec<usize>>,
+    /// `keep` per student, in the order of `students` (which it needs):
+    /// for example a trimmed specialist linear policy next to a plainly
+    /// distilled `[64]`. `None`: `keep` for every student.
+    pub student_keep: Option<Vec<f64>>,
 }
 
 impl Default for DistillConfig {
@@ -66,8 +81,11 @@ impl Default for DistillConfig {
             batch_size: 256,
             learning_rate: 1e-3,
             beta0: 1.0,
+            beta_min: 0.0,
             keep: 1.0,
             students: None,
+            student_keep: None,
+            teacher: None,
         }
     }
 }
@@ -78,6 +96,19 @@ impl DistillConfig {
         self.students
             .as_ref()
             .is_none_or(|s| s.iter().any(|h| h == hidden))
+    }
+
+    /// The `keep` of student `hidden`: its entry of `student_keep`, else
+    /// `keep`.
+    pub fn keep_for(&self, hidden: &[usize]) -> f64 {
+        match (&self.students, &self.student_keep) {
+            (Some(s), Some(k)) => s
+                .iter()
+                .position(|h| h == hidden)
+                .and_then(|i| k.get(i).copied())
+                .unwrap_or(self.keep),
+            _ => self.keep,
+        }
     }
 
     /// Checks every value.
@@ -105,11 +136,38 @@ impl DistillConfig {
                 range: "(0, 1]",
             });
         }
+        if let Some(k) = &self.student_keep {
+            let n = self.students.as_ref().map(Vec::len);
+            if n != Some(k.len()) {
+                return Err(PgError::Inconsistent {
+                    field: "distill.student_keep",
+                    reason: format!(
+                        "{} values for {} students (student_keep needs students, one value each)",
+                        k.len(),
+                        n.map_or("no list of".to_string(), |n| n.to_string())
+                    ),
+                });
+            }
+            if let Some(&v) = k.iter().find(|v| !(**v > 0.0 && **v <= 1.0)) {
+                return Err(PgError::OutOfRange {
+                    field: "distill.student_keep",
+                    value: v,
+                    range: "(0, 1]",
+                });
+            }
+        }
         if !(0.0..=1.0).contains(&self.beta0) {
             return Err(PgError::OutOfRange {
                 field: "distill.beta0",
                 value: self.beta0,
                 range: "[0, 1]",
+            });
+        }
+        if !(0.0..=self.beta0).contains(&self.beta_min) {
+            return Err(PgError::OutOfRange {
+                field: "distill.beta_min",
+                value: self.beta_min,
+                range: "[0, beta0]",
             });
         }
         Ok(())
@@ -161,7 +219,8 @@ pub fn distill(
     let mut flat = vec![0.0f32; np];
     for round in 0..cfg.rounds {
         let beta = if cfg.rounds > 1 {
-            cfg.beta0 * (1.0 - round as f64 / (cfg.rounds - 1) as f64)
+            let f = round as f64 / (cfg.rounds - 1) as f64;
+            cfg.beta0 + (cfg.beta_min - cfg.beta0) * f
         } else {
             cfg.beta0
         };
@@ -194,7 +253,8 @@ pub fn distill(
         }
         let n = xs.len() / od;
         let mut order: Vec<usize> = (0..n).collect();
-        if cfg.keep < 1.0 && round > 0 {
+        let keep = cfg.keep_for(hidden);
+        if keep < 1.0 && round > 0 {
             let pred = forward(&student, &xs, n, &mut tape);
             let err: Vec<f32> = (0..n)
                 .map(|i| {
@@ -204,7 +264,7 @@ pub fn distill(
                 })
                 .collect();
             order.sort_by(|a, b| err[*a].total_cmp(&err[*b]).then(a.cmp(b)));
-            order.truncate(((n as f64 * cfg.keep).ceil() as usize).max(1));
+            order.truncate(((n as f64 * keep).ceil() as usize).max(1));
             order.sort_unstable();
         }
         let m = order.len();
@@ -289,6 +349,64 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    #[test]
+    fn keep_can_differ_per_student() {
+        let cfg = DistillConfig {
+            keep: 0.5,
+            students: Some(vec![vec![], vec![64]]),
+            student_keep: Some(vec![0.3, 1.0]),
+            ..Default::default()
+        };
+        cfg.validate().unwrap();
+        assert_eq!(cfg.keep_for(&[]), 0.3);
+        assert_eq!(cfg.keep_for(&[64]), 1.0);
+        assert_eq!(cfg.keep_for(&[64, 64]), 0.5);
+        let plain = DistillConfig {
+            keep: 0.5,
+            ..Default::default()
+        };
+        assert_eq!(plain.keep_for(&[]), 0.5);
+        // one value per student, each in (0, 1]
+        for bad in [
+            DistillConfig {
+                student_keep: Some(vec![0.3]),
+                ..cfg.clone()
+            },
+            DistillConfig {
+                students: None,
+                ..cfg.clone()
+            },
+        ] {
+            let e = bad.validate().unwrap_err();
+            assert!(
+                matches!(
+                    e,
+                    PgError::Inconsistent {
+                        field: "distill.student_keep",
+                        ..
+                    }
+                ),
+                "{e}"
+            );
+        }
+        let e = DistillConfig {
+            student_keep: Some(vec![0.3, 0.0]),
+            ..cfg
+        }
+        .validate()
+        .unwrap_err();
+        assert!(
+            matches!(
+                e,
+                PgError::OutOfRange {
+                    field: "distill.student_keep",
+                    ..
+                }
+            ),
+            "{e}"
+        );
     }
 
     /// A 2-D toy environment: state drifts by the action.

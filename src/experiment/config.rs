@@ -252,10 +252,18 @@ impl ExperimentConfig {
         if let Some(d) = &p.distill {
             if p.trainer.is_none() {
                 bail!(
-                    "`policies.distill` needs `policies.trainer` (the largest shape is trained, the others distilled)"
+                    "`policies.distill` needs `policies.trainer` (the teacher, by default the largest shape, is trained, the students distilled)"
                 );
             }
             d.validate().context("`policies.distill`")?;
+            if let Some(t) = &d.teacher
+                && !p.shapes.contains(t)
+            {
+                bail!(
+                    "`policies.distill.teacher`: {t:?} is not one of `policies.shapes` {:?}",
+                    p.shapes
+                );
+            }
         }
         match &self.trainer {
             SelectorTrainerConfig::Cem(c) => {

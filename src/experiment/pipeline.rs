@@ -203,7 +203,8 @@ impl Study {
                         )?;
                     }
                     Some(d) => {
-                        // The teacher: the shape with the most FLOPs, by PPO.
+                        // The teacher, by PPO: the configured shape, else the
+                        // one with the most FLOPs.
                         let env = self.registry.make(&self.cfg.env)?;
                         let (od, ad) = (
                             env.observation_space().flat_dim(),
@@ -215,9 +216,16 @@ impl Study {
                             s.push(ad);
                             s.windows(2).map(|w| w[0] * w[1]).sum::<usize>()
                         };
-                        let big = (0..shapes.len())
-                            .max_by_key(|i| flops(&shapes[*i]))
-                            .unwrap_or(0);
+                        let big = match &d.teacher {
+                            Some(t) => shapes.iter().position(|h| h == t).with_context(|| {
+                                format!(
+                                    "`policies.distill.teacher`: {t:?} is not one of `policies.shapes` {shapes:?}"
+                                )
+                            })?,
+                            None => (0..shapes.len())
+                                .max_by_key(|i| flops(&shapes[*i]))
+                                .unwrap_or(0),
+                        };
                         let teacher_file = caaps_pg::train_policy(
                             ppo,
                             &self.registry,

@@ -257,7 +257,7 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
         writeln!(md, "\n## Best trade-off\n")?;
         writeln!(
             md,
-            "w = {} (marked **): return {:.2} against {:.2} for the best single policy {} ({}), at {} of its FLOPs per step (selector included) and {} of its measured inference time per step.",
+            "{wname} = {} (marked **): return {:.2} against {:.2} for the best single policy {} ({}), at {} of its FLOPs per step (selector included) and {} of its measured inference time per step.",
             c.w,
             cr,
             br,
@@ -281,6 +281,35 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
                 c.ns_per_step,
                 l.ns_per_step
             )?;
+        }
+        // The statistical reading of "as good as the best single policy":
+        // mean return at least the lower end of its 95% interval.
+        let lo = br - b.report.task_return.ci95;
+        let cheapest = (0..e.caaps.len())
+            .filter(|i| e.caaps[*i].report.task_return.mean >= lo)
+            .min_by(|x, y| {
+                e.caaps[*x]
+                    .report
+                    .flops_per_step()
+                    .total_cmp(&e.caaps[*y].report.flops_per_step())
+            });
+        match cheapest {
+            Some(i) => {
+                let c = &e.caaps[i];
+                writeln!(
+                    md,
+                    "Within the best single policy's 95% interval (return at least {:.2}): cheapest at {wname} = {}, return {:.2} ± {:.2} at {} of its FLOPs per step.",
+                    lo,
+                    c.w,
+                    c.report.task_return.mean,
+                    c.report.task_return.ci95,
+                    pct(c.report.flops_per_step(), b.flops as f64)
+                )?;
+            }
+            None => writeln!(
+                md,
+                "No meta-policy reaches the best single policy's 95% interval (return at least {lo:.2})."
+            )?,
         }
     }
 

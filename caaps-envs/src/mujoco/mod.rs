@@ -67,7 +67,28 @@ pub fn register(registry: &mut EnvRegistry) {
             Box::new(MujocoEnv::new(task).unwrap_or_else(|e| panic!("cannot make {task}: {e}")))
         });
     }
+    registry.register(
+        HUMANOID_45,
+        "Humanoid-v5 without cinert, cvel, qfrc_actuator, cfrc_ext in the observation (45-dim obs; Gymnasium's include_*_in_observation=False)",
+        || {
+            let inner = MujocoEnv::new(MujocoTask::Humanoid)
+                .unwrap_or_else(|e| panic!("cannot make Humanoid-v5: {e}"));
+            Box::new(crate::wrappers::ObsPrefix::new(
+                Box::new(inner),
+                45,
+                HUMANOID_45,
+            ))
+        },
+    );
 }
+
+/// Id of `Humanoid-v5` made with Gymnasium's
+/// `include_cinert_in_observation=False, include_cvel_in_observation=False,
+/// include_qfrc_actuator_in_observation=False,
+/// include_cfrc_ext_in_observation=False`: the observation is `qpos[2:]`
+/// and `qvel` (45 values, the size of the thesis' PyBullet humanoid's 44),
+/// rewards and termination are `Humanoid-v5`'s.
+pub const HUMANOID_45: &str = "Humanoid-v5-45obs";
 
 #[cfg(test)]
 mod tests {
@@ -83,5 +104,25 @@ mod tests {
             assert_eq!(MujocoTask::from_id(task.id()), Some(task));
         }
         assert!(MujocoEnv::from_id("Swimmer-v5").is_err());
+    }
+
+    #[test]
+    fn the_45_observation_humanoid_is_the_prefix_of_the_full_one() {
+        let mut reg = EnvRegistry::new();
+        register(&mut reg);
+        let mut full = reg.make("Humanoid-v5").unwrap();
+        let mut small = reg.make(HUMANOID_45).unwrap();
+        assert_eq!(small.observation_space().flat_dim(), 45);
+        assert_eq!(small.id(), HUMANOID_45);
+        let o = full.reset(Some(4)).to_vec();
+        assert_eq!(small.reset(Some(4)), &o[..45]);
+        let a = vec![0.1; 17];
+        for _ in 0..20 {
+            let f = full.step(&a).unwrap();
+            let (fo, fr, ft) = (f.obs[..45].to_vec(), f.reward, f.terminated);
+            let s = small.step(&a).unwrap();
+            assert_eq!((s.obs, s.reward, s.terminated), (&fo[..], fr, ft));
+        }
+        assert_eq!(small.state(), full.state());
     }
 }
