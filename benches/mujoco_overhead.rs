@@ -60,7 +60,7 @@ fn timed(env: &mut dyn Env, agent: &mut dyn Agent, steps: usize) -> (Duration, D
             obs = env.reset(Some(seed)).to_vec();
         } else {
             obs.clear();
-            obs.extend_from_slice(&step.obs);
+            obs.extend_from_slice(step.obs);
         }
     }
     (t_sim, t_pol)
