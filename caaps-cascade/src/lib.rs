@@ -23,7 +23,9 @@
 //!   (a fraction of the largest candidate's FLOPs per step) is an input;
 //!   one selector trained over a range serves every budget in it. Trained
 //!   by CEM on return minus a penalty on the relative gap between realised
-//!   and requested cost ([`BudgetObjective`]); [`train_budget`] and
+//!   and requested cost ([`BudgetObjective`]), with the price of compute
+//!   paced within the episode (an integral feedback on the overspend, so
+//!   the realised cost settles on the request); [`train_budget`] and
 //!   [`evaluate_budget_curve`] are the entry points.
 //! - **Switching control**: core's `RolloutSpec::switch_penalty` and the
 //!   dwell (`min_dwell`) apply to both variants (`tests/switching.rs`).
