@@ -163,10 +163,21 @@ impl BudgetSelector {
             r.eps = n.eps;
             r
         });
+        Self::assemble(net, flops_frac, [0.0, 0.0], budget_min, budget_max)
+    }
+
+    /// The selector at the middle of its range, pacing off, state cleared.
+    fn assemble(
+        net: Mlp,
+        flops_frac: Vec<f64>,
+        price: [f64; 2],
+        budget_min: f64,
+        budget_max: f64,
+    ) -> Self {
         BudgetSelector {
             net,
             flops_frac,
-            price: [0.0, 0.0],
+            price,
             budget_min,
             budget_max,
             budget: 0.5 * (budget_min + budget_max),
@@ -236,18 +247,9 @@ impl BudgetSelector {
             }
             .into());
         }
-        Ok(BudgetSelector {
-            net,
-            flops_frac,
-            price,
-            budget_min,
-            budget_max,
-            budget: 0.5 * (budget_min + budget_max),
-            pacing: [0.0, 1.0],
-            selector_frac: 0.0,
-            spent: 0.0,
-            steps: 0.0,
-        })
+        Ok(Self::assemble(
+            net, flops_frac, price, budget_min, budget_max,
+        ))
     }
 
     /// The trained range.
@@ -621,6 +623,15 @@ pub fn load_budget(path: &Path) -> Result<TrainedBudget> {
             .parse::<f64>()
             .map_err(|e| bad(format!("{key}: {e}")))
     };
+    // Keys that files written before pacing existed lack: there the price
+    // was fixed per budget (pacing off) and nothing was charged for pacing.
+    let num_or = |key: &str, old: f64| -> Result<f64> {
+        if meta.extra.contains_key(key) {
+            num(key)
+        } else {
+            Ok(old)
+        }
+    };
     let cfg = BudgetConfig {
         budget_min: num("budget_min")?,
         budget_max: num("budget_max")?,
@@ -629,17 +640,8 @@ pub fn load_budget(path: &Path) -> Result<TrainedBudget> {
         tolerance: num("tolerance")?,
         count_selector: get("count_selector")? == "true",
         min_dwell: num("min_dwell")? as usize,
-        // files written before pacing existed have a fixed price
-        pacing_gain: if meta.extra.contains_key("pacing_gain") {
-            num("pacing_gain")?
-        } else {
-            0.0
-        },
-        pacing_horizon: if meta.extra.contains_key("pacing_horizon") {
-            num("pacing_horizon")?
-        } else {
-            1.0
-        },
+        pacing_gain: num_or("pacing_gain", 0.0)?,
+        pacing_horizon: num_or("pacing_horizon", 1.0)?,
         ..BudgetConfig::default()
     };
     cfg.validate()?;
@@ -648,12 +650,8 @@ pub fn load_budget(path: &Path) -> Result<TrainedBudget> {
     let frac: Vec<f64> =
         serde_json::from_str(&get("flops_frac")?).map_err(|e| bad(format!("flops_frac: {e}")))?;
     let selector = BudgetSelector::from_parts(net, frac, price, cfg.budget_min, cfg.budget_max)?;
-    let sel_frac = if cfg.count_selector {
-        // the selector's FLOPs over the largest candidate's, as saved
-        num("selector_frac").unwrap_or(0.0)
-    } else {
-        0.0
-    };
+    // the selector's FLOPs over the largest candidate's (0 unless charged)
+    let sel_frac = num_or("selector_frac", 0.0)?;
     let selector = selector.with_pacing(cfg.pacing_gain, cfg.pacing_horizon, sel_frac)?;
     Ok(TrainedBudget {
         selector,

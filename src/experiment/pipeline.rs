@@ -351,9 +351,15 @@ impl Study {
     }
 
     fn variant_meta(&self, set: &PolicySet, w: f64, secs: f64) -> ModelMeta {
+        self.selector_meta(self.cfg.selector.kind(), set, w, secs)
+    }
+
+    /// Metadata of a trained selector file: env, `label w...` as its name,
+    /// the candidates, `w`, the trainer and the training time.
+    fn selector_meta(&self, label: &str, set: &PolicySet, w: f64, secs: f64) -> ModelMeta {
         let mut meta = ModelMeta {
             env_id: Some(self.cfg.env.clone()),
-            name: Some(format!("{} {}", self.cfg.selector.kind(), w_tag(w))),
+            name: Some(format!("{label} {}", w_tag(w))),
             candidates: Some(set.names().to_vec()),
             ..Default::default()
         };
@@ -466,17 +472,7 @@ impl Study {
             let params = self.train_one(&task, seed, &dir, *w)?;
             let selector = task.factory.selector(&params)?;
             let secs = t.elapsed().as_secs_f64();
-            let mut meta = ModelMeta {
-                env_id: Some(self.cfg.env.clone()),
-                name: Some(format!("selector {}", w_tag(*w))),
-                candidates: Some(set.names().to_vec()),
-                ..Default::default()
-            };
-            meta.extra.insert("w".into(), w.to_string());
-            meta.extra
-                .insert("trainer".into(), self.cfg.trainer.kind().into());
-            meta.extra
-                .insert("train_seconds".into(), format!("{secs:.3}"));
+            let mut meta = self.selector_meta("selector", &set, *w, secs);
             meta.extra
                 .insert("min_dwell".into(), task.factory.min_dwell.to_string());
             save_selector(&file, &selector, &meta)?;
