@@ -8,10 +8,9 @@
 //! the size of the observation tolerance, so this port follows NumPy's
 //! promotion rules operation by operation.
 
-use caaps_core::env::check_finite;
 use caaps_core::{Env, Result, Rng, Space, Step};
 
-use crate::util::{check_state, f32_round, uniform};
+use crate::util::{check_state, classic_env_accessors, f32_round, finish_step, uniform};
 
 const MIN_ACTION: f32 = -1.0;
 const MAX_ACTION: f32 = 1.0;
@@ -141,21 +140,7 @@ impl Default for MountainCarContinuous {
 }
 
 impl Env for MountainCarContinuous {
-    fn id(&self) -> &str {
-        Self::ID
-    }
-
-    fn observation_space(&self) -> &Space {
-        &self.observation_space
-    }
-
-    fn action_space(&self) -> &Space {
-        &self.action_space
-    }
-
-    fn max_episode_steps(&self) -> Option<usize> {
-        Some(Self::MAX_EPISODE_STEPS)
-    }
+    classic_env_accessors!();
 
     fn reset(&mut self, seed: Option<u64>) -> &[f64] {
         if let Some(seed) = seed {
@@ -198,20 +183,15 @@ impl Env for MountainCarContinuous {
         // in f64.
         let a = f64::from(a);
         let reward = if terminated { 100.0 } else { 0.0 } - a * a * 0.1;
-        self.steps += 1;
-        let truncated = self.steps >= Self::MAX_EPISODE_STEPS;
         self.update_obs();
-        check_finite(Self::ID, &self.obs, reward, self.steps)?;
-        Ok(Step {
-            obs: &self.obs,
+        finish_step(
+            Self::ID,
+            &self.obs,
             reward,
             terminated,
-            truncated,
-        })
-    }
-
-    fn state(&self) -> Vec<f64> {
-        self.state.to_vec()
+            &mut self.steps,
+            Self::MAX_EPISODE_STEPS,
+        )
     }
 
     fn set_state(&mut self, state: &[f64]) -> Result<()> {
@@ -220,10 +200,6 @@ impl Env for MountainCarContinuous {
         self.state_is_f32 = state.iter().all(|&v| f32_round(v) == v);
         self.update_obs();
         Ok(())
-    }
-
-    fn obs(&self) -> &[f64] {
-        &self.obs
     }
 }
 

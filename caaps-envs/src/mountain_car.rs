@@ -1,10 +1,9 @@
 //! `MountainCar-v0`: drive an under-powered car up a hill by rocking it
 //! (Moore, 1990; Gymnasium's `MountainCarEnv`).
 
-use caaps_core::env::check_finite;
 use caaps_core::{Env, Result, Rng, Space, Step};
 
-use crate::util::{check_state, f32_round, uniform};
+use crate::util::{check_state, classic_env_accessors, f32_round, finish_step, uniform};
 
 const MIN_POSITION: f64 = -1.2;
 const MAX_POSITION: f64 = 0.6;
@@ -75,21 +74,7 @@ impl Default for MountainCar {
 }
 
 impl Env for MountainCar {
-    fn id(&self) -> &str {
-        Self::ID
-    }
-
-    fn observation_space(&self) -> &Space {
-        &self.observation_space
-    }
-
-    fn action_space(&self) -> &Space {
-        &self.action_space
-    }
-
-    fn max_episode_steps(&self) -> Option<usize> {
-        Some(Self::MAX_EPISODE_STEPS)
-    }
+    classic_env_accessors!();
 
     fn reset(&mut self, seed: Option<u64>) -> &[f64] {
         if let Some(seed) = seed {
@@ -115,20 +100,15 @@ impl Env for MountainCar {
 
         let terminated = position >= GOAL_POSITION && velocity >= GOAL_VELOCITY;
         let reward = -1.0;
-        self.steps += 1;
-        let truncated = self.steps >= Self::MAX_EPISODE_STEPS;
         self.update_obs();
-        check_finite(Self::ID, &self.obs, reward, self.steps)?;
-        Ok(Step {
-            obs: &self.obs,
+        finish_step(
+            Self::ID,
+            &self.obs,
             reward,
             terminated,
-            truncated,
-        })
-    }
-
-    fn state(&self) -> Vec<f64> {
-        self.state.to_vec()
+            &mut self.steps,
+            Self::MAX_EPISODE_STEPS,
+        )
     }
 
     fn set_state(&mut self, state: &[f64]) -> Result<()> {
@@ -136,10 +116,6 @@ impl Env for MountainCar {
         self.state.copy_from_slice(state);
         self.update_obs();
         Ok(())
-    }
-
-    fn obs(&self) -> &[f64] {
-        &self.obs
     }
 }
 

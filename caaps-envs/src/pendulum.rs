@@ -3,10 +3,9 @@
 
 use std::f64::consts::PI;
 
-use caaps_core::env::check_finite;
 use caaps_core::{Env, Result, Rng, Space, Step};
 
-use crate::util::{check_state, f32_round, uniform};
+use crate::util::{check_state, classic_env_accessors, f32_round, finish_step, uniform};
 
 const MAX_SPEED: f64 = 8.0;
 const MAX_TORQUE: f32 = 2.0;
@@ -137,21 +136,7 @@ impl Default for Pendulum {
 }
 
 impl Env for Pendulum {
-    fn id(&self) -> &str {
-        Self::ID
-    }
-
-    fn observation_space(&self) -> &Space {
-        &self.observation_space
-    }
-
-    fn action_space(&self) -> &Space {
-        &self.action_space
-    }
-
-    fn max_episode_steps(&self) -> Option<usize> {
-        Some(Self::MAX_EPISODE_STEPS)
-    }
+    classic_env_accessors!();
 
     fn reset(&mut self, seed: Option<u64>) -> &[f64] {
         if let Some(seed) = seed {
@@ -180,20 +165,15 @@ impl Env for Pendulum {
         self.state = [newth, newthdot];
 
         let reward = -costs;
-        self.steps += 1;
-        let truncated = self.steps >= Self::MAX_EPISODE_STEPS;
         self.update_obs();
-        check_finite(Self::ID, &self.obs, reward, self.steps)?;
-        Ok(Step {
-            obs: &self.obs,
+        finish_step(
+            Self::ID,
+            &self.obs,
             reward,
-            terminated: false,
-            truncated,
-        })
-    }
-
-    fn state(&self) -> Vec<f64> {
-        self.state.to_vec()
+            false,
+            &mut self.steps,
+            Self::MAX_EPISODE_STEPS,
+        )
     }
 
     fn set_state(&mut self, state: &[f64]) -> Result<()> {
@@ -201,10 +181,6 @@ impl Env for Pendulum {
         self.state.copy_from_slice(state);
         self.update_obs();
         Ok(())
-    }
-
-    fn obs(&self) -> &[f64] {
-        &self.obs
     }
 }
 

@@ -603,10 +603,6 @@ pub fn write_placement(result: &PlacementResult, dir: &Path) -> Result<Vec<PathB
                 .unwrap_or_else(|| "-".into()),
         );
     }
-    let p_md = dir.join("placement.md");
-    let p_js = dir.join("placement.json");
-    std::fs::write(&p_md, md)?;
-    std::fs::write(&p_js, serde_json::to_string_pretty(result)?)?;
     let keys: Vec<(CheckerKind, String)> = [CheckerKind::Ace, CheckerKind::Obks]
         .iter()
         .map(|&k| (k, k.name().to_uppercase()))
@@ -626,10 +622,7 @@ pub fn write_placement(result: &PlacementResult, dir: &Path) -> Result<Vec<PathB
             series: series(&|r| r.median_query_us),
         },
     ];
-    let p_svg = dir.join("fig4_1.svg");
-    let p_png = dir.join("fig4_1.png");
-    plot_panels(&p_svg, &p_png, &panels)?;
-    Ok(vec![p_md, p_js, p_svg, p_png])
+    write_outputs(dir, "placement", "fig4_1", &md, result, &panels)
 }
 
 /// Write `traverse.md`, `traverse.json`, `fig4_2.svg`, `fig4_2.png` into
@@ -651,10 +644,6 @@ pub fn write_traverse(result: &TraverseResult, dir: &Path) -> Result<Vec<PathBuf
             fmt(r.mean_inefficiency, 3),
         );
     }
-    let p_md = dir.join("traverse.md");
-    let p_js = dir.join("traverse.json");
-    std::fs::write(&p_md, md)?;
-    std::fs::write(&p_js, serde_json::to_string_pretty(result)?)?;
     let keys: Vec<(CheckerKind, String)> = result
         .config
         .checkers
@@ -681,9 +670,26 @@ pub fn write_traverse(result: &TraverseResult, dir: &Path) -> Result<Vec<PathBuf
             series: series(&|r| r.mean_inefficiency),
         },
     ];
-    let p_svg = dir.join("fig4_2.svg");
-    let p_png = dir.join("fig4_2.png");
-    plot_panels(&p_svg, &p_png, &panels)?;
+    write_outputs(dir, "traverse", "fig4_2", &md, result, &panels)
+}
+
+/// Writes `<stem>.md` (the table `md`), `<stem>.json` (`result`) and the
+/// figure `<fig>.svg` / `<fig>.png` into `dir`; returns the four paths.
+fn write_outputs<T: serde::Serialize>(
+    dir: &Path,
+    stem: &str,
+    fig: &str,
+    md: &str,
+    result: &T,
+    panels: &[Panel],
+) -> Result<Vec<PathBuf>> {
+    let p_md = dir.join(format!("{stem}.md"));
+    let p_js = dir.join(format!("{stem}.json"));
+    std::fs::write(&p_md, md)?;
+    std::fs::write(&p_js, serde_json::to_string_pretty(result)?)?;
+    let p_svg = dir.join(format!("{fig}.svg"));
+    let p_png = dir.join(format!("{fig}.png"));
+    plot_panels(&p_svg, &p_png, panels)?;
     Ok(vec![p_md, p_js, p_svg, p_png])
 }
 

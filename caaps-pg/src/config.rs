@@ -165,6 +165,29 @@ pub struct PpoConfig {
     pub init_log_std: f64,
     /// Stop an update's epochs early when the approximate KL exceeds this.
     pub target_kl: Option<f64>,
+    /// Keep the best policy seen (Stable-Baselines3's `EvalCallback` with
+    /// `best_model_save_path`): every `eval_every` updates, and after the
+    /// last one, the policy is evaluated deterministically on
+    /// `eval_episodes` fixed episodes, and the one with the highest mean
+    /// return is the one saved. 0 (the default) saves the last policy.
+    /// Training itself is unchanged: the same seed collects the same data
+    /// with or without it.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub eval_every: usize,
+    /// Episodes of each evaluation of `eval_every` (their seeds are fixed
+    /// and differ from every study's evaluation seeds).
+    #[serde(skip_serializing_if = "is_default_eval_episodes")]
+    pub eval_episodes: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+const DEFAULT_EVAL_EPISODES: usize = 10;
+
+fn is_default_eval_episodes(n: &usize) -> bool {
+    *n == DEFAULT_EVAL_EPISODES
 }
 
 impl Default for PpoConfig {
@@ -191,6 +214,8 @@ impl Default for PpoConfig {
             adam_eps: 1e-5,
             init_log_std: 0.0,
             target_kl: None,
+            eval_every: 0,
+            eval_episodes: DEFAULT_EVAL_EPISODES,
         }
     }
 }
@@ -225,6 +250,9 @@ impl PpoConfig {
         }
         if let Some(k) = self.target_kl {
             positive("target_kl", k)?;
+        }
+        if self.eval_every > 0 {
+            count("eval_episodes", self.eval_episodes)?;
         }
         if self.frames_per_update % self.num_envs != 0 {
             return Err(PgError::Inconsistent {

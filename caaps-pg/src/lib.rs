@@ -177,7 +177,7 @@ pub use distill::{DistillConfig, DistillReport, distill};
 pub use error::{PgError, Result};
 pub use hybrid::{Hybrid, HybridConfig, HybridState};
 pub use ppo::{
-    Ppo, PpoProblem, PpoState, evaluate_policy, shape_name, shape_stem, thesis_shapes,
+    BestPolicy, Ppo, PpoProblem, PpoState, evaluate_policy, shape_name, shape_stem, thesis_shapes,
     train_policy, train_policy_set,
 };
 pub use reinforce::{Reinforce, ReinforceState, run_selector_episode};

@@ -57,6 +57,8 @@ use crate::grad::{self, MlpGrad, Tape};
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
 const STREAM_SHAPE: u64 = 0x5AA9;
 const STREAM_EVAL: u64 = 0xE7A1;
+/// The seed of the fixed episodes of `eval_every`'s evaluations.
+const SELECT_SEED: u64 = 0x5E1E_C7ED_BE57;
 
 /// What PPO trains on: an environment (any id of a registry).
 #[derive(Clone)]
@@ -134,6 +136,30 @@ pub struct PpoState {
     pub frames: u64,
     /// Updates done so far.
     pub updates: usize,
+    /// The best policy of the evaluations of `eval_every` so far (absent
+    /// when that is off, and in checkpoints written before it existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best: Option<BestPolicy>,
+}
+
+/// The policy with the highest mean evaluation return so far, kept by
+/// [`PpoConfig::eval_every`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BestPolicy {
+    /// The policy as it was after update `update` (with its normaliser).
+    pub policy: Mlp,
+    /// Its mean deterministic return over the evaluation episodes.
+    pub mean_return: f64,
+    /// The number of updates done when it was evaluated.
+    pub update: usize,
+}
+
+impl PpoState {
+    /// The policy to deploy: the best one kept by `eval_every` if any, else
+    /// the last one.
+    pub fn selected_policy(&self) -> &Mlp {
+        self.best.as_ref().map_or(&self.policy, |b| &b.policy)
+    }
 }
 
 /// The PPO trainer for one policy shape.
@@ -248,6 +274,7 @@ impl Ppo {
             adam: Adam::new(n),
             frames: 0,
             updates: 0,
+            best: None,
         })
     }
 
@@ -770,6 +797,33 @@ impl Trainer for Ppo {
             }
             .into());
         }
+        let mut eval_return = None;
+        if self.cfg.eval_every > 0
+            && (state.updates % self.cfg.eval_every == 0 || state.updates >= self.cfg.updates)
+        {
+            let rep = evaluate_policy(
+                &problem.maker,
+                &state.policy,
+                self.cfg.eval_episodes,
+                SELECT_SEED,
+            )?;
+            let r = rep.task_return.mean;
+            if !r.is_finite() {
+                return Err(PgError::Diverged {
+                    what: format!("evaluation return {r}"),
+                    iter: state.updates - 1,
+                }
+                .into());
+            }
+            if state.best.as_ref().is_none_or(|b| r > b.mean_return) {
+                state.best = Some(BestPolicy {
+                    policy: state.policy.clone(),
+                    mean_return: r,
+                    update: state.updates,
+                });
+            }
+            eval_return = Some(r);
+        }
         let mean = |v: &[f64]| {
             if v.is_empty() {
                 f64::NAN
@@ -790,8 +844,11 @@ impl Trainer for Ppo {
                 / state.policy.log_std.len() as f64
         };
         let dt = t0.elapsed().as_secs_f64();
-        Ok(Metrics::new()
-            .with("ep_return", mean(&rets))
+        let mut m = Metrics::new();
+        if let Some(r) = eval_return {
+            m = m.with("eval_return", r);
+        }
+        Ok(m.with("ep_return", mean(&rets))
             .with("ep_length", mean(&lens))
             .with("episodes", rets.len() as f64)
             .with("frames", state.frames as f64)
@@ -875,7 +932,9 @@ pub fn thesis_shapes() -> Vec<Vec<usize>> {
 /// `out_dir`, the model file `<stem>.safetensors` (policy with normaliser,
 /// metadata `env_id`, `name`, and `trainer`, `frames`, `seed`, `ppo_config`
 /// in the extra metadata), the training curve `<stem>.jsonl` and the
-/// checkpoint `<stem>.ckpt.json` (a rerun resumes from it). Returns the
+/// checkpoint `<stem>.ckpt.json` (a rerun resumes from it). With
+/// [`PpoConfig::eval_every`] the saved policy is the best one evaluated
+/// (metadata `selected_update`, `selected_eval_return`). Returns the
 /// model path; an existing model file is not retrained.
 pub fn train_policy(
     cfg: &PpoConfig,
@@ -919,7 +978,13 @@ pub fn train_policy(
         "ppo_config".into(),
         serde_json::to_string(cfg).unwrap_or_default(),
     );
-    save_policy(&model, &out.state.policy, &meta)?;
+    if let Some(b) = &out.state.best {
+        meta.extra
+            .insert("selected_update".into(), b.update.to_string());
+        meta.extra
+            .insert("selected_eval_return".into(), b.mean_return.to_string());
+    }
+    save_policy(&model, out.state.selected_policy(), &meta)?;
     Ok(model)
 }
 

@@ -116,3 +116,85 @@ fn policy_set_files_do_not_depend_on_threads_and_are_not_retrained() {
         "policies differ between 1 and 2 threads"
     );
 }
+
+#[test]
+fn eval_every_keeps_the_best_policy_without_changing_training() {
+    let reg = caaps_envs::registry();
+    let problem = PpoProblem::new(&reg, "CartPole-v1").unwrap();
+    let plain = tiny(6);
+    let select = PpoConfig {
+        eval_every: 2,
+        eval_episodes: 3,
+        ..plain.clone()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let jl = dir.path().join("curve.jsonl");
+    let a = Executor::new(Ppo::new(plain.clone(), &[16]).unwrap(), 4)
+        .run(&problem)
+        .unwrap()
+        .state;
+    let b = Executor::new(Ppo::new(select.clone(), &[16]).unwrap(), 4)
+        .observe(JsonlObserver::new(&jl))
+        .run(&problem)
+        .unwrap()
+        .state;
+    // the evaluations change nothing in the training itself
+    assert_eq!(a.policy, b.policy);
+    assert!(a.best.is_none());
+    // evaluated after updates 2, 4 and 6; the kept one is the best of them
+    let evals: Vec<(usize, f64)> = std::fs::read_to_string(&jl)
+        .unwrap()
+        .lines()
+        .filter_map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v.get("eval_return").map(|r| {
+                (
+                    v["iter"].as_u64().unwrap() as usize + 1,
+                    r.as_f64().unwrap(),
+                )
+            })
+        })
+        .collect();
+    assert_eq!(evals.iter().map(|e| e.0).collect::<Vec<_>>(), vec![2, 4, 6]);
+    let best = b.best.as_ref().unwrap();
+    let max = evals.iter().map(|e| e.1).fold(f64::MIN, f64::max);
+    assert_eq!(best.mean_return, max);
+    let first_max = evals.iter().find(|e| e.1 == max).unwrap().0;
+    assert_eq!(best.update, first_max);
+    // the kept policy really scores what was recorded for it
+    let rep = evaluate_policy(&problem.maker, &best.policy, 3, 0x5E1E_C7ED_BE57).unwrap();
+    assert_eq!(rep.task_return.mean, best.mean_return);
+    assert_eq!(b.selected_policy(), &best.policy);
+
+    // the policy-set file is the kept policy, with its update in the metadata
+    let paths = train_policy_set(
+        &select,
+        &reg,
+        "CartPole-v1",
+        &[vec![16]],
+        dir.path(),
+        4,
+        false,
+    )
+    .unwrap();
+    let (m, meta) = load_policy(&paths[0]).unwrap();
+    let u: usize = meta.extra["selected_update"].parse().unwrap();
+    assert!([2, 4, 6].contains(&u));
+    let r: f64 = meta.extra["selected_eval_return"].parse().unwrap();
+    assert_eq!(
+        evaluate_policy(&problem.maker, &m, 3, 0x5E1E_C7ED_BE57)
+            .unwrap()
+            .task_return
+            .mean,
+        r
+    );
+
+    // impossible settings are refused by name
+    let bad = PpoConfig {
+        eval_every: 5,
+        eval_episodes: 0,
+        ..plain
+    };
+    let e = Ppo::new(bad, &[16]).err().unwrap().to_string();
+    assert!(e.contains("eval_episodes"), "{e}");
+}
