@@ -77,6 +77,17 @@ pub enum PgError {
         /// The iteration.
         iter: usize,
     },
+    /// A model file that would be reused was trained with other settings
+    /// than the ones asked for.
+    #[error(
+        "{path} was trained with other settings than asked for ({diff}); remove it (or redo the stage) to retrain, or write to another folder"
+    )]
+    StaleModel {
+        /// The model file.
+        path: std::path::PathBuf,
+        /// What differs, `field: on file -> asked`.
+        diff: String,
+    },
     /// An error from caaps-core (environments, model files, the run loop).
     #[error(transparent)]
     Core(#[from] CoreError),

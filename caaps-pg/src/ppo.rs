@@ -947,12 +947,13 @@ pub fn train_policy(
 ) -> Result<PathBuf> {
     let stem = shape_stem(hidden);
     let model = out_dir.join(format!("{stem}.safetensors"));
+    let run_seed = shape_seed(seed, hidden);
     if model.exists() {
+        check_trained_with(&model, cfg, env_id, run_seed)?;
         return Ok(model);
     }
     let problem = PpoProblem::new(registry, env_id)?;
     let trainer = Ppo::new(cfg.clone(), hidden)?;
-    let run_seed = shape_seed(seed, hidden);
     let label = format!("ppo {env_id} {}", shape_name(hidden));
     let mut exec = Executor::new(trainer, run_seed)
         .checkpoint(out_dir.join(format!("{stem}.ckpt.json")), 10)
@@ -986,6 +987,64 @@ pub fn train_policy(
     }
     save_policy(&model, out.state.selected_policy(), &meta)?;
     Ok(model)
+}
+
+/// Refuses to reuse the PPO model file `model` if its metadata says it was
+/// trained on another environment, from another seed or with another
+/// config than `cfg` (files without that metadata are taken as they are).
+fn check_trained_with(model: &Path, cfg: &PpoConfig, env_id: &str, seed: u64) -> Result<()> {
+    let (_, meta) = caaps_core::model::load_policy(model)?;
+    if meta.extra.get("trainer").map(String::as_str) != Some("ppo") {
+        return Ok(());
+    }
+    let mut diff = Vec::new();
+    if let Some(e) = &meta.env_id
+        && e != env_id
+    {
+        diff.push(format!("env: {e} -> {env_id}"));
+    }
+    if let Some(s) = meta.extra.get("seed")
+        && *s != seed.to_string()
+    {
+        diff.push(format!("seed: {s} -> {seed}"));
+    }
+    if let Some(have) = meta.extra.get("ppo_config") {
+        let have: serde_json::Map<String, serde_json::Value> =
+            serde_json::from_str(have).unwrap_or_default();
+        let want = match serde_json::to_value(cfg) {
+            Ok(serde_json::Value::Object(m)) => m,
+            _ => Default::default(),
+        };
+        let default = match serde_json::to_value(PpoConfig::default()) {
+            Ok(serde_json::Value::Object(m)) => m,
+            _ => Default::default(),
+        };
+        let mut keys: Vec<&String> = have.keys().chain(want.keys()).collect();
+        keys.sort();
+        keys.dedup();
+        for k in keys {
+            // a field absent on one side is at its default (fields that
+            // serialise only when set, and files older than a field)
+            let side = |m: &serde_json::Map<String, serde_json::Value>| {
+                m.get(k).or_else(|| default.get(k)).cloned()
+            };
+            let (h, w) = (side(&have), side(&want));
+            if h != w {
+                let show = |v: Option<serde_json::Value>| {
+                    v.map_or_else(|| "(unset)".to_string(), |v| v.to_string())
+                };
+                diff.push(format!("{k}: {} -> {}", show(h), show(w)));
+            }
+        }
+    }
+    if diff.is_empty() {
+        Ok(())
+    } else {
+        Err(PgError::StaleModel {
+            path: model.to_path_buf(),
+            diff: diff.join(", "),
+        })
+    }
 }
 
 /// Trains a candidate policy set: one PPO run per shape (in parallel on

@@ -198,3 +198,35 @@ fn eval_every_keeps_the_best_policy_without_changing_training() {
     let e = Ppo::new(bad, &[16]).err().unwrap().to_string();
     assert!(e.contains("eval_episodes"), "{e}");
 }
+
+#[test]
+fn a_model_file_trained_with_other_settings_is_not_reused() {
+    let reg = caaps_envs::registry();
+    let cfg = PpoConfig {
+        updates: 1,
+        frames_per_update: 200,
+        n_minibatches: 2,
+        n_epochs: 1,
+        ..Default::default()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let shapes = vec![vec![8]];
+    train_policy_set(&cfg, &reg, "Pendulum-v1", &shapes, dir.path(), 5, false).unwrap();
+    // the same settings: reused
+    train_policy_set(&cfg, &reg, "Pendulum-v1", &shapes, dir.path(), 5, false).unwrap();
+    let longer = PpoConfig {
+        updates: 2,
+        ..cfg.clone()
+    };
+    let e = train_policy_set(&longer, &reg, "Pendulum-v1", &shapes, dir.path(), 5, false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("policy_8.safetensors") && e.contains("updates: 1 -> 2"),
+        "{e}"
+    );
+    let e = train_policy_set(&cfg, &reg, "Pendulum-v1", &shapes, dir.path(), 6, false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("seed: "), "{e}");
+}
