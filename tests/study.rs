@@ -98,6 +98,24 @@ fn a_tiny_study_runs_resumes_and_reports() {
         before,
         std::fs::read_to_string(dir.path().join("evaluation.json")).unwrap()
     );
+
+    // Files trained with other settings than the config's are refused,
+    // naming what differs, instead of being reused.
+    let other_cem = tiny(dir.path(), CEM).replace("epochs = 2", "epochs = 3");
+    let cfg3 = ExperimentConfig::from_toml(&other_cem, "tiny.toml").unwrap();
+    let mut s3 = Study::new(cfg3, false).unwrap();
+    s3.progress = false;
+    let e = format!("{:#}", s3.train_selectors().unwrap_err());
+    assert!(
+        e.contains("selector.safetensors") && e.contains("trainer"),
+        "{e}"
+    );
+    let other_ppo = tiny(dir.path(), CEM).replace("updates = 2", "updates = 3");
+    let cfg4 = ExperimentConfig::from_toml(&other_ppo, "tiny.toml").unwrap();
+    let mut s4 = Study::new(cfg4, false).unwrap();
+    s4.progress = false;
+    let e = format!("{:#}", s4.train_policies().unwrap_err());
+    assert!(e.contains("updates: 2 -> 3"), "{e}");
 }
 
 #[test]

@@ -368,7 +368,55 @@ impl Study {
             .insert("trainer".into(), self.cfg.trainer.kind().into());
         meta.extra
             .insert("train_seconds".into(), format!("{secs:.3}"));
+        meta.extra
+            .insert("settings".into(), self.selector_settings().to_string());
         meta
+    }
+
+    /// What a trained selector depends on besides its `w` and the
+    /// candidates: the seed and the `cost`, `selector`, `trainer` and
+    /// `objective` sections (without the list of `w`), one JSON object.
+    fn selector_settings(&self) -> serde_json::Value {
+        let o = &self.cfg.objective;
+        serde_json::json!({
+            "seed": self.cfg.seed,
+            "cost": self.cfg.cost,
+            "selector": self.cfg.selector,
+            "trainer": self.cfg.trainer,
+            "objective": {
+                "gamma": o.gamma,
+                "rollouts_per_sample": o.rollouts_per_sample,
+                "switch_penalty": o.switch_penalty,
+            },
+        })
+    }
+
+    /// Refuses to reuse the trained selector `file` if its metadata says it
+    /// was trained with other settings than the config's (files written
+    /// before the settings were recorded are taken as they are).
+    fn check_selector_file(&self, file: &Path) -> Result<()> {
+        let (_, _, meta) = caaps_core::model::load_mlp(file)
+            .with_context(|| format!("reading {}", file.display()))?;
+        let Some(have) = meta.extra.get("settings") else {
+            return Ok(());
+        };
+        let have: serde_json::Value = serde_json::from_str(have)
+            .with_context(|| format!("{}: malformed `settings` metadata", file.display()))?;
+        let want = self.selector_settings();
+        let differ: Vec<&str> = ["seed", "cost", "selector", "trainer", "objective"]
+            .into_iter()
+            .filter(|k| have.get(k) != want.get(k))
+            .collect();
+        if differ.is_empty() {
+            Ok(())
+        } else {
+            bail!(
+                "{} was trained with other settings than the config's (differing: {}); \
+                 redo the stage (--force) to retrain, or write to another folder (--out)",
+                file.display(),
+                differ.join(", ")
+            )
+        }
     }
 
     /// Stage 2: one selector per `w` (one cascade per `w`; one
@@ -394,6 +442,7 @@ impl Study {
                             .with_context(|| format!("removing {}", dir.display()))?;
                     }
                     if caaps_cascade::gate_path(&dir, 0).exists() {
+                        self.check_selector_file(&caaps_cascade::gate_path(&dir, 0))?;
                         println!("[cascade w={w}] already trained: {}", dir.display());
                         continue;
                     }
@@ -430,6 +479,7 @@ impl Study {
                         .with_context(|| format!("removing {}", dir.display()))?;
                 }
                 if file.exists() {
+                    self.check_selector_file(&file)?;
                     println!("[budget selector] already trained: {}", file.display());
                     return Ok(());
                 }
@@ -462,6 +512,7 @@ impl Study {
                     .with_context(|| format!("removing {}", dir.display()))?;
             }
             if file.exists() {
+                self.check_selector_file(&file)?;
                 println!("[selector w={w}] already trained: {}", file.display());
                 continue;
             }
