@@ -191,6 +191,23 @@ fn cascade_and_budget_variants_run_through_the_same_command() {
         }
         let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
         assert!(md.contains("Table B.2"));
+        // the selectors are reused when only what the evaluation reads
+        // changes, refused when what they were trained with does
+        let eval_only = text.replace("curve_points = 3", "curve_points = 5");
+        let s = Study::new(
+            ExperimentConfig::from_toml(&eval_only, "t.toml").unwrap(),
+            false,
+        )
+        .unwrap();
+        s.train_selectors().unwrap();
+        let trained_otherwise = text.replace("epochs = 2", "epochs = 3");
+        let s = Study::new(
+            ExperimentConfig::from_toml(&trained_otherwise, "t.toml").unwrap(),
+            false,
+        )
+        .unwrap();
+        let e = format!("{:#}", s.train_selectors().unwrap_err());
+        assert!(e.contains("differing: trainer"), "{variant}: {e}");
     }
     // a budget selector needs CEM
     let dir = tempfile::tempdir().unwrap();

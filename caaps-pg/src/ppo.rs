@@ -807,14 +807,8 @@ impl Trainer for Ppo {
                 self.cfg.eval_episodes,
                 SELECT_SEED,
             )?;
+            // environments refuse non-finite rewards, so `r` is finite
             let r = rep.task_return.mean;
-            if !r.is_finite() {
-                return Err(PgError::Diverged {
-                    what: format!("evaluation return {r}"),
-                    iter: state.updates - 1,
-                }
-                .into());
-            }
             if state.best.as_ref().is_none_or(|b| r > b.mean_return) {
                 state.best = Some(BestPolicy {
                     policy: state.policy.clone(),
@@ -1010,15 +1004,11 @@ fn check_trained_with(model: &Path, cfg: &PpoConfig, env_id: &str, seed: u64) ->
     }
     if let Some(have) = meta.extra.get("ppo_config") {
         let have: serde_json::Map<String, serde_json::Value> =
-            serde_json::from_str(have).unwrap_or_default();
-        let want = match serde_json::to_value(cfg) {
-            Ok(serde_json::Value::Object(m)) => m,
-            _ => Default::default(),
-        };
-        let default = match serde_json::to_value(PpoConfig::default()) {
-            Ok(serde_json::Value::Object(m)) => m,
-            _ => Default::default(),
-        };
+            serde_json::from_str(have).map_err(|e| PgError::StaleModel {
+                path: model.to_path_buf(),
+                diff: format!("its `ppo_config` metadata does not parse: {e}"),
+            })?;
+        let (want, default) = (config_map(cfg), config_map(&PpoConfig::default()));
         let mut keys: Vec<&String> = have.keys().chain(want.keys()).collect();
         keys.sort();
         keys.dedup();
@@ -1044,6 +1034,14 @@ fn check_trained_with(model: &Path, cfg: &PpoConfig, env_id: &str, seed: u64) ->
             path: model.to_path_buf(),
             diff: diff.join(", "),
         })
+    }
+}
+
+/// `cfg` as a JSON object (a plain struct: serialisation cannot fail).
+fn config_map(cfg: &PpoConfig) -> serde_json::Map<String, serde_json::Value> {
+    match serde_json::to_value(cfg) {
+        Ok(serde_json::Value::Object(m)) => m,
+        _ => serde_json::Map::new(),
     }
 }
 

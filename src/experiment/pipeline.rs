@@ -375,13 +375,19 @@ impl Study {
 
     /// What a trained selector depends on besides its `w` and the
     /// candidates: the seed and the `cost`, `selector`, `trainer` and
-    /// `objective` sections (without the list of `w`), one JSON object.
+    /// `objective` sections, one JSON object; without what only the
+    /// evaluation reads (the list of `w`, a budget selector's
+    /// `curve_points`).
     fn selector_settings(&self) -> serde_json::Value {
         let o = &self.cfg.objective;
+        let mut selector = serde_json::to_value(&self.cfg.selector).unwrap_or_default();
+        if let Some(m) = selector.as_object_mut() {
+            m.remove("curve_points");
+        }
         serde_json::json!({
             "seed": self.cfg.seed,
             "cost": self.cfg.cost,
-            "selector": self.cfg.selector,
+            "selector": selector,
             "trainer": self.cfg.trainer,
             "objective": {
                 "gamma": o.gamma,
