@@ -101,19 +101,35 @@ fn a_tiny_study_runs_resumes_and_reports() {
 
     // Files trained with other settings than the config's are refused,
     // naming what differs, instead of being reused.
+    // The study is refused before any stage runs, and the folder's
+    // `config.toml` still records the config its files were trained with.
+    let recorded = std::fs::read_to_string(dir.path().join("config.toml")).unwrap();
     let other_cem = tiny(dir.path(), CEM).replace("epochs = 2", "epochs = 3");
     let cfg3 = ExperimentConfig::from_toml(&other_cem, "tiny.toml").unwrap();
-    let mut s3 = Study::new(cfg3, false).unwrap();
-    s3.progress = false;
-    let e = format!("{:#}", s3.train_selectors().unwrap_err());
+    let e = format!("{:#}", Study::new(cfg3.clone(), false).err().unwrap());
     assert!(
         e.contains("selector.safetensors") && e.contains("trainer"),
         "{e}"
     );
     let other_ppo = tiny(dir.path(), CEM).replace("updates = 2", "updates = 3");
     let cfg4 = ExperimentConfig::from_toml(&other_ppo, "tiny.toml").unwrap();
-    let mut s4 = Study::new(cfg4, false).unwrap();
-    s4.progress = false;
+    let e = format!("{:#}", Study::new(cfg4.clone(), false).err().unwrap());
+    assert!(e.contains("updates: 2 -> 3"), "{e}");
+    assert_eq!(
+        recorded,
+        std::fs::read_to_string(dir.path().join("config.toml")).unwrap()
+    );
+    // The stages refuse too, for a study built without the check.
+    let s3 = Study {
+        force: false,
+        ..Study::new(cfg3, true).unwrap()
+    };
+    let e = format!("{:#}", s3.train_selectors().unwrap_err());
+    assert!(e.contains("trainer"), "{e}");
+    let s4 = Study {
+        force: false,
+        ..Study::new(cfg4, true).unwrap()
+    };
     let e = format!("{:#}", s4.train_policies().unwrap_err());
     assert!(e.contains("updates: 2 -> 3"), "{e}");
 }
@@ -201,12 +217,15 @@ fn cascade_and_budget_variants_run_through_the_same_command() {
         .unwrap();
         s.train_selectors().unwrap();
         let trained_otherwise = text.replace("epochs = 2", "epochs = 3");
-        let s = Study::new(
-            ExperimentConfig::from_toml(&trained_otherwise, "t.toml").unwrap(),
-            false,
-        )
-        .unwrap();
-        let e = format!("{:#}", s.train_selectors().unwrap_err());
+        let e = format!(
+            "{:#}",
+            Study::new(
+                ExperimentConfig::from_toml(&trained_otherwise, "t.toml").unwrap(),
+                false,
+            )
+            .err()
+            .unwrap()
+        );
         assert!(e.contains("differing: trainer"), "{variant}: {e}");
     }
     // a budget selector needs CEM

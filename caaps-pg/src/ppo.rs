@@ -983,6 +983,24 @@ pub fn train_policy(
     Ok(model)
 }
 
+/// Checks the model file that [`train_policy`] would reuse for `hidden` in
+/// `out_dir` (if there is one) against `cfg`, `env_id` and `seed`, without
+/// training anything: the error [`train_policy`] would give, before any
+/// other work is done ([`PgError::StaleModel`] names the differing fields).
+pub fn check_policy_file(
+    cfg: &PpoConfig,
+    env_id: &str,
+    hidden: &[usize],
+    out_dir: &Path,
+    seed: u64,
+) -> Result<()> {
+    let model = out_dir.join(format!("{}.safetensors", shape_stem(hidden)));
+    if model.exists() {
+        check_trained_with(&model, cfg, env_id, shape_seed(seed, hidden))?;
+    }
+    Ok(())
+}
+
 /// Refuses to reuse the PPO model file `model` if its metadata says it was
 /// trained on another environment, from another seed or with another
 /// config than `cfg` (files without that metadata are taken as they are).

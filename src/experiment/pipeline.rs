@@ -120,15 +120,65 @@ impl Study {
         registry.maker(&cfg.env).context("`env`")?;
         let out = cfg.out_dir();
         std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-        let text = toml::to_string_pretty(&cfg).context("serialising the config")?;
-        std::fs::write(out.join("config.toml"), text).context("writing config.toml")?;
-        Ok(Study {
+        let study = Study {
             cfg,
             out,
             registry,
             force,
             progress: true,
-        })
+        };
+        // `config.toml` records the config of the files in the folder, so
+        // it is written only once the files already there are known to
+        // agree with this config.
+        study.check_existing()?;
+        let text = toml::to_string_pretty(&study.cfg).context("serialising the config")?;
+        std::fs::write(study.out.join("config.toml"), text).context("writing config.toml")?;
+        Ok(study)
+    }
+
+    /// Refuses the study before any stage runs if a trained file it would
+    /// reuse (a PPO candidate, a selector, a cascade, a budget selector) was
+    /// trained with other settings than the config's; the stages check
+    /// again as they reuse each file. With `force` every stage retrains, so
+    /// nothing is checked.
+    pub fn check_existing(&self) -> Result<()> {
+        if self.force {
+            return Ok(());
+        }
+        if let Some(PolicyTrainerConfig::Ppo(ppo)) = &self.cfg.policies.trainer {
+            for h in &self.cfg.policies.shapes {
+                caaps_pg::ppo::check_policy_file(
+                    ppo,
+                    &self.cfg.env,
+                    h,
+                    &self.policies_dir(),
+                    self.cfg.seed,
+                )?;
+            }
+        }
+        let files: Vec<PathBuf> = match &self.cfg.selector {
+            SelectorConfig::Mlp { .. } => self
+                .cfg
+                .objective
+                .w
+                .iter()
+                .map(|w| self.selector_dir(*w).join("selector.safetensors"))
+                .collect(),
+            SelectorConfig::Cascade(_) => self
+                .cfg
+                .objective
+                .w
+                .iter()
+                .map(|w| caaps_cascade::gate_path(&self.selector_dir(*w), 0))
+                .collect(),
+            SelectorConfig::Budget(_) => {
+                vec![self.out.join("selectors/budget/selector.safetensors")]
+            }
+        };
+        for f in files.iter().filter(|f| f.exists()) {
+            self.check_selector_file(f)?;
+        }
+        Ok(())
     }
 
     /// Runs every stage.
