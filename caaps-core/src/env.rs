@@ -88,6 +88,9 @@ impl std::fmt::Debug for EnvSpec {
 #[derive(Clone, Debug, Default)]
 pub struct EnvRegistry {
     specs: Vec<EnvSpec>,
+    /// Ids known but not built in, with the reason (for example a cargo
+    /// feature that is off).
+    unavailable: Vec<(String, String)>,
 }
 
 impl EnvRegistry {
@@ -109,6 +112,14 @@ impl EnvRegistry {
         });
     }
 
+    /// Records `id` as known but not available in this build, so that
+    /// asking for it gives `reason` (what to do to get it) instead of
+    /// "unknown id". A later [`EnvRegistry::register`] of `id` wins.
+    pub fn register_unavailable(&mut self, id: &str, reason: &str) {
+        self.unavailable.retain(|(i, _)| i != id);
+        self.unavailable.push((id.to_string(), reason.to_string()));
+    }
+
     /// The registered environments, in registration order.
     pub fn specs(&self) -> &[EnvSpec] {
         &self.specs
@@ -116,19 +127,24 @@ impl EnvRegistry {
 
     /// The constructor for `id`.
     pub fn maker(&self, id: &str) -> Result<EnvMaker> {
-        self.specs
-            .iter()
-            .find(|s| s.id == id)
-            .map(|s| s.make.clone())
-            .ok_or_else(|| CoreError::UnknownEnv {
+        if let Some(s) = self.specs.iter().find(|s| s.id == id) {
+            return Ok(s.make.clone());
+        }
+        if let Some((_, reason)) = self.unavailable.iter().find(|(i, _)| i == id) {
+            return Err(CoreError::UnavailableEnv {
                 id: id.to_string(),
-                known: self
-                    .specs
-                    .iter()
-                    .map(|s| s.id.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", "),
-            })
+                reason: reason.clone(),
+            });
+        }
+        Err(CoreError::UnknownEnv {
+            id: id.to_string(),
+            known: self
+                .specs
+                .iter()
+                .map(|s| s.id.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        })
     }
 
     /// A new environment `id`.

@@ -25,6 +25,14 @@ pub enum CoreError {
     /// An action outside its space.
     #[error("invalid action: {0}")]
     InvalidAction(String),
+    /// An environment id that the registry knows but this build lacks.
+    #[error("environment {id:?} is not in this build: {reason}")]
+    UnavailableEnv {
+        /// The id asked for.
+        id: String,
+        /// Why, and what to do to get it.
+        reason: String,
+    },
     /// An environment id that the registry does not know.
     #[error("unknown environment id {id:?}; known ids: {known}")]
     UnknownEnv {

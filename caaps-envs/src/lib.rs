@@ -116,18 +116,58 @@ pub fn register_classic(reg: &mut EnvRegistry) {
     );
 }
 
-/// A registry with every environment of this crate.
+/// The ids of the MuJoCo environments (feature `mujoco`), listed in every
+/// build so that a build without the feature can say why it lacks them.
+pub const MUJOCO_IDS: [&str; 7] = [
+    "Hopper-v5",
+    "HalfCheetah-v5",
+    "Humanoid-v5",
+    "Walker2d-v5",
+    "Ant-v5",
+    "InvertedPendulum-v5",
+    "Humanoid-v5-45obs",
+];
+
+/// A registry with every environment of this crate. Without the `mujoco`
+/// feature, asking it for a MuJoCo id says how to build with it.
 pub fn registry() -> EnvRegistry {
     let mut reg = EnvRegistry::new();
     register_classic(&mut reg);
     #[cfg(feature = "mujoco")]
     mujoco::register(&mut reg);
+    #[cfg(not(feature = "mujoco"))]
+    for id in MUJOCO_IDS {
+        reg.register_unavailable(
+            id,
+            "caaps-envs was built without its `mujoco` feature; build with \
+             `--features mujoco` after `scripts/setup-mujoco.sh` (README: MuJoCo)",
+        );
+    }
     reg
 }
 
 #[cfg(test)]
 mod tests {
     use caaps_core::{Env, Space};
+
+    /// Without the feature a MuJoCo id says how to get it; with it,
+    /// [`super::MUJOCO_IDS`] is exactly what the feature registers.
+    #[test]
+    fn mujoco_ids_are_registered_or_explained() {
+        let reg = super::registry();
+        #[cfg(not(feature = "mujoco"))]
+        for id in super::MUJOCO_IDS {
+            let e = reg.maker(id).err().unwrap().to_string();
+            assert!(e.contains(id) && e.contains("--features mujoco"), "{e}");
+        }
+        #[cfg(feature = "mujoco")]
+        {
+            let ids: Vec<&str> = reg.specs()[5..].iter().map(|s| s.id.as_str()).collect();
+            assert_eq!(ids, super::MUJOCO_IDS);
+        }
+        let e = reg.maker("Hopper-v9").err().unwrap().to_string();
+        assert!(e.contains("unknown environment id"), "{e}");
+    }
 
     #[test]
     fn registry_has_all_five_with_gymnasium_specs() {
