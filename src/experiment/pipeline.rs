@@ -156,27 +156,11 @@ impl Study {
                 )?;
             }
         }
-        let files: Vec<PathBuf> = match &self.cfg.selector {
-            SelectorConfig::Mlp { .. } => self
-                .cfg
-                .objective
-                .w
-                .iter()
-                .map(|w| self.selector_dir(*w).join("selector.safetensors"))
-                .collect(),
-            SelectorConfig::Cascade(_) => self
-                .cfg
-                .objective
-                .w
-                .iter()
-                .map(|w| caaps_cascade::gate_path(&self.selector_dir(*w), 0))
-                .collect(),
-            SelectorConfig::Budget(_) => {
-                vec![self.out.join("selectors/budget/selector.safetensors")]
+        for w in &self.cfg.objective.w {
+            let f = self.selector_file(*w);
+            if f.exists() {
+                self.check_selector_file(&f)?;
             }
-        };
-        for f in files.iter().filter(|f| f.exists()) {
-            self.check_selector_file(f)?;
         }
         Ok(())
     }
@@ -203,6 +187,21 @@ impl Study {
 
     fn selector_dir(&self, w: f64) -> PathBuf {
         self.out.join("selectors").join(w_tag(w))
+    }
+
+    /// The model file of `w`'s trained selector, the one that records how
+    /// it was trained: the plain selector, a cascade's first gate, or the
+    /// budget selector (one for every `w`).
+    fn selector_file(&self, w: f64) -> PathBuf {
+        match &self.cfg.selector {
+            SelectorConfig::Mlp { .. } => self.selector_dir(w).join("selector.safetensors"),
+            SelectorConfig::Cascade(_) => caaps_cascade::gate_path(&self.selector_dir(w), 0),
+            SelectorConfig::Budget(_) => self.budget_dir().join("selector.safetensors"),
+        }
+    }
+
+    fn budget_dir(&self) -> PathBuf {
+        self.out.join("selectors").join("budget")
     }
 
     /// The candidate model files, in order (trained or given).
@@ -497,8 +496,9 @@ impl Study {
                         std::fs::remove_dir_all(&dir)
                             .with_context(|| format!("removing {}", dir.display()))?;
                     }
-                    if caaps_cascade::gate_path(&dir, 0).exists() {
-                        self.check_selector_file(&caaps_cascade::gate_path(&dir, 0))?;
+                    let gate = self.selector_file(*w);
+                    if gate.exists() {
+                        self.check_selector_file(&gate)?;
                         println!("[cascade w={w}] already trained: {}", dir.display());
                         continue;
                     }
@@ -528,8 +528,7 @@ impl Study {
                 let SelectorTrainerConfig::Cem(cem) = &self.cfg.trainer else {
                     bail!("`trainer`: a budget-conditioned selector is trained by `cem`");
                 };
-                let dir = self.out.join("selectors").join("budget");
-                let file = dir.join("selector.safetensors");
+                let (dir, file) = (self.budget_dir(), self.selector_file(0.0));
                 if self.force && dir.exists() {
                     std::fs::remove_dir_all(&dir)
                         .with_context(|| format!("removing {}", dir.display()))?;
@@ -562,7 +561,7 @@ impl Study {
         }
         for (i, w) in self.cfg.objective.w.iter().enumerate() {
             let dir = self.selector_dir(*w);
-            let file = dir.join("selector.safetensors");
+            let file = self.selector_file(*w);
             if self.force && dir.exists() {
                 std::fs::remove_dir_all(&dir)
                     .with_context(|| format!("removing {}", dir.display()))?;
@@ -640,16 +639,7 @@ impl Study {
     }
 
     fn train_seconds(&self, w: f64) -> f64 {
-        let file = match &self.cfg.selector {
-            SelectorConfig::Mlp { .. } => self.selector_dir(w).join("selector.safetensors"),
-            SelectorConfig::Cascade(_) => caaps_cascade::gate_path(&self.selector_dir(w), 0),
-            SelectorConfig::Budget(_) => self
-                .out
-                .join("selectors")
-                .join("budget")
-                .join("selector.safetensors"),
-        };
-        caaps_core::model::load_mlp(&file)
+        caaps_core::model::load_mlp(&self.selector_file(w))
             .ok()
             .and_then(|(_, _, m)| m.extra.get("train_seconds").and_then(|s| s.parse().ok()))
             .unwrap_or(0.0)
@@ -697,11 +687,7 @@ impl Study {
                 }
             }
             SelectorConfig::Budget(_) => {
-                let file = self
-                    .out
-                    .join("selectors")
-                    .join("budget")
-                    .join("selector.safetensors");
+                let file = self.selector_file(0.0);
                 let trained = Arc::new(caaps_cascade::load_budget(&file).with_context(|| {
                     format!("loading {} (run train-selector first)", file.display())
                 })?);
