@@ -306,3 +306,40 @@ fn a_distillation_teacher_must_be_one_of_the_shapes() {
         .unwrap_or_default();
     assert!(e.contains("student_keep"), "{e}");
 }
+
+#[test]
+fn a_distilled_student_with_another_recipe_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let distil = |rounds: usize| {
+        tiny(dir.path(), CEM).replace(
+            "[trainer]",
+            &format!(
+                "[policies.distill]\nstudents = [[]]\nrounds = {rounds}\nepisodes_per_round = 1\nepochs = 1\n[trainer]"
+            ),
+        )
+    };
+    let cfg = ExperimentConfig::from_toml(&distil(1), "tiny.toml").unwrap();
+    let mut s = Study::new(cfg.clone(), false).unwrap();
+    s.progress = false;
+    s.train_policies().unwrap();
+    let student = dir.path().join("policies/policy_linear.safetensors");
+    let bytes = std::fs::read(&student).unwrap();
+    // The same recipe reuses the file.
+    let mut again = Study::new(cfg, false).unwrap();
+    again.progress = false;
+    again.train_policies().unwrap();
+    assert_eq!(bytes, std::fs::read(&student).unwrap());
+    // Another recipe is refused up front and by the stage, naming the field.
+    let other = ExperimentConfig::from_toml(&distil(2), "tiny.toml").unwrap();
+    let e = format!("{:#}", Study::new(other.clone(), false).err().unwrap());
+    assert!(
+        e.contains("policy_linear") && e.contains("distill rounds: 1 -> 2"),
+        "{e}"
+    );
+    let s2 = Study {
+        force: false,
+        ..Study::new(other, true).unwrap()
+    };
+    let e = format!("{:#}", s2.train_policies().unwrap_err());
+    assert!(e.contains("distill rounds: 1 -> 2"), "{e}");
+}

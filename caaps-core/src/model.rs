@@ -221,6 +221,7 @@ pub fn save_mlp(path: &Path, mlp: &Mlp, kind: ModelKind, meta: &ModelMeta) -> Re
         })
         .collect::<Result<Vec<_>>>()?;
     let bytes = safetensors::serialize(views, Some(md)).map_err(|e| err(path, e.to_string()))?;
+    let bytes = with_sorted_header(bytes);
     if let Some(dir) = path.parent()
         && !dir.as_os_str().is_empty()
     {
@@ -229,6 +230,46 @@ pub fn save_mlp(path: &Path, mlp: &Mlp, kind: ModelKind, meta: &ModelMeta) -> Re
     let tmp = path.with_extension("safetensors.tmp");
     std::fs::write(&tmp, bytes).map_err(|e| CoreError::io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| CoreError::io(path, e))
+}
+
+/// The same safetensors file with its JSON header's keys sorted, so that
+/// equal models give equal bytes: the crate takes the metadata as a
+/// `HashMap`, whose iteration order changes from run to run. Sorting keeps
+/// the header's length (the same entries, compact JSON), so it is padded back
+/// to the original size and the tensor data does not move; anything
+/// unexpected leaves the bytes as they were.
+fn with_sorted_header(mut bytes: Vec<u8>) -> Vec<u8> {
+    let Some(n) = bytes
+        .get(..8)
+        .and_then(|b| <[u8; 8]>::try_from(b).ok())
+        .map(|b| u64::from_le_bytes(b) as usize)
+    else {
+        return bytes;
+    };
+    let Some(header) = bytes.get(8..8 + n) else {
+        return bytes;
+    };
+    let Ok(mut top) = serde_json::from_slice::<BTreeMap<String, serde_json::Value>>(header) else {
+        return bytes;
+    };
+    if let Some(md) = top.get_mut("__metadata__") {
+        let Ok(sorted) = serde_json::from_value::<BTreeMap<String, String>>(md.clone()) else {
+            return bytes;
+        };
+        let Ok(v) = serde_json::to_value(sorted) else {
+            return bytes;
+        };
+        *md = v;
+    }
+    let Ok(mut text) = serde_json::to_vec(&top) else {
+        return bytes;
+    };
+    if text.len() > n {
+        return bytes;
+    }
+    text.resize(n, b' ');
+    bytes[8..8 + n].copy_from_slice(&text);
+    bytes
 }
 
 fn read_floats(path: &Path, st: &SafeTensors<'_>, name: &str, shape: &[usize]) -> Result<Vec<f64>> {

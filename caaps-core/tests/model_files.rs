@@ -46,6 +46,28 @@ fn policy_round_trip() {
 }
 
 #[test]
+fn equal_models_give_equal_bytes() {
+    // The metadata goes through a HashMap, whose order differs between
+    // instances; the saved header is sorted, so ten saves are one file.
+    let dir = tempfile::tempdir().unwrap();
+    let mut md = meta();
+    for k in 0..12 {
+        md.extra.insert(format!("key{k}"), format!("value {k}"));
+    }
+    let files: Vec<Vec<u8>> = (0..10)
+        .map(|i| {
+            let p = dir.path().join(format!("p{i}.safetensors"));
+            save_policy(&p, &policy(), &md).unwrap();
+            std::fs::read(&p).unwrap()
+        })
+        .collect();
+    assert!(files.iter().all(|f| f == &files[0]));
+    let (back, md2) = load_policy(&dir.path().join("p3.safetensors")).unwrap();
+    assert_eq!(back.layers(), policy().layers());
+    assert_eq!(md2.extra.get("key7").map(String::as_str), Some("value 7"));
+}
+
+#[test]
 fn selector_round_trip() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("s.safetensors");

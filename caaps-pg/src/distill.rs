@@ -174,6 +174,78 @@ impl DistillConfig {
     }
 }
 
+impl DistillConfig {
+    /// The settings that shape student `hidden`: this config with the
+    /// student's own `keep` and without the lists that pick the students
+    /// and the teacher. What a student's file records (as JSON under
+    /// [`RECIPE_KEY`]) and [`check_distilled_with`] compares.
+    pub fn for_student(&self, hidden: &[usize]) -> DistillConfig {
+        DistillConfig {
+            keep: self.keep_for(hidden),
+            students: None,
+            student_keep: None,
+            teacher: None,
+            ..self.clone()
+        }
+    }
+}
+
+/// The metadata key of a student's [`DistillConfig::for_student`]; next to
+/// it the file records `teacher` (the teacher's name) and `seed`.
+pub const RECIPE_KEY: &str = "distill_config";
+
+/// Refuses to reuse the student file `model` if it records another
+/// recipe than `recipe` (a [`DistillConfig::for_student`]), another
+/// teacher than `teacher` or another seed than `seed`
+/// ([`PgError::StaleModel`] names each differing field). Files that were
+/// not distilled, or written before the recipe was recorded, are taken as
+/// they are.
+pub fn check_distilled_with(
+    model: &std::path::Path,
+    recipe: &DistillConfig,
+    teacher: &str,
+    seed: u64,
+) -> Result<()> {
+    let (_, meta) = caaps_core::model::load_policy(model)?;
+    if meta.extra.get("trainer").map(String::as_str) != Some("distill") {
+        return Ok(());
+    }
+    let Some(have) = meta.extra.get(RECIPE_KEY) else {
+        return Ok(());
+    };
+    let stale = |diff: String| PgError::StaleModel {
+        path: model.to_path_buf(),
+        diff,
+    };
+    let have: serde_json::Map<String, serde_json::Value> = serde_json::from_str(have)
+        .map_err(|e| stale(format!("its `{RECIPE_KEY}` metadata does not parse: {e}")))?;
+    let mut want = match serde_json::to_value(recipe) {
+        Ok(serde_json::Value::Object(m)) => m,
+        _ => serde_json::Map::new(),
+    };
+    want.retain(|_, v| !v.is_null());
+    let mut diff: Vec<String> = want
+        .iter()
+        .filter(|(k, v)| have.get(*k) != Some(*v))
+        .map(|(k, v)| {
+            let on_file = have.get(k).map_or("none".to_string(), |h| h.to_string());
+            format!("distill {k}: {on_file} -> {v}")
+        })
+        .collect();
+    for (key, asked) in [("teacher", teacher.to_string()), ("seed", seed.to_string())] {
+        if let Some(on_file) = meta.extra.get(key)
+            && *on_file != asked
+        {
+            diff.push(format!("distill {key}: {on_file} -> {asked}"));
+        }
+    }
+    if diff.is_empty() {
+        Ok(())
+    } else {
+        Err(stale(diff.join(", ")))
+    }
+}
+
 /// What a distillation run measured.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct DistillReport {

@@ -173,7 +173,7 @@ pub mod reinforce;
 
 pub use adam::{Adam, AdamConfig};
 pub use config::{Baseline, PgConfig, PpoConfig, ReinforceConfig};
-pub use distill::{DistillConfig, DistillReport, distill};
+pub use distill::{DistillConfig, DistillReport, check_distilled_with, distill};
 pub use error::{PgError, Result};
 pub use hybrid::{Hybrid, HybridConfig, HybridState};
 pub use ppo::{

@@ -156,6 +156,26 @@ impl Study {
                 )?;
             }
         }
+        if let Some(d) = &self.cfg.policies.distill {
+            let big = self.teacher_index(d)?;
+            for (i, (h, f)) in self
+                .cfg
+                .policies
+                .shapes
+                .iter()
+                .zip(self.policy_files())
+                .enumerate()
+            {
+                if i != big && d.distils(h) && f.exists() {
+                    caaps_pg::check_distilled_with(
+                        &f,
+                        &d.for_student(h),
+                        &caaps_pg::ppo::shape_name(&self.cfg.policies.shapes[big]),
+                        self.student_seed(i),
+                    )?;
+                }
+            }
+        }
         for w in &self.cfg.objective.w {
             let f = self.selector_file(*w);
             if f.exists() {
@@ -179,6 +199,38 @@ impl Study {
             self.out.join("report.md").display()
         );
         Ok(())
+    }
+
+    /// The index of the distillation teacher in `policies.shapes`: the
+    /// configured shape, else the one with the most FLOPs.
+    fn teacher_index(&self, d: &caaps_pg::DistillConfig) -> Result<usize> {
+        let shapes = &self.cfg.policies.shapes;
+        if let Some(t) = &d.teacher {
+            return shapes.iter().position(|h| h == t).with_context(|| {
+                format!(
+                    "`policies.distill.teacher`: {t:?} is not one of `policies.shapes` {shapes:?}"
+                )
+            });
+        }
+        let env = self.registry.make(&self.cfg.env)?;
+        let (od, ad) = (
+            env.observation_space().flat_dim(),
+            env.action_space().policy_output_dim(),
+        );
+        let flops = |h: &Vec<usize>| {
+            let mut s = vec![od];
+            s.extend(h);
+            s.push(ad);
+            s.windows(2).map(|w| w[0] * w[1]).sum::<usize>()
+        };
+        Ok((0..shapes.len())
+            .max_by_key(|i| flops(&shapes[*i]))
+            .unwrap_or(0))
+    }
+
+    /// The seed of the student at index `i` of `policies.shapes`.
+    fn student_seed(&self, i: usize) -> u64 {
+        derive_seed(self.cfg.seed, STREAM_DISTILL, i as u64)
     }
 
     fn policies_dir(&self) -> PathBuf {
@@ -252,29 +304,7 @@ impl Study {
                         )?;
                     }
                     Some(d) => {
-                        // The teacher, by PPO: the configured shape, else the
-                        // one with the most FLOPs.
-                        let env = self.registry.make(&self.cfg.env)?;
-                        let (od, ad) = (
-                            env.observation_space().flat_dim(),
-                            env.action_space().policy_output_dim(),
-                        );
-                        let flops = |h: &Vec<usize>| {
-                            let mut s = vec![od];
-                            s.extend(h);
-                            s.push(ad);
-                            s.windows(2).map(|w| w[0] * w[1]).sum::<usize>()
-                        };
-                        let big = match &d.teacher {
-                            Some(t) => shapes.iter().position(|h| h == t).with_context(|| {
-                                format!(
-                                    "`policies.distill.teacher`: {t:?} is not one of `policies.shapes` {shapes:?}"
-                                )
-                            })?,
-                            None => (0..shapes.len())
-                                .max_by_key(|i| flops(&shapes[*i]))
-                                .unwrap_or(0),
-                        };
+                        let big = self.teacher_index(d)?;
                         let teacher_file = caaps_pg::train_policy(
                             ppo,
                             &self.registry,
@@ -302,10 +332,20 @@ impl Study {
                             self.progress,
                         )?;
                         for (i, h) in shapes.iter().enumerate() {
-                            if i == big || files[i].exists() || !d.distils(h) {
+                            if i == big || !d.distils(h) {
                                 continue;
                             }
-                            let seed = derive_seed(self.cfg.seed, STREAM_DISTILL, i as u64);
+                            let seed = self.student_seed(i);
+                            let teacher_name = caaps_pg::ppo::shape_name(&shapes[big]);
+                            if files[i].exists() {
+                                caaps_pg::check_distilled_with(
+                                    &files[i],
+                                    &d.for_student(h),
+                                    &teacher_name,
+                                    seed,
+                                )?;
+                                continue;
+                            }
                             let (student, rep) = caaps_pg::distill(d, &teacher, h, &maker, seed)?;
                             let mut meta = ModelMeta {
                                 env_id: Some(self.cfg.env.clone()),
@@ -313,10 +353,14 @@ impl Study {
                                 ..Default::default()
                             };
                             meta.extra.insert("trainer".into(), "distill".into());
-                            meta.extra
-                                .insert("teacher".into(), caaps_pg::ppo::shape_name(&shapes[big]));
+                            meta.extra.insert("teacher".into(), teacher_name);
+                            meta.extra.insert("seed".into(), seed.to_string());
                             meta.extra
                                 .insert("distill_mse".into(), format!("{:?}", rep.mse));
+                            meta.extra.insert(
+                                caaps_pg::distill::RECIPE_KEY.into(),
+                                serde_json::to_string(&d.for_student(h))?,
+                            );
                             caaps_core::model::save_policy(&files[i], &student, &meta)?;
                             println!(
                                 "[policies] {} distilled from {} (DAgger, {} states, final MSE {:.5})",
