@@ -167,12 +167,7 @@ impl Study {
                 .enumerate()
             {
                 if i != big && d.distils(h) && f.exists() {
-                    caaps_pg::check_distilled_with(
-                        &f,
-                        &d.for_student(h),
-                        &caaps_pg::ppo::shape_name(&self.cfg.policies.shapes[big]),
-                        self.student_seed(i),
-                    )?;
+                    self.check_student_file(d, i, big, &f)?;
                 }
             }
         }
@@ -231,6 +226,25 @@ impl Study {
     /// The seed of the student at index `i` of `policies.shapes`.
     fn student_seed(&self, i: usize) -> u64 {
         derive_seed(self.cfg.seed, STREAM_DISTILL, i as u64)
+    }
+
+    /// Refuses the existing file `f` of student `i` (teacher at index `big`)
+    /// if it was distilled otherwise than the config asks.
+    fn check_student_file(
+        &self,
+        d: &caaps_pg::DistillConfig,
+        i: usize,
+        big: usize,
+        f: &Path,
+    ) -> Result<()> {
+        let shapes = &self.cfg.policies.shapes;
+        caaps_pg::check_distilled_with(
+            f,
+            &d.for_student(&shapes[i]),
+            &caaps_pg::ppo::shape_name(&shapes[big]),
+            self.student_seed(i),
+        )?;
+        Ok(())
     }
 
     fn policies_dir(&self) -> PathBuf {
@@ -335,17 +349,12 @@ impl Study {
                             if i == big || !d.distils(h) {
                                 continue;
                             }
-                            let seed = self.student_seed(i);
-                            let teacher_name = caaps_pg::ppo::shape_name(&shapes[big]);
                             if files[i].exists() {
-                                caaps_pg::check_distilled_with(
-                                    &files[i],
-                                    &d.for_student(h),
-                                    &teacher_name,
-                                    seed,
-                                )?;
+                                self.check_student_file(d, i, big, &files[i])?;
                                 continue;
                             }
+                            let seed = self.student_seed(i);
+                            let teacher_name = caaps_pg::ppo::shape_name(&shapes[big]);
                             let (student, rep) = caaps_pg::distill(d, &teacher, h, &maker, seed)?;
                             let mut meta = ModelMeta {
                                 env_id: Some(self.cfg.env.clone()),
