@@ -424,6 +424,60 @@ mod tests {
     }
 
     #[test]
+    fn a_student_file_is_checked_against_its_recipe() {
+        use caaps_core::model::{ModelMeta, save_policy};
+        let dir = tempfile::tempdir().unwrap();
+        let student = Mlp::new(2, &[4], 1, Activation::Tanh, Head::Gaussian);
+        let cfg = DistillConfig {
+            students: Some(vec![vec![4]]),
+            student_keep: Some(vec![0.5]),
+            ..Default::default()
+        };
+        let save = |name: &str, extra: &[(&str, String)]| {
+            let mut meta = ModelMeta::default();
+            for (k, v) in extra {
+                meta.extra.insert(k.to_string(), v.clone());
+            }
+            let f = dir.path().join(name);
+            save_policy(&f, &student, &meta).unwrap();
+            f
+        };
+        let recipe = serde_json::to_string(&cfg.for_student(&[4])).unwrap();
+        let full = save(
+            "full.safetensors",
+            &[
+                ("trainer", "distill".into()),
+                (RECIPE_KEY, recipe),
+                ("teacher", "[64]".into()),
+                ("seed", "7".into()),
+            ],
+        );
+        // The recipe carries the student's own keep, not the lists.
+        assert_eq!(cfg.for_student(&[4]).keep, 0.5);
+        assert!(cfg.for_student(&[4]).students.is_none());
+        check_distilled_with(&full, &cfg.for_student(&[4]), "[64]", 7).unwrap();
+        let more_rounds = DistillConfig {
+            rounds: cfg.rounds + 1,
+            ..cfg.clone()
+        };
+        let e = check_distilled_with(&full, &more_rounds.for_student(&[4]), "[32]", 8)
+            .unwrap_err()
+            .to_string();
+        for part in [
+            "distill rounds: 8 -> 9",
+            "distill teacher: [64] -> [32]",
+            "distill seed: 7 -> 8",
+        ] {
+            assert!(e.contains(part), "{e}");
+        }
+        // Files from before the record, and files not distilled, are taken.
+        let old = save("old.safetensors", &[("trainer", "distill".into())]);
+        check_distilled_with(&old, &more_rounds.for_student(&[4]), "[32]", 8).unwrap();
+        let ppo = save("ppo.safetensors", &[("trainer", "ppo".into())]);
+        check_distilled_with(&ppo, &more_rounds.for_student(&[4]), "[32]", 8).unwrap();
+    }
+
+    #[test]
     fn keep_can_differ_per_student() {
         let cfg = DistillConfig {
             keep: 0.5,
