@@ -219,16 +219,25 @@ pub fn check_distilled_with(
     };
     let have: serde_json::Map<String, serde_json::Value> = serde_json::from_str(have)
         .map_err(|e| stale(format!("its `{RECIPE_KEY}` metadata does not parse: {e}")))?;
-    let mut want = match serde_json::to_value(recipe) {
-        Ok(serde_json::Value::Object(m)) => m,
+    let map = |c: &DistillConfig| match serde_json::to_value(c) {
+        Ok(serde_json::Value::Object(mut m)) => {
+            m.retain(|_, v| !v.is_null());
+            m
+        }
         _ => serde_json::Map::new(),
     };
-    want.retain(|_, v| !v.is_null());
+    let (want, default) = (map(recipe), map(&DistillConfig::default()));
+    // A setting the file does not record (added after it was written)
+    // counts as its default.
     let mut diff: Vec<String> = want
         .iter()
-        .filter(|(k, v)| have.get(*k) != Some(*v))
+        .filter(|(k, v)| have.get(*k).or_else(|| default.get(*k)) != Some(*v))
         .map(|(k, v)| {
-            let on_file = have.get(k).map_or("none".to_string(), |h| h.to_string());
+            let on_file = match (have.get(k), default.get(k)) {
+                (Some(h), _) => h.to_string(),
+                (None, Some(d)) => format!("{d} (not recorded: the default)"),
+                (None, None) => "none".to_string(),
+            };
             format!("distill {k}: {on_file} -> {v}")
         })
         .collect();
@@ -473,6 +482,28 @@ mod tests {
         // Files from before the record, and files not distilled, are taken.
         let old = save("old.safetensors", &[("trainer", "distill".into())]);
         check_distilled_with(&old, &more_rounds.for_student(&[4]), "[32]", 8).unwrap();
+        // A setting missing from the record counts as its default.
+        let mut partial = serde_json::to_value(cfg.for_student(&[4])).unwrap();
+        partial.as_object_mut().unwrap().remove("beta0");
+        let partial = save(
+            "partial.safetensors",
+            &[
+                ("trainer", "distill".into()),
+                (RECIPE_KEY, partial.to_string()),
+            ],
+        );
+        check_distilled_with(&partial, &cfg.for_student(&[4]), "[64]", 7).unwrap();
+        let other_beta = DistillConfig {
+            beta0: 0.5,
+            ..cfg.clone()
+        };
+        let e = check_distilled_with(&partial, &other_beta.for_student(&[4]), "[64]", 7)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("distill beta0: 1.0 (not recorded: the default) -> 0.5"),
+            "{e}"
+        );
         let ppo = save("ppo.safetensors", &[("trainer", "ppo".into())]);
         check_distilled_with(&ppo, &more_rounds.for_student(&[4]), "[32]", 8).unwrap();
     }
