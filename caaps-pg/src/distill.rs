@@ -213,34 +213,7 @@ pub fn check_distilled_with(
     let Some(have) = meta.extra.get(RECIPE_KEY) else {
         return Ok(());
     };
-    let stale = |diff: String| PgError::StaleModel {
-        path: model.to_path_buf(),
-        diff,
-    };
-    let have: serde_json::Map<String, serde_json::Value> = serde_json::from_str(have)
-        .map_err(|e| stale(format!("its `{RECIPE_KEY}` metadata does not parse: {e}")))?;
-    let map = |c: &DistillConfig| match serde_json::to_value(c) {
-        Ok(serde_json::Value::Object(mut m)) => {
-            m.retain(|_, v| !v.is_null());
-            m
-        }
-        _ => serde_json::Map::new(),
-    };
-    let (want, default) = (map(recipe), map(&DistillConfig::default()));
-    // A setting the file does not record (added after it was written)
-    // counts as its default.
-    let mut diff: Vec<String> = want
-        .iter()
-        .filter(|(k, v)| have.get(*k).or_else(|| default.get(*k)) != Some(*v))
-        .map(|(k, v)| {
-            let on_file = match (have.get(k), default.get(k)) {
-                (Some(h), _) => h.to_string(),
-                (None, Some(d)) => format!("{d} (not recorded: the default)"),
-                (None, None) => "none".to_string(),
-            };
-            format!("distill {k}: {on_file} -> {v}")
-        })
-        .collect();
+    let mut diff = crate::config::settings_diff(model, RECIPE_KEY, have, "distill ", recipe)?;
     for (key, asked) in [("teacher", teacher.to_string()), ("seed", seed.to_string())] {
         if let Some(on_file) = meta.extra.get(key)
             && *on_file != asked
@@ -248,11 +221,7 @@ pub fn check_distilled_with(
             diff.push(format!("distill {key}: {on_file} -> {asked}"));
         }
     }
-    if diff.is_empty() {
-        Ok(())
-    } else {
-        Err(stale(diff.join(", ")))
-    }
+    crate::config::refuse_if_any(model, &diff)
 }
 
 /// What a distillation run measured.

@@ -1021,46 +1021,15 @@ fn check_trained_with(model: &Path, cfg: &PpoConfig, env_id: &str, seed: u64) ->
         diff.push(format!("seed: {s} -> {seed}"));
     }
     if let Some(have) = meta.extra.get("ppo_config") {
-        let have: serde_json::Map<String, serde_json::Value> =
-            serde_json::from_str(have).map_err(|e| PgError::StaleModel {
-                path: model.to_path_buf(),
-                diff: format!("its `ppo_config` metadata does not parse: {e}"),
-            })?;
-        let (want, default) = (config_map(cfg), config_map(&PpoConfig::default()));
-        let mut keys: Vec<&String> = have.keys().chain(want.keys()).collect();
-        keys.sort();
-        keys.dedup();
-        for k in keys {
-            // a field absent on one side is at its default (fields that
-            // serialise only when set, and files older than a field)
-            let side = |m: &serde_json::Map<String, serde_json::Value>| {
-                m.get(k).or_else(|| default.get(k)).cloned()
-            };
-            let (h, w) = (side(&have), side(&want));
-            if h != w {
-                let show = |v: Option<serde_json::Value>| {
-                    v.map_or_else(|| "(unset)".to_string(), |v| v.to_string())
-                };
-                diff.push(format!("{k}: {} -> {}", show(h), show(w)));
-            }
-        }
+        diff.extend(crate::config::settings_diff(
+            model,
+            "ppo_config",
+            have,
+            "",
+            cfg,
+        )?);
     }
-    if diff.is_empty() {
-        Ok(())
-    } else {
-        Err(PgError::StaleModel {
-            path: model.to_path_buf(),
-            diff: diff.join(", "),
-        })
-    }
-}
-
-/// `cfg` as a JSON object (a plain struct: serialisation cannot fail).
-fn config_map(cfg: &PpoConfig) -> serde_json::Map<String, serde_json::Value> {
-    match serde_json::to_value(cfg) {
-        Ok(serde_json::Value::Object(m)) => m,
-        _ => serde_json::Map::new(),
-    }
+    crate::config::refuse_if_any(model, &diff)
 }
 
 /// Trains a candidate policy set: one PPO run per shape (in parallel on
