@@ -343,3 +343,62 @@ fn a_distilled_student_with_another_recipe_is_refused() {
     let e = format!("{:#}", s2.train_policies().unwrap_err());
     assert!(e.contains("distill rounds: 1 -> 2"), "{e}");
 }
+
+#[test]
+fn a_distilled_student_can_be_finetuned_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = |updates: usize| {
+        tiny(dir.path(), CEM).replace(
+            "[trainer]",
+            &format!(
+                "[policies.distill]\nstudents = [[]]\nrounds = 1\nepisodes_per_round = 1\nepochs = 1\n\
+                 [policies.distill.finetune]\nlog_std = -1.0\n\
+                 [policies.distill.finetune.ppo]\nframes_per_update = 1000\nn_minibatches = 4\nupdates = {updates}\nvalue_warmup = 1\n[trainer]"
+            ),
+        )
+    };
+    let cfg = ExperimentConfig::from_toml(&text(3), "tiny.toml").unwrap();
+    let mut s = Study::new(cfg.clone(), false).unwrap();
+    s.progress = false;
+    s.train_policies().unwrap();
+    let p = dir.path().join("policies");
+    let (tuned, meta) =
+        caaps_core::model::load_policy(&p.join("policy_linear.safetensors")).unwrap();
+    let (dagger, _) =
+        caaps_core::model::load_policy(&p.join("policy_linear.distilled.safetensors")).unwrap();
+    assert_eq!(meta.extra["finetune_frames"], "3000");
+    assert!(meta.extra["distill_config"].contains("\"finetune\""));
+    assert_eq!(tuned.log_std.len(), 1);
+    assert_ne!(tuned.params_flat(), dagger.params_flat());
+    // A run killed after its fine-tuning's checkpoint resumes from it (the
+    // checkpoint is refused if the starting policy read back differs) and
+    // gives the file of the uninterrupted run.
+    let bytes = std::fs::read(p.join("policy_linear.safetensors")).unwrap();
+    assert!(p.join("policy_linear.finetune.ckpt.json").exists());
+    std::fs::remove_file(p.join("policy_linear.safetensors")).unwrap();
+    let mut again = Study::new(cfg, false).unwrap();
+    again.progress = false;
+    again.train_policies().unwrap();
+    assert_eq!(
+        bytes,
+        std::fs::read(p.join("policy_linear.safetensors")).unwrap()
+    );
+    // Another fine-tuning is refused, naming it.
+    let other = ExperimentConfig::from_toml(&text(4), "tiny.toml").unwrap();
+    let e = format!("{:#}", Study::new(other, false).err().unwrap());
+    assert!(
+        e.contains("policy_linear") && e.contains("distill finetune"),
+        "{e}"
+    );
+    // A fine-tuning of a shape that is not a student is a config error.
+    let bad = text(3).replace(
+        "[policies.distill.finetune]\n",
+        "[policies.distill.finetune]\nstudents = [[64]]\n",
+    );
+    let e = ExperimentConfig::from_toml(&bad, "tiny.toml")
+        .and_then(|c| Study::new(c, false))
+        .err()
+        .map(|e| format!("{e:#}"))
+        .unwrap_or_default();
+    assert!(e.contains("finetune.students"), "{e}");
+}

@@ -234,6 +234,14 @@ pub struct PpoConfig {
     /// and differ from every study's evaluation seeds).
     #[serde(skip_serializing_if = "is_default_eval_episodes")]
     pub eval_episodes: usize,
+    /// Updates at the start of the run that train only the value network
+    /// (the policy and its log std stay as they are). For a run that starts
+    /// from a trained policy ([`crate::Ppo::starting_from`]): a fresh value
+    /// network's advantages are noise, and without a warm-up the first
+    /// updates would move the policy by them. Must be below `updates`; 0
+    /// (the default) trains both from the start.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub value_warmup: usize,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -272,6 +280,7 @@ impl Default for PpoConfig {
             target_kl: None,
             eval_every: 0,
             eval_episodes: DEFAULT_EVAL_EPISODES,
+            value_warmup: 0,
         }
     }
 }
@@ -309,6 +318,15 @@ impl PpoConfig {
         }
         if self.eval_every > 0 {
             count("eval_episodes", self.eval_episodes)?;
+        }
+        if self.value_warmup >= self.updates {
+            return Err(PgError::Inconsistent {
+                field: "value_warmup",
+                reason: format!(
+                    "{} warm-up updates leave none of the {} updates to train the policy",
+                    self.value_warmup, self.updates
+                ),
+            });
         }
         if self.frames_per_update % self.num_envs != 0 {
             return Err(PgError::Inconsistent {

@@ -20,6 +20,7 @@ use caaps_core::rng::{derive_seed, rng};
 use caaps_core::{Activation, EnvMaker, ForwardBuf, Mlp, Policy};
 
 use crate::adam::{Adam, AdamConfig};
+use crate::config::PpoConfig;
 use crate::error::{PgError, Result};
 use crate::grad::{MlpGrad, Tape, backward, forward, read_params, write_params};
 
@@ -70,6 +71,62 @@ pub struct DistillConfig {
     /// for example a trimmed specialist linear policy next to a plainly
     /// distilled `[64]`. `None`: `keep` for every student.
     pub student_keep: Option<Vec<f64>>,
+    /// PPO fine-tuning of the distilled students, starting from their
+    /// weights (`[policies.distill.finetune]`); `None`: none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub finetune: Option<FinetuneConfig>,
+}
+
+/// PPO fine-tuning after DAgger: a student that copies its teacher on the
+/// teacher's states can still drift into states neither has seen (a small
+/// Humanoid network that falls in a few episodes); PPO on the task's own
+/// reward, starting from the student's weights, log std and normaliser,
+/// trains it where it drifts.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FinetuneConfig {
+    /// Which students are fine-tuned (each one of the distilled students);
+    /// `None`: every one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub students: Option<Vec<Vec<usize>>>,
+    /// The log standard deviation the fine-tuning starts from (every
+    /// action dimension); `None`: the student's own, which is its
+    /// teacher's. A student that is fragile under its teacher's exploration
+    /// noise (it falls where the deterministic student walks) is better
+    /// fine-tuned from a smaller one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub log_std: Option<f64>,
+    /// The PPO run (`[policies.distill.finetune.ppo]`, PPO's defaults for
+    /// what it does not set). A fine-tuning wants a few
+    /// [`PpoConfig::value_warmup`] updates (the value network starts
+    /// fresh) and usually a smaller `learning_rate`.
+    pub ppo: PpoConfig,
+}
+
+impl FinetuneConfig {
+    /// Whether student `hidden` is fine-tuned.
+    pub fn tunes(&self, hidden: &[usize]) -> bool {
+        self.students
+            .as_ref()
+            .is_none_or(|s| s.iter().any(|h| h == hidden))
+    }
+
+    /// Checks the PPO settings and the students' shapes.
+    pub fn validate(&self) -> Result<()> {
+        for s in self.students.iter().flatten() {
+            crate::config::shape("distill.finetune.students", s)?;
+        }
+        if let Some(l) = self.log_std
+            && !l.is_finite()
+        {
+            return Err(PgError::OutOfRange {
+                field: "distill.finetune.log_std",
+                value: l,
+                range: "finite numbers",
+            });
+        }
+        self.ppo.validate()
+    }
 }
 
 impl Default for DistillConfig {
@@ -86,6 +143,7 @@ impl Default for DistillConfig {
             students: None,
             student_keep: None,
             teacher: None,
+            finetune: None,
         }
     }
 }
@@ -111,8 +169,24 @@ impl DistillConfig {
         }
     }
 
+    /// The fine-tuning of student `hidden`, if it is fine-tuned.
+    pub fn finetune_for(&self, hidden: &[usize]) -> Option<&FinetuneConfig> {
+        self.finetune.as_ref().filter(|f| f.tunes(hidden))
+    }
+
     /// Checks every value.
     pub fn validate(&self) -> Result<()> {
+        if let Some(f) = &self.finetune {
+            f.validate()?;
+            if let (Some(tuned), Some(students)) = (&f.students, &self.students)
+                && let Some(h) = tuned.iter().find(|h| !students.contains(h))
+            {
+                return Err(PgError::Inconsistent {
+                    field: "distill.finetune.students",
+                    reason: format!("{h:?} is not one of the students {students:?}"),
+                });
+            }
+        }
         for (field, v) in [
             ("distill.rounds", self.rounds),
             ("distill.episodes_per_round", self.episodes_per_round),
@@ -176,15 +250,20 @@ impl DistillConfig {
 
 impl DistillConfig {
     /// The settings that shape student `hidden`: this config with the
-    /// student's own `keep` and without the lists that pick the students
-    /// and the teacher. What a student's file records (as JSON under
-    /// [`RECIPE_KEY`]) and [`check_distilled_with`] compares.
+    /// student's own `keep`, its fine-tuning if it has one, and without the
+    /// lists that pick the students and the teacher. What a student's file
+    /// records (as JSON under [`RECIPE_KEY`]) and [`check_distilled_with`]
+    /// compares.
     pub fn for_student(&self, hidden: &[usize]) -> DistillConfig {
         DistillConfig {
             keep: self.keep_for(hidden),
             students: None,
             student_keep: None,
             teacher: None,
+            finetune: self.finetune_for(hidden).map(|f| FinetuneConfig {
+                students: None,
+                ..f.clone()
+            }),
             ..self.clone()
         }
     }

@@ -68,6 +68,13 @@ pub enum PgError {
         /// Why.
         reason: String,
     },
+    /// The policy a run is to start from does not fit the run (another
+    /// shape, environment or head).
+    #[error("the starting policy does not fit: {reason}")]
+    BadInit {
+        /// What does not fit.
+        reason: String,
+    },
     /// Training diverged: a loss, gradient or parameter became NaN or
     /// infinite.
     #[error("training diverged: non-finite {what} at iteration {iter}")]

@@ -14,7 +14,11 @@
 //!
 //! [`train_policy_set`] trains the four candidate shapes of SPEC.md from one
 //! config in one call and writes core model files with their training
-//! curves (the function the CLI calls).
+//! curves (the function the CLI calls). [`distill()`] copies a teacher into
+//! smaller candidates by DAgger, and [`finetune_policy`] continues PPO from
+//! a trained policy ([`Ppo::starting_from`], with
+//! [`PpoConfig::value_warmup`] updates that train only the fresh value
+//! network first).
 //!
 //! ```
 //! use caaps_core::Executor;
@@ -173,11 +177,11 @@ pub mod reinforce;
 
 pub use adam::{Adam, AdamConfig};
 pub use config::{Baseline, PgConfig, PpoConfig, ReinforceConfig};
-pub use distill::{DistillConfig, DistillReport, check_distilled_with, distill};
+pub use distill::{DistillConfig, DistillReport, FinetuneConfig, check_distilled_with, distill};
 pub use error::{PgError, Result};
 pub use hybrid::{Hybrid, HybridConfig, HybridState};
 pub use ppo::{
-    BestPolicy, Ppo, PpoProblem, PpoState, evaluate_policy, shape_name, shape_stem, thesis_shapes,
-    train_policy, train_policy_set,
+    BestPolicy, Finetuned, Ppo, PpoProblem, PpoState, evaluate_policy, finetune_policy, shape_name,
+    shape_stem, thesis_shapes, train_policy, train_policy_set,
 };
 pub use reinforce::{Reinforce, ReinforceState, run_selector_episode};

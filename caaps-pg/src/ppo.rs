@@ -166,6 +166,7 @@ impl PpoState {
 pub struct Ppo {
     cfg: PpoConfig,
     hidden: Vec<usize>,
+    init: Option<Mlp>,
     scratch: Scratch,
 }
 
@@ -223,8 +224,49 @@ impl Ppo {
         Ok(Ppo {
             cfg,
             hidden: hidden.to_vec(),
+            init: None,
             scratch: Scratch::default(),
         })
+    }
+
+    /// Starts the run from `policy` (fine-tuning) instead of a fresh
+    /// network: its weights, log std and observation normaliser (whose
+    /// statistics then keep being updated) are the initial ones; the value
+    /// network and Adam start fresh, so [`PpoConfig::value_warmup`] is
+    /// usually wanted. `policy` must have this trainer's hidden widths and
+    /// tanh activations; the environment's spaces are checked at
+    /// [`Trainer::init`].
+    pub fn starting_from(mut self, policy: Mlp) -> Result<Self> {
+        if policy.hidden() != self.hidden.as_slice() || policy.activation() != Activation::Tanh {
+            return Err(PgError::BadInit {
+                reason: format!(
+                    "a {} {} network, the run trains a tanh {}",
+                    policy.activation().as_str(),
+                    shape_name(policy.hidden()),
+                    shape_name(&self.hidden)
+                ),
+            });
+        }
+        if let Some(w) = policy.find_non_finite() {
+            return Err(PgError::BadInit {
+                reason: format!("non-finite {w}"),
+            });
+        }
+        if policy.norm.is_some() != self.cfg.normalize_obs {
+            return Err(PgError::BadInit {
+                reason: format!(
+                    "the policy {} an observation normaliser but normalize_obs is {}",
+                    if policy.norm.is_some() {
+                        "has"
+                    } else {
+                        "has no"
+                    },
+                    self.cfg.normalize_obs
+                ),
+            });
+        }
+        self.init = Some(policy);
+        Ok(self)
     }
 
     /// The configuration.
@@ -250,13 +292,34 @@ impl Ppo {
         }
         let head = head_for(aspace);
         let out = aspace.policy_output_dim();
-        let mut policy = Mlp::new(obs_dim, &self.hidden, out, Activation::Tanh, head);
-        policy.init_orthogonal(0.01, rng);
-        if head == Head::Gaussian {
-            policy.log_std = vec![self.cfg.init_log_std as f32; out];
-        }
-        let norm = self.cfg.normalize_obs.then(|| RunningNorm::new(obs_dim));
-        policy.norm = norm.clone();
+        let (policy, norm) = match &self.init {
+            Some(p) => {
+                let want = (obs_dim, out, head);
+                let have = (p.obs_dim(), p.out_dim(), p.head());
+                if have != want {
+                    return Err(PgError::BadInit {
+                        reason: format!(
+                            "(inputs, outputs, head) {have:?}, {} needs {want:?}",
+                            env.id()
+                        ),
+                    });
+                }
+                let mut p = p.clone();
+                let norm = p.norm.take();
+                p.norm = norm.clone();
+                (p, norm)
+            }
+            None => {
+                let mut policy = Mlp::new(obs_dim, &self.hidden, out, Activation::Tanh, head);
+                policy.init_orthogonal(0.01, rng);
+                if head == Head::Gaussian {
+                    policy.log_std = vec![self.cfg.init_log_std as f32; out];
+                }
+                let norm = self.cfg.normalize_obs.then(|| RunningNorm::new(obs_dim));
+                policy.norm = norm.clone();
+                (policy, norm)
+            }
+        };
         let mut value = Mlp::new(
             obs_dim,
             &self.cfg.value_hidden,
@@ -715,9 +778,14 @@ fn minibatch_step(
             iter: state.updates,
         });
     }
-    grad::clip_grad_norm(&mut sc.flat_g, cfg.max_grad_norm);
     let np = state.policy.num_params();
     let nl = state.policy.log_std.len();
+    if state.updates < cfg.value_warmup {
+        // Value warm-up: Adam's moments of the policy stay at zero, so its
+        // step there is exactly zero.
+        sc.flat_g[..np + nl].iter_mut().for_each(|g| *g = 0.0);
+    }
+    grad::clip_grad_norm(&mut sc.flat_g, cfg.max_grad_norm);
     let nv = state.value.num_params();
     sc.flat_p.resize(np + nl + nv, 0.0);
     grad::read_params(&state.policy, &mut sc.flat_p[..np]);
@@ -750,7 +818,11 @@ impl Trainer for Ppo {
         if !c.anneal_lr {
             c.updates = 0;
         }
-        serde_json::to_string(&(c, &self.hidden)).unwrap_or_default()
+        let base = serde_json::to_string(&(c, &self.hidden)).unwrap_or_default();
+        match &self.init {
+            None => base,
+            Some(p) => format!("{base} from {:016x}", policy_digest(p)),
+        }
     }
 
     fn max_iters(&self) -> usize {
@@ -783,6 +855,12 @@ impl Trainer for Ppo {
         } else {
             self.cfg.learning_rate
         };
+        if self.cfg.value_warmup > 0 && state.updates == self.cfg.value_warmup {
+            // The policy's first step after the warm-up: with the step count
+            // of the warm-up and zero moments, Adam's bias correction would
+            // make its first policy steps several times `lr`; restart it.
+            state.adam = Adam::new(state.adam.m.len());
+        }
         let s = self.optimise(state, &batch, lr, rng)?;
         state.frames += batch.n as u64;
         state.updates += 1;
@@ -857,6 +935,23 @@ impl Trainer for Ppo {
             .with("lr", lr)
             .with("fps", batch.n as f64 / dt.max(1e-9)))
     }
+}
+
+/// A digest (FNV-1a) of a policy's parameters, log std and normaliser,
+/// for the fingerprint of a run that starts from it.
+fn policy_digest(p: &Mlp) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |x: u64| {
+        for b in x.to_le_bytes() {
+            h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    p.params_flat().iter().for_each(|x| eat(x.to_bits()));
+    p.log_std.iter().for_each(|x| eat(x.to_bits() as u64));
+    if let Some(n) = &p.norm {
+        n.mean.iter().chain(&n.var).for_each(|x| eat(x.to_bits()));
+    }
+    h
 }
 
 fn explained_variance(pred: &[f32], target: &[f32]) -> f64 {
@@ -949,17 +1044,9 @@ pub fn train_policy(
     let problem = PpoProblem::new(registry, env_id)?;
     let trainer = Ppo::new(cfg.clone(), hidden)?;
     let label = format!("ppo {env_id} {}", shape_name(hidden));
-    let mut exec = Executor::new(trainer, run_seed)
-        .checkpoint(out_dir.join(format!("{stem}.ckpt.json")), 10)
-        .observe(JsonlObserver::new(out_dir.join(format!("{stem}.jsonl"))));
-    if progress {
-        if rayon::current_num_threads() == 1 {
-            exec = exec.observe(ProgressObserver::new(&label));
-        } else {
-            exec = exec.observe(LogObserver::new(&label, (cfg.updates / 20).max(1)));
-        }
-    }
-    let out = exec.run(&problem)?;
+    let out = run_ppo(
+        trainer, &problem, out_dir, &stem, &label, run_seed, progress,
+    )?;
     let mut meta = ModelMeta {
         env_id: Some(env_id.to_string()),
         name: Some(shape_name(hidden)),
@@ -981,6 +1068,72 @@ pub fn train_policy(
     }
     save_policy(&model, out.state.selected_policy(), &meta)?;
     Ok(model)
+}
+
+/// Runs `trainer` on `problem` with the checkpoint `<stem>.ckpt.json`
+/// (every 10 updates; a rerun resumes from it) and the curve
+/// `<stem>.jsonl` in `out_dir`.
+fn run_ppo(
+    trainer: Ppo,
+    problem: &PpoProblem,
+    out_dir: &Path,
+    stem: &str,
+    label: &str,
+    seed: u64,
+    progress: bool,
+) -> Result<caaps_core::RunOutput<PpoState>> {
+    let every = (trainer.cfg.updates / 20).max(1);
+    let mut exec = Executor::new(trainer, seed)
+        .checkpoint(out_dir.join(format!("{stem}.ckpt.json")), 10)
+        .observe(JsonlObserver::new(out_dir.join(format!("{stem}.jsonl"))));
+    if progress {
+        if rayon::current_num_threads() == 1 {
+            exec = exec.observe(ProgressObserver::new(label));
+        } else {
+            exec = exec.observe(LogObserver::new(label, every));
+        }
+    }
+    Ok(exec.run(problem)?)
+}
+
+/// What [`finetune_policy`] gives back.
+#[derive(Clone, Debug)]
+pub struct Finetuned {
+    /// The policy to deploy (the best evaluated one with
+    /// [`PpoConfig::eval_every`], else the last).
+    pub policy: Mlp,
+    /// Frames collected by the fine-tuning.
+    pub frames: u64,
+    /// The best evaluation kept by `eval_every`, if on.
+    pub best: Option<BestPolicy>,
+}
+
+/// Fine-tunes `init` with PPO on `env_id` ([`Ppo::starting_from`]), with
+/// the checkpoint `<stem>.ckpt.json` and the curve `<stem>.jsonl` in
+/// `out_dir` (a rerun resumes from the checkpoint; one written for another
+/// starting policy or config is refused). Saves nothing else: the caller
+/// records how the result was made.
+#[allow(clippy::too_many_arguments)]
+pub fn finetune_policy(
+    cfg: &PpoConfig,
+    registry: &EnvRegistry,
+    env_id: &str,
+    init: &Mlp,
+    out_dir: &Path,
+    stem: &str,
+    seed: u64,
+    progress: bool,
+) -> Result<Finetuned> {
+    std::fs::create_dir_all(out_dir).map_err(|e| caaps_core::CoreError::io(out_dir, e))?;
+    let problem = PpoProblem::new(registry, env_id)?;
+    let trainer = Ppo::new(cfg.clone(), init.hidden())?.starting_from(init.clone())?;
+    let label = format!("ppo fine-tune {env_id} {}", shape_name(init.hidden()));
+    let out = run_ppo(trainer, &problem, out_dir, stem, &label, seed, progress)?;
+    Ok(Finetuned {
+        policy: out.state.selected_policy().clone(),
+        frames: out.state.frames,
+        best: out.state.best,
+    })
 }
 
 /// Checks the model file that [`train_policy`] would reuse for `hidden` in

@@ -230,3 +230,106 @@ fn a_model_file_trained_with_other_settings_is_not_reused() {
         .to_string();
     assert!(e.contains("seed: "), "{e}");
 }
+
+#[test]
+fn a_finetuning_starts_from_the_policy_and_warms_up_the_value_first() {
+    let reg = caaps_envs::registry();
+    let problem = PpoProblem::new(&reg, "CartPole-v1").unwrap();
+    let trained = Executor::new(Ppo::new(tiny(3), &[16]).unwrap(), 1)
+        .run(&problem)
+        .unwrap()
+        .state
+        .policy;
+    let cfg = PpoConfig {
+        value_warmup: 2,
+        ..tiny(3)
+    };
+    let ft = || {
+        Ppo::new(cfg.clone(), &[16])
+            .unwrap()
+            .starting_from(trained.clone())
+            .unwrap()
+    };
+    // During the warm-up only the value network moves.
+    let warm = Executor::new(ft(), 5)
+        .max_iters(2)
+        .run(&problem)
+        .unwrap()
+        .state;
+    let params = |m: &caaps_core::Mlp| (m.params_flat(), m.log_std.clone());
+    assert_eq!(params(&warm.policy), params(&trained));
+    assert_eq!(warm.frames, 8000);
+    // After it, the policy trains from where it was.
+    let done = Executor::new(ft(), 5).run(&problem).unwrap().state;
+    assert_ne!(params(&done.policy), params(&trained));
+    let rep = evaluate_policy(&problem.maker, &done.policy, 10, 7).unwrap();
+    assert!(rep.task_return.mean > 100.0, "{}", rep.task_return.mean);
+    // A checkpoint of a run from another starting policy is refused.
+    let dir = tempfile::tempdir().unwrap();
+    let ck = dir.path().join("ck.json");
+    Executor::new(ft(), 5)
+        .max_iters(1)
+        .checkpoint(&ck, 1)
+        .run(&problem)
+        .unwrap();
+    let mut other = trained.clone();
+    let mut w = other.params_flat();
+    w[0] += 0.5;
+    other.set_params_flat(&w).unwrap();
+    let fresh = Ppo::new(cfg.clone(), &[16]).unwrap().starting_from(other);
+    let res = Executor::new(fresh.unwrap(), 5)
+        .checkpoint(&ck, 1)
+        .run(&problem);
+    assert!(res.is_err(), "a checkpoint of another start was resumed");
+}
+
+#[test]
+fn a_starting_policy_that_does_not_fit_is_refused() {
+    let reg = caaps_envs::registry();
+    let problem = PpoProblem::new(&reg, "CartPole-v1").unwrap();
+    let p = Executor::new(Ppo::new(tiny(1), &[16]).unwrap(), 1)
+        .run(&problem)
+        .unwrap()
+        .state
+        .policy;
+    // another shape
+    let e = Ppo::new(tiny(1), &[8])
+        .unwrap()
+        .starting_from(p.clone())
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string().contains("[16]") && e.to_string().contains("[8]"),
+        "{e}"
+    );
+    // another environment (CartPole's policy on Pendulum)
+    let pend = PpoProblem::new(&reg, "Pendulum-v1").unwrap();
+    let t = Ppo::new(tiny(1), &[16])
+        .unwrap()
+        .starting_from(p.clone())
+        .unwrap();
+    let e = Executor::new(t, 1).run(&pend).err().unwrap();
+    assert!(e.to_string().contains("starting policy"), "{e}");
+    // a normaliser mismatch
+    let no_norm = PpoConfig {
+        normalize_obs: false,
+        ..tiny(1)
+    };
+    let e = Ppo::new(no_norm, &[16])
+        .unwrap()
+        .starting_from(p)
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("normalize_obs"), "{e}");
+    // a warm-up as long as the run
+    let e = Ppo::new(
+        PpoConfig {
+            value_warmup: 1,
+            ..tiny(1)
+        },
+        &[16],
+    )
+    .err()
+    .unwrap();
+    assert!(e.to_string().contains("value_warmup"), "{e}");
+}

@@ -255,6 +255,11 @@ impl ExperimentConfig {
                     "`policies.distill` needs `policies.trainer` (the teacher, by default the largest shape, is trained, the students distilled)"
                 );
             }
+            if let Some(f) = &d.finetune {
+                f.ppo
+                    .validate()
+                    .context("`policies.distill.finetune.ppo`")?;
+            }
             d.validate().context("`policies.distill`")?;
             if let Some(t) = &d.teacher
                 && !p.shapes.contains(t)

@@ -25,6 +25,7 @@ use super::similarity::{Similarity, similarity};
 const STREAM_EVAL: u64 = 0xE7A1;
 const STREAM_SELECTOR: u64 = 0x5E1E;
 const STREAM_DISTILL: u64 = 0xD1D1;
+const STREAM_FINETUNE: u64 = 0xF17E;
 
 /// One single-policy baseline, evaluated.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -247,6 +248,111 @@ impl Study {
         Ok(())
     }
 
+    /// Distils student `i` from `teacher` (at index `big`) and, if the
+    /// config fine-tunes it, fine-tunes it with PPO; writes it to `file`
+    /// with its recipe. A fine-tuned student's DAgger result is kept as
+    /// `<stem>.distilled.safetensors` and its PPO run checkpoints as
+    /// `<stem>.finetune.ckpt.json`, so a killed run resumes.
+    fn make_student(
+        &self,
+        d: &caaps_pg::DistillConfig,
+        i: usize,
+        big: usize,
+        teacher: &caaps_core::Mlp,
+        file: &Path,
+    ) -> Result<()> {
+        let shapes = &self.cfg.policies.shapes;
+        let h = &shapes[i];
+        let seed = self.student_seed(i);
+        let teacher_name = caaps_pg::ppo::shape_name(&shapes[big]);
+        let name = caaps_pg::ppo::shape_name(h);
+        let meta_for = |recipe: &caaps_pg::DistillConfig| -> Result<ModelMeta> {
+            let mut meta = ModelMeta {
+                env_id: Some(self.cfg.env.clone()),
+                name: Some(name.clone()),
+                ..Default::default()
+            };
+            meta.extra.insert("trainer".into(), "distill".into());
+            meta.extra.insert("teacher".into(), teacher_name.clone());
+            meta.extra.insert("seed".into(), seed.to_string());
+            meta.extra.insert(
+                caaps_pg::distill::RECIPE_KEY.into(),
+                serde_json::to_string(recipe)?,
+            );
+            Ok(meta)
+        };
+        let recipe = d.for_student(h);
+        let dagger = caaps_pg::DistillConfig {
+            finetune: None,
+            ..recipe.clone()
+        };
+        let stem = caaps_pg::ppo::shape_stem(h);
+        let dir = self.policies_dir();
+        let distilled_file = match &recipe.finetune {
+            None => file.to_path_buf(),
+            Some(_) => dir.join(format!("{stem}.distilled.safetensors")),
+        };
+        let (student, mse) = if distilled_file.exists() {
+            caaps_pg::check_distilled_with(&distilled_file, &dagger, &teacher_name, seed)?;
+            let (m, meta) = load_policy(&distilled_file)?;
+            (
+                m,
+                meta.extra.get("distill_mse").cloned().unwrap_or_default(),
+            )
+        } else {
+            let maker = self.registry.maker(&self.cfg.env)?;
+            let (student, rep) = caaps_pg::distill(d, teacher, h, &maker, seed)?;
+            let mse = format!("{:?}", rep.mse);
+            let mut meta = meta_for(&dagger)?;
+            meta.extra.insert("distill_mse".into(), mse.clone());
+            caaps_core::model::save_policy(&distilled_file, &student, &meta)?;
+            println!(
+                "[policies] {name} distilled from {teacher_name} (DAgger, {} states, final MSE {:.5})",
+                rep.states,
+                rep.mse.last().copied().unwrap_or(f64::NAN)
+            );
+            // What a resumed run reads back, so both start the same run.
+            (load_policy(&distilled_file)?.0, mse)
+        };
+        let Some(ft) = &recipe.finetune else {
+            return Ok(());
+        };
+        let mut student = student;
+        if let Some(l) = ft.log_std {
+            student.log_std.iter_mut().for_each(|s| *s = l as f32);
+        }
+        let out = caaps_pg::finetune_policy(
+            &ft.ppo,
+            &self.registry,
+            &self.cfg.env,
+            &student,
+            &dir,
+            &format!("{stem}.finetune"),
+            derive_seed(seed, STREAM_FINETUNE, 0),
+            self.progress,
+        )?;
+        let mut meta = meta_for(&recipe)?;
+        meta.extra.insert("distill_mse".into(), mse);
+        meta.extra
+            .insert("finetune_frames".into(), out.frames.to_string());
+        if let Some(b) = &out.best {
+            meta.extra
+                .insert("selected_update".into(), b.update.to_string());
+            meta.extra
+                .insert("selected_eval_return".into(), b.mean_return.to_string());
+        }
+        caaps_core::model::save_policy(file, &out.policy, &meta)?;
+        println!(
+            "[policies] {name} fine-tuned by PPO for {} frames{}",
+            out.frames,
+            out.best.as_ref().map_or(String::new(), |b| format!(
+                " (kept update {}, evaluation return {:.1})",
+                b.update, b.mean_return
+            ))
+        );
+        Ok(())
+    }
+
     fn policies_dir(&self) -> PathBuf {
         self.out.join("policies")
     }
@@ -329,7 +435,6 @@ impl Study {
                             self.progress,
                         )?;
                         let (teacher, _) = load_policy(&teacher_file)?;
-                        let maker = self.registry.maker(&self.cfg.env)?;
                         let trained: Vec<Vec<usize>> = shapes
                             .iter()
                             .enumerate()
@@ -353,31 +458,7 @@ impl Study {
                                 self.check_student_file(d, i, big, &files[i])?;
                                 continue;
                             }
-                            let seed = self.student_seed(i);
-                            let teacher_name = caaps_pg::ppo::shape_name(&shapes[big]);
-                            let (student, rep) = caaps_pg::distill(d, &teacher, h, &maker, seed)?;
-                            let mut meta = ModelMeta {
-                                env_id: Some(self.cfg.env.clone()),
-                                name: Some(caaps_pg::ppo::shape_name(h)),
-                                ..Default::default()
-                            };
-                            meta.extra.insert("trainer".into(), "distill".into());
-                            meta.extra.insert("teacher".into(), teacher_name);
-                            meta.extra.insert("seed".into(), seed.to_string());
-                            meta.extra
-                                .insert("distill_mse".into(), format!("{:?}", rep.mse));
-                            meta.extra.insert(
-                                caaps_pg::distill::RECIPE_KEY.into(),
-                                serde_json::to_string(&d.for_student(h))?,
-                            );
-                            caaps_core::model::save_policy(&files[i], &student, &meta)?;
-                            println!(
-                                "[policies] {} distilled from {} (DAgger, {} states, final MSE {:.5})",
-                                caaps_pg::ppo::shape_name(h),
-                                caaps_pg::ppo::shape_name(&shapes[big]),
-                                rep.states,
-                                rep.mse.last().copied().unwrap_or(f64::NAN)
-                            );
+                            self.make_student(d, i, big, &teacher, &files[i])?;
                         }
                     }
                 }
