@@ -12,7 +12,7 @@
 #   --steps N   steps of the Python peer per environment (default 200000)
 #   ENV_ID      default: the five classic-control ids
 # env: CAAPS_PEERS_VENV (default ../peers-venv, see scripts/setup-peers.sh),
-#      CAAPS_PEERS (default ../shared/peers)
+#      CAAPS_PEERS (default scripts/peers)
 set -euo pipefail
 
 steps=200000
@@ -39,7 +39,7 @@ fi
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
-peers="${CAAPS_PEERS:-$root/../shared/peers}"
+peers="${CAAPS_PEERS:-$root/scripts/peers}"
 # setup-peers.sh is idempotent and prints the venv's python last.
 py="$(scripts/setup-peers.sh 2>/dev/null | tail -n 1)"
 target="$(cargo metadata --no-deps --format-version 1 | "$py" -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')"

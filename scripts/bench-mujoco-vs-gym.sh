@@ -10,7 +10,7 @@
 #   PEER_PYTHON              python with gymnasium==1.4.0, gymnasium[mujoco], mujoco==3.17.0
 #                            (default /work/peers-venv-mj/bin/python)
 #   PEER_STEPS               steps of the peer run (default 20000)
-#   CAAPS_PEERS              folder of gym_step_peer.py (default <workspace>/../shared/peers)
+#   CAAPS_PEERS              folder of gym_step_peer.py (default scripts/peers)
 #   ROUNDS                   alternations of Rust and Python per id (default 3); the
 #                            fastest of each is kept, as load from other work only slows
 #
@@ -29,7 +29,7 @@ fi
 export MUJOCO_DYNAMIC_LINK_DIR
 peer_py="${PEER_PYTHON:-/work/peers-venv-mj/bin/python}"
 peer_steps="${PEER_STEPS:-20000}"
-peers="${CAAPS_PEERS:-$root/../shared/peers}"
+peers="${CAAPS_PEERS:-$root/scripts/peers}"
 rounds="${ROUNDS:-3}"
 
 ids=("$@")

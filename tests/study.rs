@@ -22,7 +22,8 @@ n_minibatches = 4
 w = [0.0, 2.0]
 rollouts_per_sample = 2
 [evaluation]
-episodes = 4
+validation_episodes = 4
+test_episodes = 4
 timing_steps = 400
 "#,
         out.display()

@@ -42,6 +42,7 @@ pub mod rng;
 pub mod rollout;
 pub mod selector;
 pub mod space;
+pub mod stats;
 pub mod testing;
 pub mod trainer;
 
@@ -65,5 +66,5 @@ pub use selector::{MlpSelector, SelectMode, Selector};
 pub use space::Space;
 pub use trainer::{
     Executor, JsonlObserver, LogObserver, Metrics, Observer, ProgressObserver, RunOutput, Trainer,
-    write_json_atomic,
+    write_atomic, write_json_atomic,
 };

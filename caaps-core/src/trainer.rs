@@ -279,17 +279,30 @@ fn load_checkpoint<S: DeserializeOwned>(path: &Path) -> Result<CheckpointFile<S>
 /// over the target), so a run killed while writing leaves the previous
 /// file intact.
 pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let text = serde_json::to_vec(value).map_err(|e| CoreError::Json {
+        what: path.display().to_string(),
+        source: e,
+    })?;
+    write_atomic(path, &text)
+}
+
+/// Writes `bytes` to `path` atomically: into `<path>.tmp`, synced, then
+/// renamed over `path`, so a reader (or a resumed run) sees the old file or
+/// the new one, never a torn one. Creates the parent folder.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write as _;
     if let Some(dir) = path.parent()
         && !dir.as_os_str().is_empty()
     {
         fs::create_dir_all(dir).map_err(|e| CoreError::io(dir, e))?;
     }
-    let tmp = path.with_extension("tmp");
-    let text = serde_json::to_vec(value).map_err(|e| CoreError::Json {
-        what: path.display().to_string(),
-        source: e,
-    })?;
-    fs::write(&tmp, text).map_err(|e| CoreError::io(&tmp, e))?;
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".tmp");
+    let tmp = path.with_file_name(name);
+    let mut f = fs::File::create(&tmp).map_err(|e| CoreError::io(&tmp, e))?;
+    f.write_all(bytes)
+        .and_then(|_| f.sync_all())
+        .map_err(|e| CoreError::io(&tmp, e))?;
     fs::rename(&tmp, path).map_err(|e| CoreError::io(path, e))
 }
 

@@ -349,9 +349,7 @@ fn check_file(reg: &EnvRegistry, path: &Path) -> (String, Vec<String>) {
 fn traces_dir() -> PathBuf {
     std::env::var_os("CAAPS_TRACES")
         .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/traces"))
-        })
+        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/traces")))
 }
 
 fn trace_files(dir: &Path) -> Vec<PathBuf> {

@@ -14,9 +14,7 @@ const TOL: f64 = 1e-8;
 fn traces_dir() -> PathBuf {
     let root = std::env::var_os("CAAPS_TRACES")
         .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/traces"))
-        });
+        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/traces")));
     root.join("mujoco")
 }
 

@@ -22,9 +22,17 @@ pub struct ExperimentConfig {
     pub name: String,
     /// Environment id from the registry (`caaps envs`).
     pub env: String,
-    /// Run seed: every random draw of every stage derives from it.
+    /// Run seed: every random draw of every training stage derives from
+    /// it (the evaluation episodes have seeds of their own,
+    /// `[evaluation]`).
     #[serde(default)]
     pub seed: u64,
+    /// Training seeds: the whole study (candidates, distilled students,
+    /// selectors) is run once per seed, each in a folder `seed<k>` of its
+    /// own, and the report aggregates over them. Empty: one run with
+    /// `seed`. At least two (an across-seed interval needs them).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub seeds: Vec<u64>,
     /// Output folder; default `runs/<name>` (relative paths are relative to
     /// the working directory).
     #[serde(default)]
@@ -67,6 +75,14 @@ pub struct PoliciesConfig {
     /// file.
     #[serde(default)]
     pub files: Vec<PathBuf>,
+    /// Single policies that are not candidates: shapes distilled from the
+    /// distillation teacher by plain DAgger (the `[policies.distill]`
+    /// settings with `keep = 1` and no fine-tuning), evaluated beside the
+    /// candidates as the strongest static baseline of their cost (a
+    /// distilled `[64]` can be better than every PPO policy). Needs
+    /// `policies.distill`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub baselines: Vec<Vec<usize>>,
 }
 
 /// The policy trainer.
@@ -187,25 +203,119 @@ fn rollouts() -> usize {
     10
 }
 
-/// Evaluation settings.
+/// Evaluation settings: the protocol of every reported number.
+///
+/// Two disjoint sets of episodes: **validation** episodes (seeds
+/// `validation_seed .. validation_seed + validation_episodes`) on which every
+/// choice is made (the headline `w`, the best single policy the paired
+/// differences are taken against), and **test** episodes (seeds `test_seed ..
+/// test_seed + test_episodes`) on which everything reported is measured.
+/// Training draws its episodes from hashed seed streams of the run seed
+/// (`caaps_core::derive_seed`), not from these ranges.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EvaluationConfig {
-    /// Episodes per baseline and per meta-policy, on the same seeds.
-    pub episodes: usize,
-    /// Seed of the evaluation episodes (fixed across stages).
-    pub seed: u64,
+    /// Validation episodes per single policy and per meta-policy.
+    pub validation_episodes: usize,
+    /// First seed of the validation episodes.
+    pub validation_seed: u64,
+    /// Test episodes per single policy and per meta-policy (the same
+    /// episodes for all, so that differences are paired).
+    pub test_episodes: usize,
+    /// First seed of the test episodes.
+    pub test_seed: u64,
+    /// Which episodes the headline meta-policy is chosen on: only
+    /// `"validation"` is accepted (a choice made on the reported episodes
+    /// flatters it).
+    pub headline_on: String,
     /// Observations replayed for the wall-clock inference timing.
     pub timing_steps: usize,
+    /// Replaced by `validation_episodes` and `test_episodes`; refused with a
+    /// message that says so.
+    #[serde(skip_serializing)]
+    pub episodes: Option<usize>,
+    /// Replaced by `validation_seed` and `test_seed`; refused likewise.
+    #[serde(skip_serializing)]
+    pub seed: Option<u64>,
 }
 
 impl Default for EvaluationConfig {
     fn default() -> Self {
         EvaluationConfig {
-            episodes: 100,
-            seed: 1_000_003,
+            validation_episodes: 100,
+            validation_seed: 1_000_000,
+            test_episodes: 1000,
+            test_seed: 2_000_000,
+            headline_on: "validation".into(),
             timing_steps: 20_000,
+            episodes: None,
+            seed: None,
         }
+    }
+}
+
+impl EvaluationConfig {
+    /// The validation episodes' seeds.
+    pub fn validation_seeds(&self) -> Vec<u64> {
+        (0..self.validation_episodes as u64)
+            .map(|i| self.validation_seed + i)
+            .collect()
+    }
+
+    /// The test episodes' seeds.
+    pub fn test_seeds(&self) -> Vec<u64> {
+        (0..self.test_episodes as u64)
+            .map(|i| self.test_seed + i)
+            .collect()
+    }
+
+    /// Checks the episode counts, that the seed ranges do not overlap and
+    /// that the headline is chosen on validation episodes.
+    pub fn validate(&self) -> Result<()> {
+        if self.episodes.is_some() {
+            bail!(
+                "`evaluation.episodes` is replaced by `validation_episodes` (the episodes choices are made on) and `test_episodes` (the episodes reported)"
+            );
+        }
+        if self.seed.is_some() {
+            bail!("`evaluation.seed` is replaced by `validation_seed` and `test_seed`");
+        }
+        for (key, n) in [
+            ("validation_episodes", self.validation_episodes),
+            ("test_episodes", self.test_episodes),
+        ] {
+            if n < 2 {
+                bail!("`evaluation.{key}` must be at least 2 (for a confidence interval)");
+            }
+        }
+        let range = |key: &str, start: u64, n: usize| -> Result<(u64, u64)> {
+            match start.checked_add(n as u64) {
+                Some(end) => Ok((start, end)),
+                None => bail!("`evaluation.{key}`: {start} + {n} episodes overflows a u64 seed"),
+            }
+        };
+        let v = range(
+            "validation_seed",
+            self.validation_seed,
+            self.validation_episodes,
+        )?;
+        let t = range("test_seed", self.test_seed, self.test_episodes)?;
+        if v.0 < t.1 && t.0 < v.1 {
+            bail!(
+                "`evaluation.test_seed`: the test seeds {}..{} overlap the validation seeds {}..{}; choices made on validation episodes must be reported on other episodes",
+                t.0,
+                t.1,
+                v.0,
+                v.1
+            );
+        }
+        if self.headline_on != "validation" {
+            bail!(
+                "`evaluation.headline_on`: {:?} is refused; the headline is chosen on \"validation\" episodes and reported on the test episodes (choosing it on the reported episodes overstates it)",
+                self.headline_on
+            );
+        }
+        Ok(())
     }
 }
 
@@ -293,8 +403,43 @@ impl ExperimentConfig {
         if !o.switch_penalty.is_finite() || o.switch_penalty < 0.0 {
             bail!("`objective.switch_penalty` must be finite and non-negative");
         }
-        if self.evaluation.episodes < 2 {
-            bail!("`evaluation.episodes` must be at least 2 (for a confidence interval)");
+        self.evaluation.validate()?;
+        if self.seeds.len() == 1 {
+            bail!(
+                "`seeds`: one training seed gives no across-seed interval; give at least two, or `seed = {}` for a single run",
+                self.seeds[0]
+            );
+        }
+        if !self.seeds.is_empty() && self.seed != 0 {
+            bail!("give `seed` (one run) or `seeds` (one run per seed), not both");
+        }
+        if let Some(s) = self
+            .seeds
+            .iter()
+            .enumerate()
+            .find_map(|(i, s)| self.seeds[..i].contains(s).then_some(s))
+        {
+            bail!("`seeds`: {s} is given twice");
+        }
+        if !p.baselines.is_empty() {
+            if p.distill.is_none() {
+                bail!(
+                    "`policies.baselines` are distilled from the teacher: they need `policies.distill`"
+                );
+            }
+            for h in &p.baselines {
+                if h.contains(&0) {
+                    bail!("`policies.baselines`: {h:?} has a zero width");
+                }
+            }
+            if let Some(h) = p
+                .baselines
+                .iter()
+                .enumerate()
+                .find_map(|(i, h)| p.baselines[..i].contains(h).then_some(h))
+            {
+                bail!("`policies.baselines`: {h:?} is given twice");
+            }
         }
         match &self.selector {
             SelectorConfig::Mlp { hidden, min_dwell } => {
@@ -321,6 +466,15 @@ impl ExperimentConfig {
             }
         }
         Ok(())
+    }
+
+    /// The training seeds of the study: `seeds`, or `[seed]`.
+    pub fn training_seeds(&self) -> Vec<u64> {
+        if self.seeds.is_empty() {
+            vec![self.seed]
+        } else {
+            self.seeds.clone()
+        }
     }
 
     /// The output folder.

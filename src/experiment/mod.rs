@@ -5,9 +5,13 @@
 //!
 //! 1. train (PPO) or load the candidate policy set;
 //! 2. train one selector per `w` with the configured trainer;
-//! 3. evaluate the single policies and every meta-policy on the same fixed
-//!    evaluation seeds, time their inference, measure candidate similarity;
-//! 4. write `report.md`, `report.json` and the plots.
+//! 3. evaluate the single policies (candidates and distilled baselines)
+//!    and every meta-policy on the same validation episodes and the same
+//!    test episodes, time their inference, measure candidate similarity;
+//! 4. write `report.md`, `report.json` and the plots: choices on
+//!    validation, numbers on test, paired differences and Pareto verdicts
+//!    ([`protocol`]); with several training seeds (`seeds = [...]`), each
+//!    seed in a folder of its own and the across-seed report beside them.
 //!
 //! Each stage's results live in the output folder and a stage whose
 //! results exist is skipped, so a killed run resumes (the trainers
@@ -16,6 +20,7 @@
 pub mod config;
 pub mod pipeline;
 pub mod plots;
+pub mod protocol;
 pub mod report;
 pub mod similarity;
 

@@ -22,10 +22,11 @@ use caaps_core::{
 use super::config::{ExperimentConfig, PolicyTrainerConfig, SelectorConfig, SelectorTrainerConfig};
 use super::similarity::{Similarity, similarity};
 
-const STREAM_EVAL: u64 = 0xE7A1;
 const STREAM_SELECTOR: u64 = 0x5E1E;
 const STREAM_DISTILL: u64 = 0xD1D1;
 const STREAM_FINETUNE: u64 = 0xF17E;
+const STREAM_BASELINE: u64 = 0xBA5E;
+const STREAM_TIMING: u64 = 77;
 
 /// One single-policy baseline, evaluated.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -36,9 +37,19 @@ pub struct BaselineEval {
     pub shape: Vec<usize>,
     /// FLOPs per forward pass.
     pub flops: u64,
-    /// Normalised cost `p` under the configured model.
+    /// Normalised cost `p` under the configured model (0 for a baseline
+    /// that is not a candidate).
     pub cost: f64,
-    /// Evaluation results.
+    /// Where it comes from: `"ppo"`, `"distilled"` or `"file"`.
+    pub source: String,
+    /// Whether it is one of the selector's candidates (else an extra
+    /// baseline, `policies.baselines`).
+    pub candidate: bool,
+    /// Its model file, relative to the study folder.
+    pub file: PathBuf,
+    /// Results on the validation episodes (what choices are made on).
+    pub validation: EvalReport,
+    /// Results on the test episodes (what is reported).
     pub report: EvalReport,
     /// Wall-clock inference time per step, nanoseconds (median of repeats).
     pub ns_per_step: f64,
@@ -51,7 +62,14 @@ pub struct CaapsEval {
     pub w: f64,
     /// The trainer kind.
     pub trainer: String,
-    /// Evaluation results.
+    /// The selector's model file, relative to the study folder (plain
+    /// selectors only).
+    pub selector_file: Option<PathBuf>,
+    /// The selector's minimum dwell.
+    pub min_dwell: usize,
+    /// Results on the validation episodes.
+    pub validation: EvalReport,
+    /// Results on the test episodes.
     pub report: EvalReport,
     /// Wall-clock inference time per step (selector + chosen policy), ns.
     pub ns_per_step: f64,
@@ -65,6 +83,8 @@ pub struct CaapsEval {
 pub struct Evaluation {
     /// Environment id.
     pub env: String,
+    /// The episodes everything was measured on.
+    pub protocol: Protocol,
     /// Candidate names in order.
     pub candidates: Vec<String>,
     /// Cost model name.
@@ -77,14 +97,31 @@ pub struct Evaluation {
     pub cost_warnings: Vec<String>,
     /// Selector FLOPs per evaluation.
     pub selector_flops: u64,
-    /// Single-policy baselines.
+    /// Every single policy: the candidates in order, then the distilled
+    /// baselines.
     pub baselines: Vec<BaselineEval>,
     /// Meta-policies, one per `w`.
     pub caaps: Vec<CaapsEval>,
     /// Candidate similarity.
     pub similarity: Similarity,
-    /// One evaluation episode of a chosen meta-policy, step by step.
+    /// The first test episode of the headline meta-policy, step by step.
     pub trajectory: Trajectory,
+}
+
+/// The evaluation protocol of a study: the validation and test episodes
+/// (seed ranges) and the training seeds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Protocol {
+    /// First seed of the validation episodes.
+    pub validation_seed: u64,
+    /// Number of validation episodes (seeds `validation_seed..+n`).
+    pub validation_episodes: usize,
+    /// First seed of the test episodes.
+    pub test_seed: u64,
+    /// Number of test episodes.
+    pub test_episodes: usize,
+    /// The training seeds.
+    pub training_seeds: Vec<u64>,
 }
 
 /// A recorded episode of one meta-policy.
@@ -94,6 +131,17 @@ pub struct Trajectory {
     pub w: f64,
     /// The steps.
     pub steps: Vec<StepRecord>,
+}
+
+/// One single policy of a study, as the evaluation stage sees it.
+struct SinglePolicy {
+    name: String,
+    policy: Arc<caaps_core::Mlp>,
+    /// `"ppo"`, `"distilled"` or `"file"`.
+    source: &'static str,
+    /// Relative to the study folder.
+    file: PathBuf,
+    candidate: bool,
 }
 
 /// A study on disk.
@@ -115,7 +163,8 @@ fn w_tag(w: f64) -> String {
 }
 
 impl Study {
-    /// A study writing to the config's output folder.
+    /// A study writing to the config's output folder (with several
+    /// training seeds, one folder `seed<k>` per seed inside it).
     pub fn new(cfg: ExperimentConfig, force: bool) -> Result<Self> {
         let registry = caaps_envs::registry();
         registry.maker(&cfg.env).context("`env`")?;
@@ -132,9 +181,102 @@ impl Study {
         // it is written only once the files already there are known to
         // agree with this config.
         study.check_existing()?;
-        let text = toml::to_string_pretty(&study.cfg).context("serialising the config")?;
-        std::fs::write(study.out.join("config.toml"), text).context("writing config.toml")?;
+        for s in study.seed_studies() {
+            std::fs::create_dir_all(&s.out)
+                .with_context(|| format!("creating {}", s.out.display()))?;
+            s.write_config()?;
+        }
+        study.write_config()?;
         Ok(study)
+    }
+
+    fn write_config(&self) -> Result<()> {
+        let text = toml::to_string_pretty(&self.cfg).context("serialising the config")?;
+        std::fs::write(self.out.join("config.toml"), text).context("writing config.toml")
+    }
+
+    /// Whether the study runs over several training seeds (`seeds`).
+    pub fn is_multi(&self) -> bool {
+        !self.cfg.seeds.is_empty()
+    }
+
+    /// The study of one training seed of a multi-seed study: the same
+    /// config with `seed` set, in the folder `seed<k>`.
+    pub fn seed_study(&self, seed: u64) -> Study {
+        let out = self.out.join(format!("seed{seed}"));
+        let cfg = ExperimentConfig {
+            seed,
+            seeds: Vec::new(),
+            out_dir: Some(out.clone()),
+            ..self.cfg.clone()
+        };
+        Study {
+            cfg,
+            out,
+            registry: self.registry.clone(),
+            force: self.force,
+            progress: self.progress,
+        }
+    }
+
+    /// The per-seed studies (none for a single-seed study).
+    pub fn seed_studies(&self) -> Vec<Study> {
+        self.cfg.seeds.iter().map(|s| self.seed_study(*s)).collect()
+    }
+
+    /// `f` on this study, or on each per-seed study in turn.
+    fn per_seed<T>(&self, f: impl Fn(&Study) -> Result<T>) -> Result<Vec<T>> {
+        if !self.is_multi() {
+            return Ok(vec![f(self)?]);
+        }
+        self.seed_studies().iter().map(f).collect()
+    }
+
+    /// Stage 1: trains the candidates and the distilled baselines (or
+    /// checks the given files), per training seed; the model files.
+    pub fn train_policies(&self) -> Result<Vec<PathBuf>> {
+        Ok(self
+            .per_seed(Study::train_policies_one)?
+            .into_iter()
+            .flatten()
+            .collect())
+    }
+
+    /// Stage 2: one selector per `w` (one cascade per `w`; one
+    /// budget-conditioned selector for all budgets), per training seed.
+    pub fn train_selectors(&self) -> Result<()> {
+        self.per_seed(Study::train_selectors_one).map(|_| ())
+    }
+
+    /// Stage 3: evaluates every single policy and every meta-policy on the
+    /// same validation episodes and the same test episodes, times their
+    /// inference, measures candidate similarity, and records one test
+    /// episode of the headline meta-policy (chosen on validation); one
+    /// evaluation per training seed.
+    pub fn evaluate(&self) -> Result<Vec<Evaluation>> {
+        self.per_seed(Study::evaluate_one)
+    }
+
+    /// Stage 4: the report (markdown, JSON, plots), per training seed and,
+    /// with several, the across-seed report in the study folder.
+    pub fn report(&self) -> Result<()> {
+        self.per_seed(Study::report_one)?;
+        if self.is_multi() {
+            let mut evals = Vec::new();
+            for s in self.seed_studies() {
+                evals.push(s.load_evaluation()?);
+            }
+            super::report::write_seeds_report(&self.out, &self.cfg, &evals)?;
+            println!("[report] {}", self.out.join("report.md").display());
+        }
+        Ok(())
+    }
+
+    fn load_evaluation(&self) -> Result<Evaluation> {
+        let file = self.eval_file();
+        let text = std::fs::read_to_string(&file)
+            .with_context(|| format!("reading {} (run evaluate first)", file.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", file.display()))
     }
 
     /// Refuses the study before any stage runs if a trained file it would
@@ -145,6 +287,9 @@ impl Study {
     pub fn check_existing(&self) -> Result<()> {
         if self.force {
             return Ok(());
+        }
+        if self.is_multi() {
+            return self.per_seed(Study::check_existing).map(|_| ());
         }
         if let Some(PolicyTrainerConfig::Ppo(ppo)) = &self.cfg.policies.trainer {
             for h in &self.cfg.policies.shapes {
@@ -171,6 +316,9 @@ impl Study {
                     self.check_student_file(d, i, big, &f)?;
                 }
             }
+            for j in 0..self.cfg.policies.baselines.len() {
+                self.check_baseline_file(d, j, big)?;
+            }
         }
         for w in &self.cfg.objective.w {
             let f = self.selector_file(*w);
@@ -181,13 +329,27 @@ impl Study {
         Ok(())
     }
 
-    /// Runs every stage.
+    /// Runs every stage (per training seed, then the across-seed report).
     pub fn run(&self) -> Result<()> {
         let t = Instant::now();
-        self.train_policies()?;
-        self.train_selectors()?;
-        self.evaluate()?;
-        self.report()?;
+        // Seed by seed, so that the seeds done are whole when a run stops.
+        self.per_seed(|s| {
+            if self.is_multi() {
+                println!("[seeds] training seed {}: {}", s.cfg.seed, s.out.display());
+            }
+            s.train_policies_one()?;
+            s.train_selectors_one()?;
+            s.evaluate_one()?;
+            s.report_one()
+        })?;
+        if self.is_multi() {
+            let evals = self
+                .seed_studies()
+                .iter()
+                .map(Study::load_evaluation)
+                .collect::<Result<Vec<_>>>()?;
+            super::report::write_seeds_report(&self.out, &self.cfg, &evals)?;
+        }
         println!(
             "study {} done in {:.1} s: {}",
             self.cfg.name,
@@ -229,6 +391,46 @@ impl Study {
         derive_seed(self.cfg.seed, STREAM_DISTILL, i as u64)
     }
 
+    /// The seed of the distilled baseline at index `j` of
+    /// `policies.baselines`.
+    fn baseline_seed(&self, j: usize) -> u64 {
+        derive_seed(self.cfg.seed, STREAM_BASELINE, j as u64)
+    }
+
+    /// The DAgger recipe of the distilled baseline `h`: the study's
+    /// `[policies.distill]` settings, plain (keep = 1, no fine-tuning).
+    fn baseline_recipe(d: &caaps_pg::DistillConfig, h: &[usize]) -> caaps_pg::DistillConfig {
+        caaps_pg::DistillConfig {
+            keep: 1.0,
+            student_keep: None,
+            students: None,
+            finetune: None,
+            ..d.clone()
+        }
+        .for_student(h)
+    }
+
+    /// The model files of the distilled baselines, in the order of
+    /// `policies.baselines`.
+    pub fn baseline_files(&self) -> Vec<PathBuf> {
+        self.cfg
+            .policies
+            .baselines
+            .iter()
+            .map(|h| {
+                self.policies_dir().join(format!(
+                    "{}.baseline.safetensors",
+                    caaps_pg::ppo::shape_stem(h)
+                ))
+            })
+            .collect()
+    }
+
+    /// The name of a distilled baseline in tables.
+    fn baseline_name(h: &[usize]) -> String {
+        format!("{} distilled", caaps_pg::ppo::shape_name(h))
+    }
+
     /// Refuses the existing file `f` of student `i` (teacher at index `big`)
     /// if it was distilled otherwise than the config asks.
     fn check_student_file(
@@ -248,24 +450,39 @@ impl Study {
         Ok(())
     }
 
-    /// Distils student `i` from `teacher` (at index `big`) and, if the
-    /// config fine-tunes it, fine-tunes it with PPO; writes it to `file`
-    /// with its recipe. A fine-tuned student's DAgger result is kept as
-    /// `<stem>.distilled.safetensors` and its PPO run checkpoints as
-    /// `<stem>.finetune.ckpt.json`, so a killed run resumes.
+    /// Refuses the existing file of distilled baseline `j` if it was
+    /// distilled otherwise than the config asks.
+    fn check_baseline_file(&self, d: &caaps_pg::DistillConfig, j: usize, big: usize) -> Result<()> {
+        let f = &self.baseline_files()[j];
+        if f.exists() {
+            caaps_pg::check_distilled_with(
+                f,
+                &Self::baseline_recipe(d, &self.cfg.policies.baselines[j]),
+                &caaps_pg::ppo::shape_name(&self.cfg.policies.shapes[big]),
+                self.baseline_seed(j),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Distils student `h` by `recipe` (a [`caaps_pg::DistillConfig::for_student`])
+    /// from `teacher` and, if the recipe fine-tunes it, fine-tunes it with
+    /// PPO; writes it to `file` as `name`, with its recipe. A fine-tuned
+    /// student's DAgger result is kept as `<stem>.distilled.safetensors`
+    /// and its PPO run checkpoints as `<stem>.finetune.ckpt.json`, so a
+    /// killed run resumes.
+    #[allow(clippy::too_many_arguments)]
     fn make_student(
         &self,
-        d: &caaps_pg::DistillConfig,
-        i: usize,
-        big: usize,
+        recipe: &caaps_pg::DistillConfig,
+        h: &[usize],
+        seed: u64,
+        name: &str,
+        teacher_name: &str,
         teacher: &caaps_core::Mlp,
         file: &Path,
     ) -> Result<()> {
-        let shapes = &self.cfg.policies.shapes;
-        let h = &shapes[i];
-        let seed = self.student_seed(i);
-        let teacher_name = caaps_pg::ppo::shape_name(&shapes[big]);
-        let name = caaps_pg::ppo::shape_name(h);
+        let (name, teacher_name) = (name.to_string(), teacher_name.to_string());
         let meta_for = |recipe: &caaps_pg::DistillConfig| -> Result<ModelMeta> {
             let mut meta = ModelMeta {
                 env_id: Some(self.cfg.env.clone()),
@@ -281,12 +498,17 @@ impl Study {
             );
             Ok(meta)
         };
-        let recipe = d.for_student(h);
+        let recipe = recipe.clone();
         let dagger = caaps_pg::DistillConfig {
             finetune: None,
             ..recipe.clone()
         };
-        let stem = caaps_pg::ppo::shape_stem(h);
+        let stem = file
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_suffix(".safetensors"))
+            .context("a student file name ends in .safetensors")?
+            .to_string();
         let dir = self.policies_dir();
         let distilled_file = match &recipe.finetune {
             None => file.to_path_buf(),
@@ -301,13 +523,13 @@ impl Study {
             )
         } else {
             let maker = self.registry.maker(&self.cfg.env)?;
-            let (student, rep) = caaps_pg::distill(d, teacher, h, &maker, seed)?;
+            let (student, rep) = caaps_pg::distill(&dagger, teacher, h, &maker, seed)?;
             let mse = format!("{:?}", rep.mse);
             let mut meta = meta_for(&dagger)?;
             meta.extra.insert("distill_mse".into(), mse.clone());
             caaps_core::model::save_policy(&distilled_file, &student, &meta)?;
             println!(
-                "[policies] {name} distilled from {teacher_name} (DAgger, {} states, final MSE {:.5})",
+                "[policies] {name}: DAgger from {teacher_name} ({} states, final MSE {:.5})",
                 rep.states,
                 rep.mse.last().copied().unwrap_or(f64::NAN)
             );
@@ -392,8 +614,8 @@ impl Study {
             .collect()
     }
 
-    /// Stage 1: trains the candidates (or checks the given files).
-    pub fn train_policies(&self) -> Result<Vec<PathBuf>> {
+    /// Stage 1 for one training seed.
+    fn train_policies_one(&self) -> Result<Vec<PathBuf>> {
         let t = Instant::now();
         let files = self.policy_files();
         match &self.cfg.policies.trainer {
@@ -458,7 +680,37 @@ impl Study {
                                 self.check_student_file(d, i, big, &files[i])?;
                                 continue;
                             }
-                            self.make_student(d, i, big, &teacher, &files[i])?;
+                            self.make_student(
+                                &d.for_student(h),
+                                h,
+                                self.student_seed(i),
+                                &caaps_pg::ppo::shape_name(h),
+                                &caaps_pg::ppo::shape_name(&shapes[big]),
+                                &teacher,
+                                &files[i],
+                            )?;
+                        }
+                        for (j, (h, f)) in self
+                            .cfg
+                            .policies
+                            .baselines
+                            .iter()
+                            .zip(self.baseline_files())
+                            .enumerate()
+                        {
+                            if f.exists() {
+                                self.check_baseline_file(d, j, big)?;
+                                continue;
+                            }
+                            self.make_student(
+                                &Self::baseline_recipe(d, h),
+                                h,
+                                self.baseline_seed(j),
+                                &Self::baseline_name(h),
+                                &caaps_pg::ppo::shape_name(&shapes[big]),
+                                &teacher,
+                                &f,
+                            )?;
                         }
                     }
                 }
@@ -608,9 +860,8 @@ impl Study {
         }
     }
 
-    /// Stage 2: one selector per `w` (one cascade per `w`; one
-    /// budget-conditioned selector for all budgets).
-    pub fn train_selectors(&self) -> Result<()> {
+    /// Stage 2 for one training seed.
+    fn train_selectors_one(&self) -> Result<()> {
         let set = self.policy_set()?;
         match &self.cfg.selector {
             SelectorConfig::Mlp { .. } => {}
@@ -842,23 +1093,69 @@ impl Study {
         Ok(out)
     }
 
-    fn eval_seeds(&self) -> Vec<u64> {
-        (0..self.cfg.evaluation.episodes as u64)
-            .map(|i| derive_seed(self.cfg.evaluation.seed, STREAM_EVAL, i))
-            .collect()
-    }
-
     fn eval_file(&self) -> PathBuf {
         self.out.join("evaluation.json")
     }
 
-    /// Stage 3: evaluates baselines and meta-policies on the same seeds,
-    /// times their inference, measures candidate similarity.
-    pub fn evaluate(&self) -> Result<Evaluation> {
+    /// `path` relative to the study folder where it lies inside it.
+    fn relative(&self, path: &Path) -> PathBuf {
+        path.strip_prefix(&self.out)
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|_| path.to_path_buf())
+    }
+
+    /// Every single policy of the study, candidates first (in order), then
+    /// the distilled baselines.
+    fn single_policies(&self) -> Result<Vec<SinglePolicy>> {
+        let set = self.policy_set()?;
+        let shapes = &self.cfg.policies.shapes;
+        let distill = self.cfg.policies.distill.as_ref();
+        let teacher = distill.map(|d| self.teacher_index(d)).transpose()?;
+        let mut out = Vec::new();
+        for (i, f) in self.policy_files().iter().enumerate() {
+            let source = if !self.cfg.policies.files.is_empty() {
+                "file"
+            } else if distill.is_some_and(|d| Some(i) != teacher && d.distils(&shapes[i])) {
+                "distilled"
+            } else {
+                "ppo"
+            };
+            out.push(SinglePolicy {
+                name: set.name(i).to_string(),
+                policy: set.get_arc(i),
+                source,
+                file: self.relative(f),
+                candidate: true,
+            });
+        }
+        for (h, f) in self
+            .cfg
+            .policies
+            .baselines
+            .iter()
+            .zip(self.baseline_files())
+        {
+            let (m, _) =
+                load_policy(&f).with_context(|| format!("loading baseline {}", f.display()))?;
+            out.push(SinglePolicy {
+                name: Self::baseline_name(h),
+                policy: Arc::new(m),
+                source: "distilled",
+                file: self.relative(&f),
+                candidate: false,
+            });
+        }
+        Ok(out)
+    }
+
+    /// Stage 3 for one training seed.
+    fn evaluate_one(&self) -> Result<Evaluation> {
         let file = self.eval_file();
         if !self.force && file.exists() {
             let text = std::fs::read_to_string(&file)?;
-            if let Ok(e) = serde_json::from_str::<Evaluation>(&text) {
+            if let Ok(e) = serde_json::from_str::<Evaluation>(&text)
+                && e.protocol == self.protocol()
+            {
                 println!("[evaluate] already done: {}", file.display());
                 return Ok(e);
             }
@@ -868,12 +1165,19 @@ impl Study {
         let costs = set.costs(&self.cfg.cost)?;
         let costs_arc: Arc<[f64]> = costs.p.clone().into();
         let maker = self.registry.maker(&self.cfg.env)?;
-        let seeds = self.eval_seeds();
+        let ev = &self.cfg.evaluation;
+        let (val_seeds, test_seeds) = (ev.validation_seeds(), ev.test_seeds());
         let spec = RolloutSpec {
             w: 0.0,
             gamma: self.cfg.objective.gamma,
             switch_penalty: 0.0,
             max_steps: None,
+        };
+        let both = |make: &(dyn Fn() -> caaps_core::Result<Box<dyn Agent>> + Sync)| -> Result<(EvalReport, EvalReport)> {
+            Ok((
+                evaluate(&maker, make, &val_seeds, &spec)?,
+                evaluate(&maker, make, &test_seeds, &spec)?,
+            ))
         };
 
         // Observations for the timing: the largest policy's visited states.
@@ -883,46 +1187,55 @@ impl Study {
             let mut env = maker();
             let mut agent = SinglePolicyAgent::new(set.get_arc(largest), largest, 1.0);
             let mut k = 0u64;
-            while timing_obs.len() < self.cfg.evaluation.timing_steps {
+            while timing_obs.len() < ev.timing_steps {
                 let mut rec = Vec::new();
                 run_episode(
                     env.as_mut(),
                     &mut agent,
-                    derive_seed(self.cfg.evaluation.seed, 77, k),
+                    derive_seed(ev.validation_seed, STREAM_TIMING, k),
                     &spec,
                     Some(&mut rec),
                 )?;
                 timing_obs.extend(rec.into_iter().map(|r| r.obs));
                 k += 1;
             }
-            timing_obs.truncate(self.cfg.evaluation.timing_steps);
+            timing_obs.truncate(ev.timing_steps);
         }
 
         let mut baselines = Vec::new();
-        for i in 0..set.len() {
-            let p = set.get_arc(i);
-            let c = costs.p[i];
-            let rep = evaluate(
-                &maker,
-                || Ok(Box::new(SinglePolicyAgent::new(p.clone(), i, c)) as Box<dyn Agent>),
-                &seeds,
-                &spec,
-            )?;
+        for (i, sp) in self.single_policies()?.into_iter().enumerate() {
+            let SinglePolicy {
+                name,
+                policy: p,
+                source,
+                file: f,
+                candidate,
+            } = sp;
+            // A baseline that is not a candidate is charged nothing: its
+            // cost only matters to a selector.
+            let c = costs.p.get(i).copied().unwrap_or(0.0);
+            let (validation, rep) =
+                both(&|| Ok(Box::new(SinglePolicyAgent::new(p.clone(), i, c)) as Box<dyn Agent>))?;
             let mut agent = SinglePolicyAgent::new(p.clone(), i, c);
             let ns = time_agent(&mut agent, &timing_obs, set.action_dim());
             println!(
-                "[evaluate] {:<12} return {:9.2} ± {:7.2}  {:6} FLOPs/step  {:7.1} ns/step",
-                set.name(i),
+                "[evaluate] {:<18} test return {:9.2} ± {:7.2} (validation {:9.2})  {:6} FLOPs/step  {:7.1} ns/step",
+                name,
                 rep.task_return.mean,
                 rep.task_return.ci95,
-                set.get(i).flops(),
+                validation.task_return.mean,
+                p.flops(),
                 ns
             );
             baselines.push(BaselineEval {
-                name: set.name(i).to_string(),
-                shape: set.get(i).hidden().to_vec(),
-                flops: set.get(i).flops(),
+                name,
+                shape: p.hidden().to_vec(),
+                flops: p.flops(),
                 cost: c,
+                source: source.to_string(),
+                candidate,
+                file: f,
+                validation,
                 report: rep,
                 ns_per_step: ns,
             });
@@ -932,8 +1245,9 @@ impl Study {
         let mut selector_flops = 0;
         let points = self.points();
         let makers = self.agent_makers(&set, &costs_arc, &points)?;
+        let is_mlp = matches!(self.cfg.selector, SelectorConfig::Mlp { .. });
         for (w, make) in points.iter().zip(&makers) {
-            let rep = evaluate(&maker, make, &seeds, &spec)?;
+            let (validation, rep) = both(make.as_ref())?;
             let mut agent = make()?;
             let ns = time_agent(agent.as_mut(), &timing_obs, set.action_dim());
             let train_seconds = self.train_seconds(*w);
@@ -949,9 +1263,10 @@ impl Study {
                 "w"
             };
             println!(
-                "[evaluate] CAAPS {label}={w:<6} return {:9.2} ± {:7.2}  {:8.1} FLOPs/step (+{:.0} selector)  {:7.1} ns/step  usage {:?}",
+                "[evaluate] CAAPS {label}={w:<6} test return {:9.2} ± {:7.2} (validation {:9.2})  {:8.1} FLOPs/step (+{:.0} selector)  {:7.1} ns/step  usage {:?}",
                 rep.task_return.mean,
                 rep.task_return.ci95,
+                validation.task_return.mean,
                 rep.policy_flops_per_step,
                 rep.selector_flops_per_step,
                 ns,
@@ -963,28 +1278,19 @@ impl Study {
             caaps.push(CaapsEval {
                 w: *w,
                 trainer: format!("{} ({})", self.cfg.trainer.kind(), self.cfg.selector.kind()),
+                selector_file: is_mlp.then(|| self.relative(&self.selector_file(*w))),
+                min_dwell: self.cfg.selector.min_dwell(),
+                validation,
                 report: rep,
                 ns_per_step: ns,
                 train_seconds,
             });
         }
 
-        let sim = similarity(&maker, &set, &seeds[..seeds.len().min(10)], &spec)?;
-        let pick = super::report::best_tradeoff(&baselines, &caaps).unwrap_or(0);
-        let w = points[pick];
-        let mut agent = makers[pick]()?;
-        let mut env = maker();
-        let mut steps = Vec::new();
-        run_episode(
-            env.as_mut(),
-            agent.as_mut(),
-            seeds[0],
-            &spec,
-            Some(&mut steps),
-        )?;
-
-        let e = Evaluation {
+        let sim = similarity(&maker, &set, &val_seeds[..val_seeds.len().min(10)], &spec)?;
+        let mut e = Evaluation {
             env: self.cfg.env.clone(),
+            protocol: self.protocol(),
             candidates: set.names().to_vec(),
             cost_model: self.cfg.cost.name().into(),
             costs: costs.p.clone(),
@@ -994,8 +1300,22 @@ impl Study {
             baselines,
             caaps,
             similarity: sim,
-            trajectory: Trajectory { w, steps },
+            trajectory: Trajectory {
+                w: 0.0,
+                steps: Vec::new(),
+            },
         };
+        let pick = super::report::Decisions::of(&e).headline.unwrap_or(0);
+        let mut agent = makers[pick]()?;
+        let mut env = maker();
+        run_episode(
+            env.as_mut(),
+            agent.as_mut(),
+            test_seeds[0],
+            &spec,
+            Some(&mut e.trajectory.steps),
+        )?;
+        e.trajectory.w = points[pick];
         write_json_atomic(&file, &e)?;
         println!(
             "[evaluate] done in {:.1} s: {}",
@@ -1005,13 +1325,21 @@ impl Study {
         Ok(e)
     }
 
-    /// Stage 4: the report (markdown, JSON, plots) from the evaluation.
-    pub fn report(&self) -> Result<()> {
-        let file = self.eval_file();
-        let text = std::fs::read_to_string(&file)
-            .with_context(|| format!("reading {} (run evaluate first)", file.display()))?;
-        let e: Evaluation =
-            serde_json::from_str(&text).with_context(|| format!("parsing {}", file.display()))?;
+    /// The evaluation protocol of this study (one training seed).
+    fn protocol(&self) -> Protocol {
+        let ev = &self.cfg.evaluation;
+        Protocol {
+            validation_seed: ev.validation_seed,
+            validation_episodes: ev.validation_episodes,
+            test_seed: ev.test_seed,
+            test_episodes: ev.test_episodes,
+            training_seeds: vec![self.cfg.seed],
+        }
+    }
+
+    /// Stage 4 for one training seed.
+    fn report_one(&self) -> Result<()> {
+        let e = self.load_evaluation()?;
         super::report::write_report(&self.out, &self.cfg, &e)?;
         println!("[report] {}", self.out.join("report.md").display());
         Ok(())

@@ -4,7 +4,7 @@
 //!   (log axis) with the log-linear fit `return = a + b ln FLOPs` and the
 //!   regions above (better than the single-policy trade-off) and below it,
 //!   and the meta-policies on the same axes (thesis Figures 5.1, 5.2);
-//! - `trajectory`: for one evaluation episode, which candidate acted at
+//! - `trajectory`: for the first test episode of the headline meta-policy, which candidate acted at
 //!   each step, above the state trajectory.
 
 use std::path::Path;
@@ -41,6 +41,7 @@ fn draw_flops<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     e: &Evaluation,
     pick: Option<usize>,
+    front: &[usize],
 ) -> Result<(), String> {
     let err = |x: DrawingAreaErrorKind<DB::ErrorType>| format!("{x:?}");
     root.fill(&WHITE).map_err(err)?;
@@ -128,6 +129,26 @@ fn draw_flops<DB: DrawingBackend>(
             .map_err(err)?
             .label(format!("fit: {a:.1} + {b:.2} ln FLOPs"))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK));
+    }
+    // The Pareto front of the single policies as a staircase: the best
+    // return a single policy gives at each FLOPs budget.
+    if !front.is_empty() {
+        let mut stairs = Vec::new();
+        for (k, i) in front.iter().enumerate() {
+            let (x, y) = (base[*i].0, base[*i].1);
+            if k > 0 {
+                stairs.push((x, stairs.last().map_or(y, |p: &(f64, f64)| p.1)));
+            }
+            stairs.push((x, y));
+        }
+        if let Some(last) = stairs.last().copied() {
+            stairs.push((xhi, last.1));
+        }
+        chart
+            .draw_series(LineSeries::new(stairs, BLUE.mix(0.7).stroke_width(2)))
+            .map_err(err)?
+            .label("Pareto front of single policies")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE.stroke_width(2)));
     }
     chart
         .draw_series(
@@ -288,19 +309,21 @@ fn draw_trajectory<DB: DrawingBackend>(
 }
 
 /// Writes every plot, SVG and PNG, into `out/plots/`.
-pub fn write_plots(out: &Path, e: &Evaluation, pick: Option<usize>) -> Result<()> {
+/// `pick` is the headline meta-policy, `front` the single policies on the
+/// Pareto front (indices into `e.baselines`, cheapest first).
+pub fn write_plots(out: &Path, e: &Evaluation, pick: Option<usize>, front: &[usize]) -> Result<()> {
     let dir = out.join("plots");
     std::fs::create_dir_all(&dir)?;
     let size = (900, 620);
     {
         let p = dir.join("return_vs_flops.svg");
         let root = SVGBackend::new(&p, size).into_drawing_area();
-        draw_flops(&root, e, pick).map_err(|m| anyhow!("{}: {m}", p.display()))?;
+        draw_flops(&root, e, pick, front).map_err(|m| anyhow!("{}: {m}", p.display()))?;
     }
     {
         let p = dir.join("return_vs_flops.png");
         let root = BitMapBackend::new(&p, size).into_drawing_area();
-        draw_flops(&root, e, pick).map_err(|m| anyhow!("{}: {m}", p.display()))?;
+        draw_flops(&root, e, pick, front).map_err(|m| anyhow!("{}: {m}", p.display()))?;
     }
     let size = (1000, 640);
     {

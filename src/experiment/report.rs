@@ -1,5 +1,12 @@
 //! The report of a study: `report.md` (the thesis' Tables B.1 and B.2 for
-//! this run), `report.json` (for other tools) and the plots.
+//! this run, under the evaluation protocol), `report.json` (for other
+//! tools) and the plots; with several training seeds, the across-seed
+//! report.
+//!
+//! Every choice is made on validation episodes (the best single policy,
+//! the headline meta-policy); every number reported is on the test
+//! episodes, with paired differences against the best single policy and a
+//! Pareto verdict against every single policy ([`super::protocol`]).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -7,49 +14,173 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use serde::Serialize;
 
+use caaps_core::stats::{Difference, bootstrap_ci, iqm, paired};
+use caaps_core::{EvalReport, derive_seed};
+
 use super::config::ExperimentConfig;
-use super::pipeline::{BaselineEval, CaapsEval, Evaluation};
+use super::pipeline::Evaluation;
+use super::protocol::{
+    Candidate, Interval, Pareto, best_single, best_tradeoff, front, pareto_verdict,
+};
 
-/// Tolerance of "as good as the best single policy": 2% of its |return|.
-pub const RETURN_TOLERANCE: f64 = 0.02;
+/// Bootstrap resamples of the across-seed intervals.
+pub const BOOTSTRAP_RESAMPLES: usize = 10_000;
+/// Seed stream of the across-seed bootstrap (fixed: the report of the same
+/// evaluations is the same file).
+const STREAM_BOOTSTRAP: u64 = 0xB007;
 
-/// Index of the best single policy (highest mean return).
-pub fn best_baseline(baselines: &[BaselineEval]) -> Option<usize> {
-    (0..baselines.len()).max_by(|a, b| {
-        baselines[*a]
-            .report
-            .task_return
-            .mean
-            .total_cmp(&baselines[*b].report.task_return.mean)
-    })
+fn returns(r: &EvalReport) -> Vec<f64> {
+    r.episodes.iter().map(|e| e.task_return).collect()
 }
 
-/// The meta-policy with the best trade-off: among those whose return is
-/// within [`RETURN_TOLERANCE`] of the best single policy's (or above), the
-/// one with the fewest FLOPs per step; if none is, the one with the highest
-/// return.
-pub fn best_tradeoff(baselines: &[BaselineEval], caaps: &[CaapsEval]) -> Option<usize> {
-    let b = &baselines[best_baseline(baselines)?];
-    let best = b.report.task_return.mean;
-    let ok: Vec<usize> = (0..caaps.len())
-        .filter(|i| caaps[*i].report.task_return.mean >= best - RETURN_TOLERANCE * best.abs())
-        .collect();
-    if ok.is_empty() {
-        (0..caaps.len()).max_by(|x, y| {
-            caaps[*x]
-                .report
-                .task_return
-                .mean
-                .total_cmp(&caaps[*y].report.task_return.mean)
-        })
-    } else {
-        ok.into_iter().min_by(|x, y| {
-            caaps[*x]
-                .report
-                .flops_per_step()
-                .total_cmp(&caaps[*y].report.flops_per_step())
-        })
+/// A difference as an interval (NaN when it cannot be formed).
+fn interval(d: Option<Difference>) -> Interval {
+    d.map(Interval::from)
+        .unwrap_or(Interval::new(f64::NAN, f64::NAN, f64::NAN))
+}
+
+/// What the protocol decides for one training seed, from its evaluation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Decisions {
+    /// The best single policy, chosen on validation episodes.
+    pub best: Option<usize>,
+    /// Per meta-policy, on validation: paired difference to the best single
+    /// policy and Pareto verdict (what the headline is chosen on).
+    pub validation: Vec<Candidate>,
+    /// The headline meta-policy, chosen on validation.
+    pub headline: Option<usize>,
+    /// Per meta-policy, on test: the paired difference (meta minus single)
+    /// against every single policy.
+    pub test_vs: Vec<Vec<Interval>>,
+    /// Per meta-policy, on test: the Pareto verdict.
+    pub test_pareto: Vec<Pareto>,
+    /// The single policies on the front (test means), cheapest first.
+    pub front: Vec<usize>,
+}
+
+impl Decisions {
+    /// Applies the rules to an evaluation.
+    pub fn of(e: &Evaluation) -> Self {
+        let singles = &e.baselines;
+        let best = best_single(
+            &singles
+                .iter()
+                .map(|b| b.validation.task_return.mean)
+                .collect::<Vec<_>>(),
+        );
+        let vs =
+            |pick: fn(&EvalReport) -> Vec<f64>, c: &super::pipeline::CaapsEval, which: bool| {
+                let m = if which { &c.validation } else { &c.report };
+                singles
+                    .iter()
+                    .map(|b| {
+                        let s = if which { &b.validation } else { &b.report };
+                        interval(paired(&pick(s), &pick(m)))
+                    })
+                    .collect::<Vec<_>>()
+            };
+        let flops_of = |f: &[Interval], flops: f64| -> Pareto {
+            let pts: Vec<(f64, Interval)> = singles
+                .iter()
+                .zip(f)
+                .map(|(b, d)| (b.flops as f64, *d))
+                .collect();
+            pareto_verdict(flops, &pts)
+        };
+        let validation: Vec<Candidate> = e
+            .caaps
+            .iter()
+            .map(|c| {
+                let d = vs(returns, c, true);
+                let flops = c.validation.flops_per_step();
+                Candidate {
+                    flops,
+                    mean: c.validation.task_return.mean,
+                    vs_best: best.map_or(Interval::new(f64::NAN, f64::NAN, f64::NAN), |b| d[b]),
+                    pareto: flops_of(&d, flops),
+                }
+            })
+            .collect();
+        let test_vs: Vec<Vec<Interval>> = e.caaps.iter().map(|c| vs(returns, c, false)).collect();
+        let test_pareto = e
+            .caaps
+            .iter()
+            .zip(&test_vs)
+            .map(|(c, d)| flops_of(d, c.report.flops_per_step()))
+            .collect();
+        let front = front(
+            &singles
+                .iter()
+                .map(|b| (b.flops as f64, b.report.task_return.mean))
+                .collect::<Vec<_>>(),
+        );
+        Decisions {
+            best,
+            headline: best_tradeoff(&validation),
+            validation,
+            test_vs,
+            test_pareto,
+            front,
+        }
     }
+
+    /// The test-set paired difference of meta-policy `i` against the best
+    /// single policy.
+    pub fn test_vs_best(&self, i: usize) -> Interval {
+        self.best
+            .map_or(Interval::new(f64::NAN, f64::NAN, f64::NAN), |b| {
+                self.test_vs[i][b]
+            })
+    }
+}
+
+/// A difference in report.json: mean, the half-width of the 95% interval
+/// and its ends (a bootstrap interval over seeds need not be symmetric:
+/// `ci95` is then half its width).
+#[derive(Serialize)]
+struct JsonDiff {
+    mean: f64,
+    ci95: f64,
+    lo: f64,
+    hi: f64,
+}
+
+impl From<Interval> for JsonDiff {
+    fn from(i: Interval) -> Self {
+        JsonDiff {
+            mean: i.mean,
+            ci95: (i.hi - i.lo) / 2.0,
+            lo: i.lo,
+            hi: i.hi,
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct JsonProtocol<'a> {
+    validation_seed: u64,
+    validation_episodes: usize,
+    test_seed: u64,
+    test_episodes: usize,
+    training_seeds: &'a [u64],
+}
+
+#[derive(Serialize)]
+struct JsonHeadline {
+    w: f64,
+    chosen_on: &'static str,
+    return_mean: f64,
+    return_ci95: f64,
+    total_flops: f64,
+    flops_fraction_of_best: f64,
+    paired_vs_best: JsonDiff,
+    pareto: &'static str,
+}
+
+#[derive(Serialize)]
+struct JsonValidation {
+    return_mean: f64,
+    return_ci95: f64,
 }
 
 #[derive(Serialize)]
@@ -58,6 +189,10 @@ struct JsonBaseline<'a> {
     shape: &'a [usize],
     flops: u64,
     cost: f64,
+    source: &'a str,
+    candidate: bool,
+    file: &'a Path,
+    validation: JsonValidation,
     return_mean: f64,
     return_std: f64,
     return_ci95: f64,
@@ -78,13 +213,21 @@ struct JsonCaaps<'a> {
     switches_per_step: f64,
     ns_per_step: f64,
     train_seconds: f64,
+    selector_file: Option<&'a Path>,
+    min_dwell: usize,
+    validation: JsonValidation,
+    paired_vs_best: JsonDiff,
+    pareto: &'static str,
 }
 
 #[derive(Serialize)]
 struct JsonReport<'a> {
     name: &'a str,
     env: &'a str,
+    protocol: JsonProtocol<'a>,
+    /// The test episodes per row (kept from before the protocol).
     episodes: usize,
+    candidates: &'a [String],
     cost_model: &'a str,
     costs: &'a [f64],
     cost_warnings: &'a [String],
@@ -93,6 +236,8 @@ struct JsonReport<'a> {
     caaps: Vec<JsonCaaps<'a>>,
     best_baseline: Option<&'a str>,
     best_tradeoff_w: Option<f64>,
+    headline: Option<JsonHeadline>,
+    front: Vec<&'a str>,
     similarity: &'a super::similarity::Similarity,
 }
 
@@ -104,16 +249,24 @@ fn pct(a: f64, b: f64) -> String {
     }
 }
 
-/// Writes `report.md`, `report.json` and the plots into `out`.
-pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Result<()> {
-    let best_b = best_baseline(&e.baselines);
-    let pick = best_tradeoff(&e.baselines, &e.caaps);
-    let largest = (0..e.baselines.len()).max_by_key(|i| e.baselines[*i].flops);
-
-    let json = JsonReport {
+fn json_report<'a>(cfg: &'a ExperimentConfig, e: &'a Evaluation, d: &Decisions) -> JsonReport<'a> {
+    let val = |r: &EvalReport| JsonValidation {
+        return_mean: r.task_return.mean,
+        return_ci95: r.task_return.ci95,
+    };
+    let best_flops = d.best.map_or(f64::NAN, |b| e.baselines[b].flops as f64);
+    JsonReport {
         name: &cfg.name,
         env: &e.env,
-        episodes: cfg.evaluation.episodes,
+        protocol: JsonProtocol {
+            validation_seed: e.protocol.validation_seed,
+            validation_episodes: e.protocol.validation_episodes,
+            test_seed: e.protocol.test_seed,
+            test_episodes: e.protocol.test_episodes,
+            training_seeds: &e.protocol.training_seeds,
+        },
+        episodes: e.protocol.test_episodes,
+        candidates: &e.candidates,
         cost_model: &e.cost_model,
         costs: &e.costs,
         cost_warnings: &e.cost_warnings,
@@ -126,6 +279,10 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
                 shape: &b.shape,
                 flops: b.flops,
                 cost: b.cost,
+                source: &b.source,
+                candidate: b.candidate,
+                file: &b.file,
+                validation: val(&b.validation),
                 return_mean: b.report.task_return.mean,
                 return_std: b.report.task_return.std,
                 return_ci95: b.report.task_return.ci95,
@@ -135,7 +292,8 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
         caaps: e
             .caaps
             .iter()
-            .map(|c| JsonCaaps {
+            .enumerate()
+            .map(|(i, c)| JsonCaaps {
                 w: c.w,
                 trainer: &c.trainer,
                 policy_flops: c.report.policy_flops_per_step,
@@ -148,24 +306,70 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
                 switches_per_step: c.report.switches_per_step,
                 ns_per_step: c.ns_per_step,
                 train_seconds: c.train_seconds,
+                selector_file: c.selector_file.as_deref(),
+                min_dwell: c.min_dwell,
+                validation: val(&c.validation),
+                paired_vs_best: d.test_vs_best(i).into(),
+                pareto: d.test_pareto[i].as_str(),
             })
             .collect(),
-        best_baseline: best_b.map(|i| e.baselines[i].name.as_str()),
-        best_tradeoff_w: pick.map(|i| e.caaps[i].w),
+        best_baseline: d.best.map(|i| e.baselines[i].name.as_str()),
+        best_tradeoff_w: d.headline.map(|i| e.caaps[i].w),
+        headline: d.headline.map(|i| {
+            let c = &e.caaps[i];
+            JsonHeadline {
+                w: c.w,
+                chosen_on: "validation",
+                return_mean: c.report.task_return.mean,
+                return_ci95: c.report.task_return.ci95,
+                total_flops: c.report.flops_per_step(),
+                flops_fraction_of_best: c.report.flops_per_step() / best_flops,
+                paired_vs_best: d.test_vs_best(i).into(),
+                pareto: d.test_pareto[i].as_str(),
+            }
+        }),
+        front: d
+            .front
+            .iter()
+            .map(|i| e.baselines[*i].name.as_str())
+            .collect(),
         similarity: &e.similarity,
-    };
-    std::fs::write(
-        out.join("report.json"),
-        serde_json::to_string_pretty(&json)?,
+    }
+}
+
+fn fmt_iv(i: &Interval) -> String {
+    format!("{:+.2} [{:+.2}, {:+.2}]", i.mean, i.lo, i.hi)
+}
+
+/// Writes `report.md`, `report.json` and the plots into `out`.
+pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Result<()> {
+    let d = Decisions::of(e);
+    let json = json_report(cfg, e, &d);
+    caaps_core::write_atomic(
+        &out.join("report.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
     )
     .context("writing report.json")?;
 
+    let p = &e.protocol;
+    let best_b = d.best;
+    let pick = d.headline;
     let mut md = String::new();
     writeln!(md, "# CAAPS study `{}` on {}\n", cfg.name, e.env)?;
     writeln!(
         md,
-        "{} evaluation episodes per row, on the same seeds; returns are undiscounted task returns with 95% confidence intervals (Student's t). FLOPs follow the thesis convention (2 x fan_in x fan_out per weight matrix), averaged over evaluation steps. Selector trainer: `{}`.\n",
-        cfg.evaluation.episodes,
+        "**Protocol.** Choices (the best single policy, the headline `w`) are made on {} validation episodes (seeds {}..{}); every number below is on {} test episodes (seeds {}..{}), the same episodes for every row, so differences are paired. Training seed {}. Returns are undiscounted task returns with 95% confidence intervals (Student's t); a paired difference is *meta-policy minus single policy* over the same test episodes. FLOPs follow the thesis convention (2 x fan_in x fan_out per weight matrix), averaged over test steps. Selector trainer: `{}`.\n",
+        p.validation_episodes,
+        p.validation_seed,
+        p.validation_seed + p.validation_episodes as u64,
+        p.test_episodes,
+        p.test_seed,
+        p.test_seed + p.test_episodes as u64,
+        p.training_seeds
+            .iter()
+            .map(u64::to_string)
+            .collect::<Vec<_>>()
+            .join(", "),
         cfg.trainer.kind()
     )?;
 
@@ -174,7 +378,7 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
         md,
         "| candidate | FLOPs | raw cost | p |\n|---|---:|---:|---:|"
     )?;
-    for (i, b) in e.baselines.iter().enumerate() {
+    for (i, b) in e.baselines.iter().filter(|b| b.candidate).enumerate() {
         writeln!(
             md,
             "| {} | {} | {:.4} | {:.4} |",
@@ -188,22 +392,30 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
     writeln!(md, "\n## Table B.1: single policies\n")?;
     writeln!(
         md,
-        "| policy | FLOPs/step | return | ± 95% CI | std | inference ns/step |\n|---|---:|---:|---:|---:|---:|"
+        "| policy | source | candidate | FLOPs/step | validation return | test return | ± 95% CI | std | on the front | inference ns/step |\n|---|---|---|---:|---:|---:|---:|---:|---|---:|"
     )?;
     for (i, b) in e.baselines.iter().enumerate() {
         let mark = if Some(i) == best_b { " (best)" } else { "" };
         writeln!(
             md,
-            "| {}{} | {} | {:.2} | {:.2} | {:.2} | {:.1} |",
+            "| {}{} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {:.1} |",
             b.name,
             mark,
+            b.source,
+            if b.candidate { "yes" } else { "no" },
             b.flops,
+            b.validation.task_return.mean,
             b.report.task_return.mean,
             b.report.task_return.ci95,
             b.report.task_return.std,
+            if d.front.contains(&i) { "yes" } else { "" },
             b.ns_per_step
         )?;
     }
+    writeln!(
+        md,
+        "\n(best): the best single policy, chosen on validation episodes. The front: the single policies that no cheaper one matches in test return."
+    )?;
 
     writeln!(
         md,
@@ -217,24 +429,31 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
     } else {
         "w"
     };
+    let (bf, bns, bname) = best_b
+        .map(|b| {
+            (
+                e.baselines[b].flops as f64,
+                e.baselines[b].ns_per_step,
+                e.baselines[b].name.as_str(),
+            )
+        })
+        .unwrap_or((0.0, 0.0, "-"));
     writeln!(
         md,
-        "| {wname} | return | ± 95% CI | policy FLOPs/step | selector FLOPs/step | total | % of best's FLOPs | usage ({names}) | switches/step | inference ns/step | % of best's time |\n|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|"
+        "| {wname} | validation return | test return | ± 95% CI | paired vs {bname} [95% CI] | Pareto | total FLOPs/step | % of best's FLOPs | usage ({names}) | switches/step | inference ns/step | % of best's time |\n|---:|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|"
     )?;
     for (i, c) in e.caaps.iter().enumerate() {
         let r = &c.report;
-        let (bf, bns) = best_b
-            .map(|b| (e.baselines[b].flops as f64, e.baselines[b].ns_per_step))
-            .unwrap_or((0.0, 0.0));
         let mark = if Some(i) == pick { " **" } else { "" };
         writeln!(
             md,
-            "| {}{mark} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {} | {} | {:.4} | {:.1} | {} |",
+            "| {}{mark} | {:.2} | {:.2} | {:.2} | {} | {} | {:.1} | {} | {} | {:.4} | {:.1} | {} |",
             c.w,
+            c.validation.task_return.mean,
             r.task_return.mean,
             r.task_return.ci95,
-            r.policy_flops_per_step,
-            r.selector_flops_per_step,
+            fmt_iv(&d.test_vs_best(i)),
+            d.test_pareto[i].as_str(),
             r.flops_per_step(),
             pct(r.flops_per_step(), bf),
             r.usage
@@ -247,68 +466,49 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
             pct(c.ns_per_step, bns),
         )?;
     }
+    writeln!(
+        md,
+        "\nPareto: `above`, better (paired, test) than every single policy; `below`, some single policy that costs no more is better; `on`, neither."
+    )?;
 
-    if let (Some(b), Some(p)) = (best_b, pick) {
+    if let (Some(b), Some(i)) = (best_b, pick) {
         let b = &e.baselines[b];
-        let c = &e.caaps[p];
-        let br = b.report.task_return.mean;
-        let cr = c.report.task_return.mean;
-        let within = cr >= br - RETURN_TOLERANCE * br.abs();
-        writeln!(md, "\n## Best trade-off\n")?;
+        let c = &e.caaps[i];
+        writeln!(md, "\n## Headline (chosen on validation)\n")?;
         writeln!(
             md,
-            "{wname} = {} (marked **): return {:.2} against {:.2} for the best single policy {} ({}), at {} of its FLOPs per step (selector included) and {} of its measured inference time per step.",
+            "{wname} = {} (marked **), chosen on the validation episodes by the rule: the cheapest meta-policy above the front, else the cheapest not worse than the best single policy, else the highest return. On the test episodes: return {:.2} ± {:.2} against {:.2} ± {:.2} for the best single policy {}; paired difference {}; Pareto verdict `{}`; {} of its FLOPs per step (selector included) and {} of its measured inference time per step.",
             c.w,
-            cr,
-            br,
+            c.report.task_return.mean,
+            c.report.task_return.ci95,
+            b.report.task_return.mean,
+            b.report.task_return.ci95,
             b.name,
-            if within {
-                "within 2% or above"
-            } else {
-                "more than 2% below"
-            },
+            fmt_iv(&d.test_vs_best(i)),
+            d.test_pareto[i].as_str(),
             pct(c.report.flops_per_step(), b.flops as f64),
             pct(c.ns_per_step, b.ns_per_step)
         )?;
-        if let Some(l) = largest {
-            let l = &e.baselines[l];
-            writeln!(
+        let metas: Vec<(f64, f64)> = e
+            .caaps
+            .iter()
+            .map(|c| (c.report.flops_per_step(), c.report.task_return.mean))
+            .collect();
+        match super::protocol::cheapest_within_interval(
+            b.report.task_return.mean,
+            b.report.task_return.ci95,
+            &metas,
+        ) {
+            Some(k) => writeln!(
                 md,
-                "Against the largest policy {}: {} of its FLOPs, {} of its inference time ({:.1} ns vs {:.1} ns per step).",
-                l.name,
-                pct(c.report.flops_per_step(), l.flops as f64),
-                pct(c.ns_per_step, l.ns_per_step),
-                c.ns_per_step,
-                l.ns_per_step
-            )?;
-        }
-        // The statistical reading of "as good as the best single policy":
-        // mean return at least the lower end of its 95% interval.
-        let lo = br - b.report.task_return.ci95;
-        let cheapest = (0..e.caaps.len())
-            .filter(|i| e.caaps[*i].report.task_return.mean >= lo)
-            .min_by(|x, y| {
-                e.caaps[*x]
-                    .report
-                    .flops_per_step()
-                    .total_cmp(&e.caaps[*y].report.flops_per_step())
-            });
-        match cheapest {
-            Some(i) => {
-                let c = &e.caaps[i];
-                writeln!(
-                    md,
-                    "Within the best single policy's 95% interval (return at least {:.2}): cheapest at {wname} = {}, return {:.2} ± {:.2} at {} of its FLOPs per step.",
-                    lo,
-                    c.w,
-                    c.report.task_return.mean,
-                    c.report.task_return.ci95,
-                    pct(c.report.flops_per_step(), b.flops as f64)
-                )?;
-            }
+                "\nThe unpaired reading of earlier reports (a test-set reading, not a choice): the cheapest meta-policy whose test return reaches the lower end of the best single policy's 95% interval is {wname} = {} ({:.2}, {} of its FLOPs).",
+                e.caaps[k].w,
+                e.caaps[k].report.task_return.mean,
+                pct(e.caaps[k].report.flops_per_step(), b.flops as f64)
+            )?,
             None => writeln!(
                 md,
-                "No meta-policy reaches the best single policy's 95% interval (return at least {lo:.2})."
+                "\nNo meta-policy's test return reaches the lower end of the best single policy's 95% interval."
             )?,
         }
     }
@@ -316,7 +516,7 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
     writeln!(md, "\n## Candidate similarity\n")?;
     writeln!(
         md,
-        "Row i, column j: on the states visited by candidate i, the mean disagreement of j's action with i's (box actions: |a_i - a_j| over the bounds' width; discrete: fraction of differing actions).\n"
+        "Row i, column j: on the states visited by candidate i (validation episodes), the mean disagreement of j's action with i's (box actions: |a_i - a_j| over the bounds' width; discrete: fraction of differing actions).\n"
     )?;
     let s = &e.similarity;
     writeln!(
@@ -337,19 +537,408 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
         )?;
     }
 
-    super::plots::write_plots(out, e, pick)?;
+    super::plots::write_plots(out, e, pick, &d.front)?;
     writeln!(md, "\n## Plots\n")?;
     writeln!(md, "![return vs FLOPs](plots/return_vs_flops.svg)\n")?;
     writeln!(
         md,
-        "Return against FLOPs per step: the single policies with the log-linear fit `return = a + b ln FLOPs` (above the line: better than the single-policy trade-off), and the meta-policies (thesis Figures 5.1 and 5.2).\n"
+        "Test return against FLOPs per step: the single policies with their Pareto front (staircase) and the log-linear fit `return = a + b ln FLOPs`, and the meta-policies (thesis Figures 5.1 and 5.2); the headline is the large marker.\n"
     )?;
     writeln!(md, "![choices](plots/trajectory.svg)\n")?;
     writeln!(
         md,
-        "One evaluation episode of the meta-policy w = {}: which candidate acted at each step, over the state trajectory.",
+        "The first test episode of the headline meta-policy w = {}: which candidate acted at each step, over the state trajectory.",
         e.trajectory.w
     )?;
-    std::fs::write(out.join("report.md"), md).context("writing report.md")?;
+    caaps_core::write_atomic(&out.join("report.md"), md.as_bytes()).context("writing report.md")?;
+    Ok(())
+}
+
+/// An across-seed estimate: mean over seeds, percentile-bootstrap 95%
+/// interval of that mean, and the interquartile mean (five seeds or more).
+#[derive(Serialize)]
+struct JsonAcross {
+    mean: f64,
+    ci95: f64,
+    lo: f64,
+    hi: f64,
+    iqm: Option<f64>,
+    per_seed: Vec<f64>,
+}
+
+fn across(xs: &[f64], stream_index: u64) -> (Interval, JsonAcross) {
+    let mean = xs.iter().sum::<f64>() / xs.len().max(1) as f64;
+    let (lo, hi) = bootstrap_ci(
+        xs,
+        0.95,
+        BOOTSTRAP_RESAMPLES,
+        derive_seed(0, STREAM_BOOTSTRAP, stream_index),
+    );
+    (
+        Interval::new(mean, lo, hi),
+        JsonAcross {
+            mean,
+            ci95: (hi - lo) / 2.0,
+            lo,
+            hi,
+            iqm: (xs.len() >= 5).then(|| iqm(xs)),
+            per_seed: xs.to_vec(),
+        },
+    )
+}
+
+#[derive(Serialize)]
+struct JsonAggBaseline<'a> {
+    name: &'a str,
+    source: &'a str,
+    candidate: bool,
+    flops: u64,
+    validation_return: f64,
+    test_return: JsonAcross,
+}
+
+#[derive(Serialize)]
+struct JsonAggCaaps {
+    w: f64,
+    total_flops: f64,
+    flops_fraction_of_best: f64,
+    validation_return: f64,
+    validation_paired_vs_best: JsonAcross,
+    validation_pareto: &'static str,
+    test_return: JsonAcross,
+    paired_vs_best: JsonAcross,
+    pareto: &'static str,
+}
+
+#[derive(Serialize)]
+struct JsonAggHeadline {
+    w: f64,
+    chosen_on: &'static str,
+    test_return: f64,
+    total_flops: f64,
+    flops_fraction_of_best: f64,
+    paired_vs_best: JsonDiff,
+    pareto: &'static str,
+}
+
+#[derive(Serialize)]
+struct JsonAggregate<'a> {
+    training_seeds: &'a [u64],
+    bootstrap_resamples: usize,
+    best_baseline: Option<&'a str>,
+    baselines: Vec<JsonAggBaseline<'a>>,
+    caaps: Vec<JsonAggCaaps>,
+    headline: Option<JsonAggHeadline>,
+    front: Vec<&'a str>,
+}
+
+#[derive(Serialize)]
+struct JsonSeedsReport<'a> {
+    name: &'a str,
+    env: &'a str,
+    protocol: JsonProtocol<'a>,
+    candidates: &'a [String],
+    seeds: Vec<JsonReport<'a>>,
+    aggregate: JsonAggregate<'a>,
+    headline: Option<JsonAggHeadline>,
+}
+
+/// Writes the across-seed `report.md` and `report.json` into `out` from the
+/// evaluations of every training seed (same config but the seed, so the
+/// same single policies and `w` in the same order). Choices are made on the
+/// across-seed means of validation results; intervals are percentile
+/// bootstraps over seeds of the per-seed test means (per-seed paired
+/// differences for the comparisons).
+pub fn write_seeds_report(out: &Path, cfg: &ExperimentConfig, evals: &[Evaluation]) -> Result<()> {
+    let first = evals.first().context("no training seed evaluated")?;
+    for e in evals {
+        if e.baselines.len() != first.baselines.len() || e.caaps.len() != first.caaps.len() {
+            anyhow::bail!(
+                "the per-seed evaluations differ in their single policies or meta-policies; rerun `caaps evaluate`"
+            );
+        }
+    }
+    let n_s = first.baselines.len();
+    let seeds: Vec<u64> = evals
+        .iter()
+        .flat_map(|e| e.protocol.training_seeds.clone())
+        .collect();
+    let mean = |xs: &[f64]| xs.iter().sum::<f64>() / xs.len().max(1) as f64;
+    let col = |f: &dyn Fn(&Evaluation) -> f64| evals.iter().map(f).collect::<Vec<f64>>();
+    // Single policies.
+    let s_test: Vec<Vec<f64>> = (0..n_s)
+        .map(|j| col(&|e| e.baselines[j].report.task_return.mean))
+        .collect();
+    let s_val: Vec<Vec<f64>> = (0..n_s)
+        .map(|j| col(&|e| e.baselines[j].validation.task_return.mean))
+        .collect();
+    let s_flops: Vec<f64> = first.baselines.iter().map(|b| b.flops as f64).collect();
+    let best = best_single(&s_val.iter().map(|v| mean(v)).collect::<Vec<_>>());
+    let best_flops = best.map_or(f64::NAN, |b| s_flops[b]);
+    let mut k = 0u64;
+    let mut next = || {
+        k += 1;
+        k
+    };
+    let baselines: Vec<JsonAggBaseline> = first
+        .baselines
+        .iter()
+        .enumerate()
+        .map(|(j, b)| JsonAggBaseline {
+            name: &b.name,
+            source: &b.source,
+            candidate: b.candidate,
+            flops: b.flops,
+            validation_return: mean(&s_val[j]),
+            test_return: across(&s_test[j], next()).1,
+        })
+        .collect();
+    // Meta-policies.
+    let mut cands = Vec::new();
+    let mut caaps = Vec::new();
+    let mut test_ivs = Vec::new();
+    for (i, c) in first.caaps.iter().enumerate() {
+        let m_test = col(&|e| e.caaps[i].report.task_return.mean);
+        let m_val = col(&|e| e.caaps[i].validation.task_return.mean);
+        let flops = mean(&col(&|e| e.caaps[i].report.flops_per_step()));
+        let vflops = mean(&col(&|e| e.caaps[i].validation.flops_per_step()));
+        let diffs = |m: &[f64], s: &[f64]| m.iter().zip(s).map(|(a, b)| a - b).collect::<Vec<_>>();
+        let vs_test: Vec<(Interval, JsonAcross)> = (0..n_s)
+            .map(|j| across(&diffs(&m_test, &s_test[j]), next()))
+            .collect();
+        let vs_val: Vec<(Interval, JsonAcross)> = (0..n_s)
+            .map(|j| across(&diffs(&m_val, &s_val[j]), next()))
+            .collect();
+        let verdict = |vs: &[(Interval, JsonAcross)], f: f64| {
+            let pts: Vec<(f64, Interval)> = s_flops
+                .iter()
+                .zip(vs)
+                .map(|(sf, (iv, _))| (*sf, *iv))
+                .collect();
+            pareto_verdict(f, &pts)
+        };
+        let (tp, vp) = (verdict(&vs_test, flops), verdict(&vs_val, vflops));
+        let nan = Interval::new(f64::NAN, f64::NAN, f64::NAN);
+        cands.push(Candidate {
+            flops: vflops,
+            mean: mean(&m_val),
+            vs_best: best.map_or(nan, |b| vs_val[b].0),
+            pareto: vp,
+        });
+        test_ivs.push(best.map_or(nan, |b| vs_test[b].0));
+        let mut vs_test = vs_test;
+        let mut vs_val = vs_val;
+        let pick = |v: &mut Vec<(Interval, JsonAcross)>| match best {
+            Some(b) => v.swap_remove(b).1,
+            None => across(&[], 0).1,
+        };
+        caaps.push(JsonAggCaaps {
+            w: c.w,
+            total_flops: flops,
+            flops_fraction_of_best: flops / best_flops,
+            validation_return: mean(&m_val),
+            validation_paired_vs_best: pick(&mut vs_val),
+            validation_pareto: vp.as_str(),
+            test_return: across(&m_test, next()).1,
+            paired_vs_best: pick(&mut vs_test),
+            pareto: tp.as_str(),
+        });
+    }
+    let headline_i = best_tradeoff(&cands);
+    let headline = |i: usize| JsonAggHeadline {
+        w: caaps[i].w,
+        chosen_on: "validation",
+        test_return: caaps[i].test_return.mean,
+        total_flops: caaps[i].total_flops,
+        flops_fraction_of_best: caaps[i].flops_fraction_of_best,
+        paired_vs_best: test_ivs[i].into(),
+        pareto: caaps[i].pareto,
+    };
+    let front_i = front(
+        &s_flops
+            .iter()
+            .zip(&s_test)
+            .map(|(f, t)| (*f, mean(t)))
+            .collect::<Vec<_>>(),
+    );
+
+    // report.md
+    let p = &first.protocol;
+    let mut md = String::new();
+    writeln!(
+        md,
+        "# CAAPS study `{}` on {}: {} training seeds\n",
+        cfg.name,
+        first.env,
+        seeds.len()
+    )?;
+    writeln!(
+        md,
+        "**Protocol.** Training seeds {}; each seed retrains the candidates, the distilled policies and the selectors (folders `seed<k>/`, each with its own report). Choices are made on {} validation episodes (seeds {}..{}): per seed in the per-seed reports, on the across-seed means here. Every number is on {} test episodes (seeds {}..{}), the same for every row and seed. Across seeds: the mean of the per-seed test means, a 95% percentile bootstrap interval over seeds ({} resamples) and, with five seeds or more, the interquartile mean; paired differences are *meta-policy minus single policy*, per seed on the same test episodes, then over seeds.\n",
+        seeds
+            .iter()
+            .map(u64::to_string)
+            .collect::<Vec<_>>()
+            .join(", "),
+        p.validation_episodes,
+        p.validation_seed,
+        p.validation_seed + p.validation_episodes as u64,
+        p.test_episodes,
+        p.test_seed,
+        p.test_seed + p.test_episodes as u64,
+        BOOTSTRAP_RESAMPLES,
+    )?;
+    let wname = if cfg.selector.kind() == "budget" {
+        "budget"
+    } else {
+        "w"
+    };
+    writeln!(md, "## Single policies\n")?;
+    writeln!(
+        md,
+        "| policy | source | FLOPs/step | validation return | test return | 95% CI over seeds | IQM | per seed | on the front |\n|---|---|---:|---:|---:|---|---:|---|---|"
+    )?;
+    for (j, b) in baselines.iter().enumerate() {
+        let t = &b.test_return;
+        writeln!(
+            md,
+            "| {}{} | {} | {} | {:.2} | {:.2} | [{:.2}, {:.2}] | {} | {} | {} |",
+            b.name,
+            if Some(j) == best { " (best)" } else { "" },
+            b.source,
+            b.flops,
+            b.validation_return,
+            t.mean,
+            t.lo,
+            t.hi,
+            t.iqm.map_or("-".into(), |v| format!("{v:.2}")),
+            t.per_seed
+                .iter()
+                .map(|v| format!("{v:.1}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            if front_i.contains(&j) { "yes" } else { "" }
+        )?;
+    }
+    let bname = best.map_or("-", |b| first.baselines[b].name.as_str());
+    writeln!(md, "\n## Meta-policies\n")?;
+    writeln!(
+        md,
+        "| {wname} | total FLOPs/step | % of best's FLOPs | validation return | test return | 95% CI over seeds | paired vs {bname} | its 95% CI | IQM | Pareto |\n|---:|---:|---:|---:|---:|---|---:|---|---:|---|"
+    )?;
+    for (i, c) in caaps.iter().enumerate() {
+        let (t, d) = (&c.test_return, &c.paired_vs_best);
+        writeln!(
+            md,
+            "| {}{} | {:.1} | {} | {:.2} | {:.2} | [{:.2}, {:.2}] | {:+.2} | [{:+.2}, {:+.2}] | {} | {} |",
+            c.w,
+            if Some(i) == headline_i { " **" } else { "" },
+            c.total_flops,
+            pct(c.total_flops, best_flops),
+            c.validation_return,
+            t.mean,
+            t.lo,
+            t.hi,
+            d.mean,
+            d.lo,
+            d.hi,
+            d.iqm.map_or("-".into(), |v| format!("{v:+.2}")),
+            c.pareto
+        )?;
+    }
+    writeln!(md, "\n## Per seed\n")?;
+    writeln!(
+        md,
+        "| seed | best single (validation) | headline {wname} (validation) | test return | paired vs best [95% CI] | Pareto | % of best's FLOPs |\n|---:|---|---:|---:|---|---|---:|"
+    )?;
+    let per_seed: Vec<JsonReport> = evals
+        .iter()
+        .map(|e| {
+            let d = Decisions::of(e);
+            json_report(cfg, e, &d)
+        })
+        .collect();
+    for (e, r) in evals.iter().zip(&per_seed) {
+        let h = r.headline.as_ref();
+        writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            e.protocol
+                .training_seeds
+                .first()
+                .copied()
+                .unwrap_or_default(),
+            r.best_baseline.unwrap_or("-"),
+            h.map_or("-".into(), |h| h.w.to_string()),
+            h.map_or("-".into(), |h| format!(
+                "{:.2} ± {:.2}",
+                h.return_mean, h.return_ci95
+            )),
+            h.map_or("-".into(), |h| format!(
+                "{:+.2} [{:+.2}, {:+.2}]",
+                h.paired_vs_best.mean, h.paired_vs_best.lo, h.paired_vs_best.hi
+            )),
+            h.map_or("-", |h| h.pareto),
+            h.map_or("-".into(), |h| format!(
+                "{:.1}%",
+                100.0 * h.flops_fraction_of_best
+            )),
+        )?;
+    }
+    writeln!(md, "\n## Headline (chosen on validation, across seeds)\n")?;
+    match headline_i {
+        Some(i) => {
+            let c = &caaps[i];
+            writeln!(
+                md,
+                "{wname} = {} (marked **): test return {:.2} (95% CI over seeds [{:.2}, {:.2}]) against {:.2} for the best single policy {bname}; paired difference {:+.2} [{:+.2}, {:+.2}]; Pareto verdict `{}`; {} of the best single policy's FLOPs per step.",
+                c.w,
+                c.test_return.mean,
+                c.test_return.lo,
+                c.test_return.hi,
+                best.map_or(f64::NAN, |b| mean(&s_test[b])),
+                c.paired_vs_best.mean,
+                c.paired_vs_best.lo,
+                c.paired_vs_best.hi,
+                c.pareto,
+                pct(c.total_flops, best_flops),
+            )?;
+        }
+        None => writeln!(md, "No meta-policy.")?,
+    }
+    caaps_core::write_atomic(&out.join("report.md"), md.as_bytes()).context("writing report.md")?;
+
+    let (h_top, h_agg) = (headline_i.map(headline), headline_i.map(headline));
+    let json = JsonSeedsReport {
+        name: &cfg.name,
+        env: &first.env,
+        protocol: JsonProtocol {
+            validation_seed: p.validation_seed,
+            validation_episodes: p.validation_episodes,
+            test_seed: p.test_seed,
+            test_episodes: p.test_episodes,
+            training_seeds: &seeds,
+        },
+        candidates: &first.candidates,
+        seeds: per_seed,
+        headline: h_top,
+        aggregate: JsonAggregate {
+            training_seeds: &seeds,
+            bootstrap_resamples: BOOTSTRAP_RESAMPLES,
+            best_baseline: best.map(|b| first.baselines[b].name.as_str()),
+            headline: h_agg,
+            baselines,
+            caaps,
+            front: front_i
+                .iter()
+                .map(|j| first.baselines[*j].name.as_str())
+                .collect(),
+        },
+    };
+    caaps_core::write_atomic(
+        &out.join("report.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )
+    .context("writing report.json")?;
     Ok(())
 }
