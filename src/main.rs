@@ -187,6 +187,9 @@ fn info(file: &std::path::Path, json: bool) -> Result<()> {
 }
 
 fn main() -> Result<()> {
+    // A closed stdout (`caaps run ... | head`) ends the process quietly, as
+    // it ends `cat`, instead of a panic in `println!`.
+    sigpipe::reset();
     let cli = Cli::parse();
     match cli.command {
         Some(Command::Envs) => envs(),

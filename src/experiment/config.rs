@@ -14,6 +14,38 @@ use caaps_cem::CemConfig;
 use caaps_core::CostModel;
 use caaps_pg::{HybridConfig, PpoConfig, ReinforceConfig};
 
+/// The widest hidden layer a config may ask for.
+pub const MAX_WIDTH: u64 = 65_536;
+/// The most hidden layers a network of a config may have.
+pub const MAX_DEPTH: usize = 64;
+/// The largest count (samples, epochs, updates, episodes, frames per
+/// update, ...) a config may ask for; tighter limits come from the memory
+/// estimate ([`MEMORY_LIMIT`]).
+pub const MAX_COUNT: u64 = 1_000_000_000;
+/// The memory a study may plan to hold at once (bytes), checked against an
+/// estimate before anything is allocated: 16 GiB, two thirds of this
+/// project's 24 GiB machines.
+pub const MEMORY_LIMIT: f64 = 16.0 * 1024.0 * 1024.0 * 1024.0;
+
+/// Keys of integer values that are not sizes (seeds, flags, dwell).
+const NOT_SIZES: &[&str] = &[
+    "seed",
+    "seeds",
+    "validation_seed",
+    "test_seed",
+    "min_dwell",
+];
+
+/// Keys whose values are lists of hidden widths (or one list).
+const WIDTH_KEYS: &[&str] = &[
+    "shapes",
+    "baselines",
+    "students",
+    "teacher",
+    "hidden",
+    "value_hidden",
+];
+
 /// The whole study.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -349,6 +381,7 @@ impl ExperimentConfig {
         if self.name.trim().is_empty() {
             bail!("`name` is empty");
         }
+        self.check_sizes()?;
         let p = &self.policies;
         match (p.files.is_empty(), &p.trainer) {
             (true, None) => bail!("`policies`: give either `files` or a `trainer`"),
@@ -468,6 +501,17 @@ impl ExperimentConfig {
         Ok(())
     }
 
+    /// Every size in the config against its stated limit, before anything
+    /// is allocated: widths at most [`MAX_WIDTH`], at most [`MAX_DEPTH`]
+    /// hidden layers, every other count at most [`MAX_COUNT`]. The error
+    /// names the key, its value and the limit. (The memory the networks and
+    /// the buffers will take is estimated once the environment's sizes are
+    /// known: `Study::new`.)
+    pub fn check_sizes(&self) -> Result<()> {
+        let v = serde_json::to_value(self).context("serialising the config")?;
+        check_sizes_in(&v, "")
+    }
+
     /// The training seeds of the study: `seeds`, or `[seed]`.
     pub fn training_seeds(&self) -> Vec<u64> {
         if self.seeds.is_empty() {
@@ -483,4 +527,61 @@ impl ExperimentConfig {
             .clone()
             .unwrap_or_else(|| PathBuf::from("runs").join(&self.name))
     }
+}
+
+fn check_sizes_in(v: &serde_json::Value, path: &str) -> Result<()> {
+    use serde_json::Value;
+    let Value::Object(map) = v else {
+        return Ok(());
+    };
+    for (k, x) in map {
+        let key = if path.is_empty() {
+            k.clone()
+        } else {
+            format!("{path}.{k}")
+        };
+        if NOT_SIZES.contains(&k.as_str()) {
+            continue;
+        }
+        if WIDTH_KEYS.contains(&k.as_str()) {
+            check_widths(x, &key)?;
+            continue;
+        }
+        match x {
+            Value::Number(n) => {
+                if let Some(n) = n.as_u64()
+                    && n > MAX_COUNT
+                {
+                    bail!("`{key}` = {n} is above the limit of {MAX_COUNT}");
+                }
+            }
+            Value::Object(_) => check_sizes_in(x, &key)?,
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// A list of widths, or a list of such lists.
+fn check_widths(v: &serde_json::Value, key: &str) -> Result<()> {
+    let Some(list) = v.as_array() else {
+        return Ok(());
+    };
+    if list.iter().all(|x| x.is_number()) {
+        if list.len() > MAX_DEPTH {
+            bail!(
+                "`{key}`: {} hidden layers is above the limit of {MAX_DEPTH}",
+                list.len()
+            );
+        }
+        if let Some(w) = list
+            .iter()
+            .filter_map(|x| x.as_u64())
+            .find(|w| *w > MAX_WIDTH)
+        {
+            bail!("`{key}`: a width of {w} is above the limit of {MAX_WIDTH}");
+        }
+        return Ok(());
+    }
+    list.iter().try_for_each(|x| check_widths(x, key))
 }

@@ -18,6 +18,7 @@
 //! themselves checkpoint inside a stage).
 
 pub mod config;
+pub mod lock;
 pub mod pipeline;
 pub mod plots;
 pub mod protocol;
