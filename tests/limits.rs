@@ -51,14 +51,21 @@ fn sizes_are_bounded_before_allocation() {
         e.contains("policies.shapes") && e.contains("100000000000") && e.contains("65536"),
         "{e}"
     );
-    let e = refusal(&config(d, "[[], [8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8]]", CEM));
+    let e = refusal(&config(
+        d,
+        "[[], [8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8]]",
+        CEM,
+    ));
     assert!(e.contains("hidden layers") && e.contains("64"), "{e}");
     let e = refusal(&config(
         d,
         "[[]]",
         "kind = \"cem\"\nsamples = 5000000000000\nelites = 2\nepochs = 1",
     ));
-    assert!(e.contains("trainer.samples") && e.contains("5000000000000"), "{e}");
+    assert!(
+        e.contains("trainer.samples") && e.contains("5000000000000"),
+        "{e}"
+    );
     // Within the per-value limits, the memory estimate catches the rest.
     let e = refusal(&config(d, "[[], [60000, 60000]]", CEM));
     assert!(e.contains("policies.shapes") && e.contains("GiB"), "{e}");
@@ -69,7 +76,8 @@ fn sizes_are_bounded_before_allocation() {
     ));
     assert!(e.contains("trainer.samples") && e.contains("GiB"), "{e}");
     let e = refusal(
-        &config(d, "[[]]", CEM).replace("frames_per_update = 1000", "frames_per_update = 900000000"),
+        &config(d, "[[]]", CEM)
+            .replace("frames_per_update = 1000", "frames_per_update = 900000000"),
     );
     assert!(e.contains("policies.shapes") && e.contains("GiB"), "{e}");
     // Nothing was written for the refused configs.

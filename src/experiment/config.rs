@@ -28,13 +28,7 @@ pub const MAX_COUNT: u64 = 1_000_000_000;
 pub const MEMORY_LIMIT: f64 = 16.0 * 1024.0 * 1024.0 * 1024.0;
 
 /// Keys of integer values that are not sizes (seeds, flags, dwell).
-const NOT_SIZES: &[&str] = &[
-    "seed",
-    "seeds",
-    "validation_seed",
-    "test_seed",
-    "min_dwell",
-];
+const NOT_SIZES: &[&str] = &["seed", "seeds", "validation_seed", "test_seed", "min_dwell"];
 
 /// Keys whose values are lists of hidden widths (or one list).
 const WIDTH_KEYS: &[&str] = &[

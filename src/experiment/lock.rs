@@ -53,7 +53,11 @@ impl FolderLock {
                             eprintln!(
                                 "[lock] {}: the run that held it ({}) is gone; taking it over",
                                 path.display(),
-                                if text.trim().is_empty() { "no pid" } else { text.trim() }
+                                if text.trim().is_empty() {
+                                    "no pid"
+                                } else {
+                                    text.trim()
+                                }
                             );
                             // Another run may take it over at the same time:
                             // whoever creates the file next wins.

@@ -227,12 +227,11 @@ impl Study {
             Ok(())
         };
         let p = &self.cfg.policies;
-        let ppo = match &p.trainer {
-            Some(PolicyTrainerConfig::Ppo(c)) => Some(c),
-            None => None,
-        };
-        for (key, shapes) in [("policies.shapes", &p.shapes), ("policies.baselines", &p.baselines)]
-        {
+        let ppo = p.trainer.as_ref().map(|PolicyTrainerConfig::Ppo(c)| c);
+        for (key, shapes) in [
+            ("policies.shapes", &p.shapes),
+            ("policies.baselines", &p.baselines),
+        ] {
             for h in shapes {
                 let n = params(h, ad);
                 // weights, gradient, Adam's two moments (f32), and the f64

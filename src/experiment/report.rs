@@ -18,7 +18,7 @@ use caaps_core::stats::{Difference, bootstrap_ci, iqm, paired};
 use caaps_core::{EvalReport, derive_seed};
 
 use super::config::ExperimentConfig;
-use super::pipeline::Evaluation;
+use super::pipeline::{Evaluation, Protocol};
 use super::protocol::{
     Candidate, Interval, Pareto, best_single, best_tradeoff, front, pareto_verdict,
 };
@@ -258,13 +258,7 @@ fn json_report<'a>(cfg: &'a ExperimentConfig, e: &'a Evaluation, d: &Decisions) 
     JsonReport {
         name: &cfg.name,
         env: &e.env,
-        protocol: JsonProtocol {
-            validation_seed: e.protocol.validation_seed,
-            validation_episodes: e.protocol.validation_episodes,
-            test_seed: e.protocol.test_seed,
-            test_episodes: e.protocol.test_episodes,
-            training_seeds: &e.protocol.training_seeds,
-        },
+        protocol: JsonProtocol::of(&e.protocol, &e.protocol.training_seeds),
         episodes: e.protocol.test_episodes,
         candidates: &e.candidates,
         cost_model: &e.cost_model,
@@ -337,6 +331,39 @@ fn json_report<'a>(cfg: &'a ExperimentConfig, e: &'a Evaluation, d: &Decisions) 
     }
 }
 
+/// "N validation episodes (seeds a..b)" and the same of the test episodes.
+fn episode_ranges(p: &Protocol) -> (String, String) {
+    let range = |what: &str, n: usize, from: u64| {
+        format!("{n} {what} episodes (seeds {from}..{})", from + n as u64)
+    };
+    (
+        range("validation", p.validation_episodes, p.validation_seed),
+        range("test", p.test_episodes, p.test_seed),
+    )
+}
+
+impl<'a> JsonProtocol<'a> {
+    fn of(p: &Protocol, training_seeds: &'a [u64]) -> Self {
+        JsonProtocol {
+            validation_seed: p.validation_seed,
+            validation_episodes: p.validation_episodes,
+            test_seed: p.test_seed,
+            test_episodes: p.test_episodes,
+            training_seeds,
+        }
+    }
+}
+
+/// What a point of the study is called: `budget` for a budget-conditioned
+/// selector, else `w`.
+fn point_name(cfg: &ExperimentConfig) -> &'static str {
+    if cfg.selector.kind() == "budget" {
+        "budget"
+    } else {
+        "w"
+    }
+}
+
 fn fmt_iv(i: &Interval) -> String {
     format!("{:+.2} [{:+.2}, {:+.2}]", i.mean, i.lo, i.hi)
 }
@@ -352,19 +379,14 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
     .context("writing report.json")?;
 
     let p = &e.protocol;
+    let (val, test) = episode_ranges(p);
     let best_b = d.best;
     let pick = d.headline;
     let mut md = String::new();
     writeln!(md, "# CAAPS study `{}` on {}\n", cfg.name, e.env)?;
     writeln!(
         md,
-        "**Protocol.** Choices (the best single policy, the headline `w`) are made on {} validation episodes (seeds {}..{}); every number below is on {} test episodes (seeds {}..{}), the same episodes for every row, so differences are paired. Training seed {}. Returns are undiscounted task returns with 95% confidence intervals (Student's t); a paired difference is *meta-policy minus single policy* over the same test episodes. FLOPs follow the thesis convention (2 x fan_in x fan_out per weight matrix), averaged over test steps. Selector trainer: `{}`.\n",
-        p.validation_episodes,
-        p.validation_seed,
-        p.validation_seed + p.validation_episodes as u64,
-        p.test_episodes,
-        p.test_seed,
-        p.test_seed + p.test_episodes as u64,
+        "**Protocol.** Choices (the best single policy, the headline `w`) are made on {val}; every number below is on {test}, the same episodes for every row, so differences are paired. Training seed {}. Returns are undiscounted task returns with 95% confidence intervals (Student's t); a paired difference is *meta-policy minus single policy* over the same test episodes. FLOPs follow the thesis convention (2 x fan_in x fan_out per weight matrix), averaged over test steps. Selector trainer: `{}`.\n",
         p.training_seeds
             .iter()
             .map(u64::to_string)
@@ -424,11 +446,7 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
         e.selector_flops
     )?;
     let names = e.candidates.join(" / ");
-    let wname = if cfg.selector.kind() == "budget" {
-        "budget"
-    } else {
-        "w"
-    };
+    let wname = point_name(cfg);
     let (bf, bns, bname) = best_b
         .map(|b| {
             (
@@ -764,6 +782,7 @@ pub fn write_seeds_report(out: &Path, cfg: &ExperimentConfig, evals: &[Evaluatio
 
     // report.md
     let p = &first.protocol;
+    let (val, test) = episode_ranges(p);
     let mut md = String::new();
     writeln!(
         md,
@@ -774,25 +793,15 @@ pub fn write_seeds_report(out: &Path, cfg: &ExperimentConfig, evals: &[Evaluatio
     )?;
     writeln!(
         md,
-        "**Protocol.** Training seeds {}; each seed retrains the candidates, the distilled policies and the selectors (folders `seed<k>/`, each with its own report). Choices are made on {} validation episodes (seeds {}..{}): per seed in the per-seed reports, on the across-seed means here. Every number is on {} test episodes (seeds {}..{}), the same for every row and seed. Across seeds: the mean of the per-seed test means, a 95% percentile bootstrap interval over seeds ({} resamples) and, with five seeds or more, the interquartile mean; paired differences are *meta-policy minus single policy*, per seed on the same test episodes, then over seeds.\n",
+        "**Protocol.** Training seeds {}; each seed retrains the candidates, the distilled policies and the selectors (folders `seed<k>/`, each with its own report). Choices are made on {val}: per seed in the per-seed reports, on the across-seed means here. Every number is on {test}, the same for every row and seed. Across seeds: the mean of the per-seed test means, a 95% percentile bootstrap interval over seeds ({} resamples) and, with five seeds or more, the interquartile mean; paired differences are *meta-policy minus single policy*, per seed on the same test episodes, then over seeds.\n",
         seeds
             .iter()
             .map(u64::to_string)
             .collect::<Vec<_>>()
             .join(", "),
-        p.validation_episodes,
-        p.validation_seed,
-        p.validation_seed + p.validation_episodes as u64,
-        p.test_episodes,
-        p.test_seed,
-        p.test_seed + p.test_episodes as u64,
         BOOTSTRAP_RESAMPLES,
     )?;
-    let wname = if cfg.selector.kind() == "budget" {
-        "budget"
-    } else {
-        "w"
-    };
+    let wname = point_name(cfg);
     writeln!(md, "## Single policies\n")?;
     writeln!(
         md,
@@ -912,13 +921,7 @@ pub fn write_seeds_report(out: &Path, cfg: &ExperimentConfig, evals: &[Evaluatio
     let json = JsonSeedsReport {
         name: &cfg.name,
         env: &first.env,
-        protocol: JsonProtocol {
-            validation_seed: p.validation_seed,
-            validation_episodes: p.validation_episodes,
-            test_seed: p.test_seed,
-            test_episodes: p.test_episodes,
-            training_seeds: &seeds,
-        },
+        protocol: JsonProtocol::of(p, &seeds),
         candidates: &first.candidates,
         seeds: per_seed,
         headline: h_top,
