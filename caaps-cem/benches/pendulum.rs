@@ -14,9 +14,10 @@
 //! per epoch (sampling, seeds, ranking and refit) against the evaluation
 //! time, the speed-up, the extrapolated 100-epoch run, a per-step
 //! breakdown (selector, each policy, environment) and, if the numpy peer's
-//! Python is found (`CAAPS_PEER_PYTHON`, default
-//! `/work/peers-venv/bin/python`; script `CAAPS_PEER_SCRIPT`, default
-//! `/work/shared/peers/caaps_numpy_peer.py`), its steps per second and the
+//! Python is found (`CAAPS_PEER_PYTHON`, default the venv of
+//! `scripts/setup-peers.sh`, `../peers-venv/bin/python` from the workspace
+//! root; script `CAAPS_PEER_SCRIPT`, default
+//! `scripts/peers/caaps_numpy_peer.py`), its steps per second and the
 //! ratio. `CEM_BENCH_FULL=1` also runs the whole 100-epoch Table A.2
 //! training through `Executor` on 2 threads (about a minute on an idle
 //! 2-core machine).
@@ -148,9 +149,11 @@ fn ns_per(budget: f64, mut f: impl FnMut()) -> f64 {
 }
 
 fn peer_steps_per_sec() -> Option<f64> {
-    let py = std::env::var("CAAPS_PEER_PYTHON").unwrap_or("/work/peers-venv/bin/python".into());
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let py =
+        std::env::var("CAAPS_PEER_PYTHON").unwrap_or(format!("{root}/../peers-venv/bin/python"));
     let script = std::env::var("CAAPS_PEER_SCRIPT")
-        .unwrap_or("/work/shared/peers/caaps_numpy_peer.py".into());
+        .unwrap_or(format!("{root}/scripts/peers/caaps_numpy_peer.py"));
     if !std::path::Path::new(&py).exists() || !std::path::Path::new(&script).exists() {
         return None;
     }

@@ -5,9 +5,9 @@ bounds=...) from the same plane-fit start, timed per query.
 
 Setup and run (from the workspace root):
 
-    python3 -m venv /work/obks-venv && /work/obks-venv/bin/pip install numpy scipy
+    python3 -m venv ../obks-venv && ../obks-venv/bin/pip install numpy scipy
     cargo run --release -p caaps-obks --example export_peer_case -- /tmp/obks_peer_case.json
-    /work/obks-venv/bin/python caaps-obks/bench/scipy_obks_peer.py /tmp/obks_peer_case.json
+    ../obks-venv/bin/python caaps-obks/bench/scipy_obks_peer.py /tmp/obks_peer_case.json
 """
 import json
 import math
