@@ -8,7 +8,7 @@
 # Environment:
 #   MUJOCO_DYNAMIC_LINK_DIR  as printed by scripts/setup-mujoco.sh (set here if unset)
 #   PEER_PYTHON              python with gymnasium==1.4.0, gymnasium[mujoco], mujoco==3.17.0
-#                            (default /work/peers-venv-mj/bin/python)
+#                            (default ../peers-venv-mj/bin/python from the workspace root)
 #   PEER_STEPS               steps of the peer run (default 20000)
 #   CAAPS_PEERS              folder of gym_step_peer.py (default scripts/peers)
 #   ROUNDS                   alternations of Rust and Python per id (default 3); the
@@ -27,7 +27,7 @@ if [[ -z "${MUJOCO_DYNAMIC_LINK_DIR:-}" ]]; then
     eval "$("$root/scripts/setup-mujoco.sh" --quiet)"
 fi
 export MUJOCO_DYNAMIC_LINK_DIR
-peer_py="${PEER_PYTHON:-/work/peers-venv-mj/bin/python}"
+peer_py="${PEER_PYTHON:-$root/../peers-venv-mj/bin/python}"
 peer_steps="${PEER_STEPS:-20000}"
 peers="${CAAPS_PEERS:-$root/scripts/peers}"
 rounds="${ROUNDS:-3}"

@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! cargo run --release -p caaps-obks --example export_peer_case -- /tmp/obks_peer_case.json
-//! /work/obks-venv/bin/python caaps-obks/bench/scipy_obks_peer.py /tmp/obks_peer_case.json
+//! ../obks-venv/bin/python caaps-obks/bench/scipy_obks_peer.py /tmp/obks_peer_case.json
 //! ```
 
 use std::time::Instant;

@@ -90,9 +90,9 @@
 //!
 //! ```text
 //! cargo bench -p caaps-obks --bench settle
-//! python3 -m venv /work/obks-venv && /work/obks-venv/bin/pip install numpy scipy
+//! python3 -m venv ../obks-venv && ../obks-venv/bin/pip install numpy scipy
 //! cargo run --release -p caaps-obks --example export_peer_case -- /tmp/obks_peer_case.json
-//! /work/obks-venv/bin/python caaps-obks/bench/scipy_obks_peer.py /tmp/obks_peer_case.json
+//! ../obks-venv/bin/python caaps-obks/bench/scipy_obks_peer.py /tmp/obks_peer_case.json
 //! cargo run --release -p caaps-obks --example rover_experiments -- /tmp/rover_out 2
 //! ```
 //!

@@ -98,7 +98,7 @@
 //! Speed (training frames per second, one thread each, Pendulum-v1,
 //! policy `[64, 64, 64]`, value `[64, 64]`, 8000 frames per update, 32
 //! minibatches, 10 epochs, same machine at the same time):
-//! Stable-Baselines3 2.9.2 (`/work/shared/peers/sb3_ppo_peer.py
+//! Stable-Baselines3 2.9.2 (`scripts/peers/sb3_ppo_peer.py
 //! Pendulum-v1 40000 64,64,64 1`) against caaps-pg (`ppo_train
 //! Pendulum-v1 64,64,64 5 8000`, `RAYON_NUM_THREADS=1`, wall clock
 //! including start-up):
