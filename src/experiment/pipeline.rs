@@ -285,7 +285,8 @@ impl Study {
 
     fn write_config(&self) -> Result<()> {
         let text = toml::to_string_pretty(&self.cfg).context("serialising the config")?;
-        std::fs::write(self.out.join("config.toml"), text).context("writing config.toml")
+        caaps_core::write_atomic(&self.out.join("config.toml"), text.as_bytes())
+            .context("writing config.toml")
     }
 
     /// Whether the study runs over several training seeds (`seeds`).
@@ -355,14 +356,22 @@ impl Study {
     /// with several, the across-seed report in the study folder.
     pub fn report(&self) -> Result<()> {
         self.per_seed(Study::report_one)?;
-        if self.is_multi() {
-            let mut evals = Vec::new();
-            for s in self.seed_studies() {
-                evals.push(s.load_evaluation()?);
-            }
-            super::report::write_seeds_report(&self.out, &self.cfg, &evals)?;
-            println!("[report] {}", self.out.join("report.md").display());
+        self.write_seeds_report()
+    }
+
+    /// With several training seeds, the across-seed report from every
+    /// seed's evaluation (nothing for one seed).
+    fn write_seeds_report(&self) -> Result<()> {
+        if !self.is_multi() {
+            return Ok(());
         }
+        let evals = self
+            .seed_studies()
+            .iter()
+            .map(Study::load_evaluation)
+            .collect::<Result<Vec<_>>>()?;
+        super::report::write_seeds_report(&self.out, &self.cfg, &evals)?;
+        println!("[report] {}", self.out.join("report.md").display());
         Ok(())
     }
 
@@ -436,14 +445,7 @@ impl Study {
             s.evaluate_one()?;
             s.report_one()
         })?;
-        if self.is_multi() {
-            let evals = self
-                .seed_studies()
-                .iter()
-                .map(Study::load_evaluation)
-                .collect::<Result<Vec<_>>>()?;
-            super::report::write_seeds_report(&self.out, &self.cfg, &evals)?;
-        }
+        self.write_seeds_report()?;
         println!(
             "study {} done in {:.1} s: {}",
             self.cfg.name,
@@ -725,7 +727,12 @@ impl Study {
                     std::fs::remove_dir_all(&dir)
                         .with_context(|| format!("removing {}", dir.display()))?;
                 }
-                let todo = files.iter().filter(|f| !f.exists()).count();
+                let baselines = self.baseline_files();
+                let todo = files
+                    .iter()
+                    .chain(&baselines)
+                    .filter(|f| !f.exists())
+                    .count();
                 let shapes = &self.cfg.policies.shapes;
                 match &self.cfg.policies.distill {
                     None => {
@@ -811,7 +818,7 @@ impl Study {
                 println!(
                     "[policies] {} trained, {} already there ({:.1} s) in {}",
                     todo,
-                    files.len() - todo,
+                    files.len() + baselines.len() - todo,
                     t.elapsed().as_secs_f64(),
                     dir.display()
                 );
@@ -1245,14 +1252,15 @@ impl Study {
     /// Stage 3 for one training seed.
     fn evaluate_one(&self) -> Result<Evaluation> {
         let file = self.eval_file();
-        if !self.force && file.exists() {
-            let text = std::fs::read_to_string(&file)?;
-            if let Ok(e) = serde_json::from_str::<Evaluation>(&text)
-                && e.protocol == self.protocol()
-            {
-                println!("[evaluate] already done: {}", file.display());
-                return Ok(e);
-            }
+        // An evaluation made under another protocol (or an older format)
+        // is redone.
+        if !self.force
+            && file.exists()
+            && let Ok(e) = self.load_evaluation()
+            && e.protocol == self.protocol()
+        {
+            println!("[evaluate] already done: {}", file.display());
+            return Ok(e);
         }
         let t = Instant::now();
         let set = self.policy_set()?;

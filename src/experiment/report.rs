@@ -68,17 +68,17 @@ impl Decisions {
                 .map(|b| b.validation.task_return.mean)
                 .collect::<Vec<_>>(),
         );
-        let vs =
-            |pick: fn(&EvalReport) -> Vec<f64>, c: &super::pipeline::CaapsEval, which: bool| {
-                let m = if which { &c.validation } else { &c.report };
-                singles
-                    .iter()
-                    .map(|b| {
-                        let s = if which { &b.validation } else { &b.report };
-                        interval(paired(&pick(s), &pick(m)))
-                    })
-                    .collect::<Vec<_>>()
-            };
+        // Meta minus every single policy, on validation or test episodes.
+        let vs = |c: &super::pipeline::CaapsEval, validation: bool| {
+            let m = if validation { &c.validation } else { &c.report };
+            singles
+                .iter()
+                .map(|b| {
+                    let s = if validation { &b.validation } else { &b.report };
+                    interval(paired(&returns(s), &returns(m)))
+                })
+                .collect::<Vec<_>>()
+        };
         let flops_of = |f: &[Interval], flops: f64| -> Pareto {
             let pts: Vec<(f64, Interval)> = singles
                 .iter()
@@ -91,7 +91,7 @@ impl Decisions {
             .caaps
             .iter()
             .map(|c| {
-                let d = vs(returns, c, true);
+                let d = vs(c, true);
                 let flops = c.validation.flops_per_step();
                 Candidate {
                     flops,
@@ -101,7 +101,7 @@ impl Decisions {
                 }
             })
             .collect();
-        let test_vs: Vec<Vec<Interval>> = e.caaps.iter().map(|c| vs(returns, c, false)).collect();
+        let test_vs: Vec<Vec<Interval>> = e.caaps.iter().map(|c| vs(c, false)).collect();
         let test_pareto = e
             .caaps
             .iter()
@@ -137,7 +137,7 @@ impl Decisions {
 /// A difference in report.json: mean, the half-width of the 95% interval
 /// and its ends (a bootstrap interval over seeds need not be symmetric:
 /// `ci95` is then half its width).
-#[derive(Serialize)]
+#[derive(Clone, Serialize)]
 struct JsonDiff {
     mean: f64,
     ci95: f64,
@@ -628,7 +628,7 @@ struct JsonAggCaaps {
     pareto: &'static str,
 }
 
-#[derive(Serialize)]
+#[derive(Clone, Serialize)]
 struct JsonAggHeadline {
     w: f64,
     chosen_on: &'static str,
@@ -917,14 +917,14 @@ pub fn write_seeds_report(out: &Path, cfg: &ExperimentConfig, evals: &[Evaluatio
     }
     caaps_core::write_atomic(&out.join("report.md"), md.as_bytes()).context("writing report.md")?;
 
-    let (h_top, h_agg) = (headline_i.map(headline), headline_i.map(headline));
+    let h_agg = headline_i.map(headline);
     let json = JsonSeedsReport {
         name: &cfg.name,
         env: &first.env,
         protocol: JsonProtocol::of(p, &seeds),
         candidates: &first.candidates,
         seeds: per_seed,
-        headline: h_top,
+        headline: h_agg.clone(),
         aggregate: JsonAggregate {
             training_seeds: &seeds,
             bootstrap_resamples: BOOTSTRAP_RESAMPLES,
