@@ -1,11 +1,12 @@
 //! Meta-policy rollout throughput on Pendulum-v1: a randomly initialised
 //! thesis selector over the four candidate shapes `[]`, `[64]`, `[64, 64]`,
-//! `[64, 64, 64]` (the same setting as `shared/peers/caaps_numpy_peer.py`),
+//! `[64, 64, 64]` (the same setting as `scripts/peers/caaps_numpy_peer.py`),
 //! and the inference time per step of the meta-policy against the largest
 //! policy alone.
 //!
-//! `cargo bench --bench rollout`; `scripts/bench-rollout.sh` runs the numpy
-//! peer beside it and prints the ratio.
+//! `cargo bench --bench rollout`; the numpy peer to run beside it is
+//! `scripts/peers/caaps_numpy_peer.py Pendulum-v1` (docs/RESULTS.md, "Meta-policy
+//! rollout against the numpy peer", has both and the ratio).
 
 use std::hint::black_box;
 use std::sync::Arc;

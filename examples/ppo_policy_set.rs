@@ -1,4 +1,4 @@
-//! Trains the four candidate shapes of SPEC.md (`[]`, `[64]`, `[64,64]`,
+//! Trains the thesis' four candidate shapes (`[]`, `[64]`, `[64,64]`,
 //! `[64,64,64]`) with PPO in one call and evaluates each on 100 episodes.
 //!
 //! ```text

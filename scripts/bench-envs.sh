@@ -2,7 +2,7 @@
 # Steps/s of caaps-envs next to Gymnasium 1.4.0 on the same machine, one
 # environment at a time (peer, then ours), and the ratio.
 #
-#   peer: shared/peers/gym_step_peer.py ENV_ID STEPS  (random actions, reset on done)
+#   peer: scripts/peers/gym_step_peer.py ENV_ID STEPS  (random actions, reset on done)
 #   ours: cargo bench -p caaps-envs --bench step      (the same protocol, benches/step.rs)
 #
 # The machine is shared and noisy: quote ratios from one run of this script,

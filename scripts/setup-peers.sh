@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Sets up the Python peers of shared/peers/ (what a user would run instead of
+# Sets up the Python peers of scripts/peers/ (what a user would run instead of
 # caaps, for side-by-side benchmarks) in a virtual environment outside the
 # repository:
 #

@@ -186,11 +186,49 @@ fn info(file: &std::path::Path, json: bool) -> Result<()> {
     Ok(())
 }
 
-fn main() -> Result<()> {
+/// Ctrl-C (SIGINT) and SIGTERM ask the run to stop: the trainer in
+/// progress writes its checkpoint and the command exits with 128 + the
+/// signal's number, telling how to resume. A second signal ends the process
+/// at once.
+fn install_stop_handlers() -> Result<()> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    use std::sync::Arc;
+    use std::sync::atomic::AtomicBool;
+    let again = Arc::new(AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM] {
+        // Registered first, so it sees `again` as the previous signal left it.
+        signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, Arc::clone(&again))?;
+        signal_hook::flag::register(sig, Arc::clone(&again))?;
+        signal_hook::flag::register_usize(sig, caaps::core::stop::flag(), sig as usize)?;
+    }
+    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
     // A closed stdout (`caaps run ... | head`) ends the process quietly, as
     // it ends `cat`, instead of a panic in `println!`.
     sigpipe::reset();
-    let cli = Cli::parse();
+    let result = install_stop_handlers().and_then(|()| command(Cli::parse()));
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => match caaps::core::stop::requested() {
+            Some(sig) => {
+                eprintln!("caaps: {e:#}");
+                eprintln!(
+                    "caaps: stopped by {}; everything finished so far is kept. Run the same command again to resume.",
+                    caaps::core::stop::signal_name(sig)
+                );
+                std::process::ExitCode::from((128 + sig).min(255) as u8)
+            }
+            None => {
+                eprintln!("Error: {e:?}");
+                std::process::ExitCode::FAILURE
+            }
+        },
+    }
+}
+
+fn command(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Envs) => envs(),
         Some(Command::Info { file, json }) => info(&file, json),

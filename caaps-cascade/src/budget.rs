@@ -8,8 +8,8 @@
 //! the request is `b * F_max` FLOPs per step on average over an episode.
 //! The realised cost of an episode is
 //! `c = (policy FLOPs + selector FLOPs) / (steps * F_max)` (selector FLOPs
-//! only with `count_selector`, the default, which is SPEC.md's amortized
-//! cost).
+//! only with `count_selector`, the default, which is the thesis' amortized
+//! cost, `docs/THESIS.md#selector-and-meta-policy`).
 //!
 //! # The selector: scores minus a budget-dependent price of compute
 //!
@@ -26,8 +26,8 @@
 //! dearer candidate, so with `theta_c < 0` the realised cost grows with
 //! the budget and the selector interpolates between budgets instead of
 //! jumping between two regimes. Without it (a plain MLP on `[obs, x_b]`)
-//! CEM found selectors whose realised cost jumped from 0.58 to 0.89 of
-//! the largest candidate between budgets 0.7 and 0.8 (15-24% worst gaps).
+//! CEM found selectors whose realised cost jumped between regimes from one
+//! budget to the next, far from the request in between.
 //! The base multiplier is two parameters that CEM learns with the
 //! network, as a function of `b`.
 //!
@@ -35,8 +35,8 @@
 //!
 //! A price that is fixed per budget only tracks the request on average
 //! over the states the training episodes visited, and CEM's ranking
-//! cannot make it exact: on Pendulum the fixed price missed budgets 0.1,
-//! 0.7 and 0.9 by 12-17% (docs/RESULTS.md). So the price also reacts to
+//! cannot make it exact (docs/RESULTS.md, "Budget-conditioned selector",
+//! for the paced selector's gaps). So the price also reacts to
 //! what the episode has spent so far, in the manner of RCPO's dual ascent
 //! on the multiplier (and of budget pacing in ad auctions), but inside the
 //! episode and at deployment:

@@ -580,6 +580,10 @@ impl CascadeReinforce {
 }
 
 impl Trainer for CascadeReinforce {
+    /// A baseline without a value function has no value loss (NaN).
+    fn metric_may_be_undefined(&self, name: &str) -> bool {
+        name == "value_loss"
+    }
     type Problem = CascadeTask;
     type State = CascadeReinforceState;
 

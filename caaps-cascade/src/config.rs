@@ -129,7 +129,8 @@ pub struct BudgetConfig {
     /// (a dead zone, so the selector may trade a little cost for reward).
     pub tolerance: f64,
     /// Whether the selector's FLOPs count towards the realised cost
-    /// (SPEC.md's amortized cost: selector + chosen policy).
+    /// (the thesis' amortized cost: selector + chosen policy,
+    /// `docs/THESIS.md#selector-and-meta-policy`).
     pub count_selector: bool,
     /// Keep every choice at least this many steps (hysteresis; 1: off).
     pub min_dwell: usize,

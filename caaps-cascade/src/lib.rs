@@ -1,6 +1,7 @@
 //! # caaps-cascade
 //!
-//! Two selector variants from the thesis' future-work list, each an
+//! Two selector variants from the thesis' future-work list
+//! (`docs/THESIS.md#future-work`), each an
 //! [`caaps_core::Agent`] built on core's traits, so core's rollouts,
 //! evaluation, reports and model files work for them unchanged:
 //!

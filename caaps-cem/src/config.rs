@@ -307,7 +307,7 @@ impl CemConfig {
                 value: self.var_floor,
             });
         }
-        if self.antithetic && self.samples % 2 != 0 {
+        if self.antithetic && !self.samples.is_multiple_of(2) {
             return Err(CemError::AntitheticOddSamples {
                 samples: self.samples,
             });

@@ -1,7 +1,7 @@
 //! # caaps-cem
 //!
 //! The Cross-Entropy Method, the trainer of the thesis (Algorithm 2, with
-//! Table A.2 as the defaults), as a [`caaps_core::Trainer`] over any
+//! Table A.2 as the defaults; `docs/THESIS.md#cem-training`), as a [`caaps_core::Trainer`] over any
 //! [`caaps_core::Objective`]: the CAAPS selector objective
 //! (`SelectorTask::objective(SelectMode::Argmax)`), a policy's weights
 //! ([`PolicyFactory`] with `RolloutObjective`), or any function
@@ -52,27 +52,15 @@
 //!
 //! ## Speed
 //!
-//! `cargo bench -p caaps-cem --bench pendulum` measures Table A.2 epochs on
+//! `cargo bench -p caaps-cem --bench pendulum` times Table A.2 epochs on
 //! the CAAPS Pendulum-v1 selector objective (four random-weight candidates
 //! `[]`, `[64]`, `[64,64]`, `[64,64,64]`, thesis selector with 132
-//! parameters): 1000 samples x 10 rollouts x 200 steps = 2e6 meta-policy
-//! steps per epoch. On the project's 2-core machine, when it was quiet
-//! (load average 1):
-//!
-//! | | 1 thread | 2 threads |
-//! |---|---|---|
-//! | epoch | 0.81 s | 0.40 s (2.0x) |
-//! | meta-policy steps/s | 2.5 M | 5.0 M |
-//! | trainer's own work per epoch (132 000 normals, seeds, ranking, refit) | 1.4 ms (0.17%) | 0.9 ms (0.23%) |
-//!
-//! The whole 100-epoch Table A.2 run (2e8 meta-policy steps) is 40 s
-//! extrapolated on an idle machine; run through `Executor`
-//! (`CEM_BENCH_FULL=1`) it took 54 s and 75 s while other builds shared
-//! the cores, ending on the same bits both times. The numpy peer
-//! (`caaps_numpy_peer.py Pendulum-v1`) does 43 000 steps/s at the same
-//! load: 58x slower than one of our threads. All the time is in the
-//! rollouts; per step on one thread: environment 28 ns, selector 88 ns,
-//! candidates 31 / 134 / 300 / 515 ns.
+//! parameters; 1000 samples x 10 rollouts x 200 steps = 2e6 meta-policy
+//! steps per epoch), and with `CEM_BENCH_FULL=1` the whole 100-epoch run
+//! through `Executor`. The trainer's own work (sampling, ranking, refit) is
+//! a fraction of a percent of an epoch: the time is in the rollouts.
+//! Measured numbers, with one and two threads and against the numpy peer:
+//! docs/RESULTS.md, "CEM" and "Meta-policy rollout against the numpy peer".
 
 mod cem;
 mod config;

@@ -13,8 +13,8 @@
 //!
 //! The ceiling of Algorithm 1 collapses costs: with 26 observations and 6
 //! actions `[64, 64]` and `[64, 64, 64]` both get `p = 1`, and the selector
-//! has no reason to prefer the cheaper one. [`CostModel::costs`] reports
-//! such collisions as warnings.
+//! has no reason to prefer the cheaper one (`docs/THESIS.md#cost-model`).
+//! [`CostModel::costs`] reports such collisions as warnings.
 
 use serde::{Deserialize, Serialize};
 

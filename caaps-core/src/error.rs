@@ -75,6 +75,40 @@ pub enum CoreError {
         /// The step of the episode at which it happened.
         step: usize,
     },
+    /// A stop was requested (Ctrl-C, SIGTERM; see [`crate::stop`]): the run
+    /// wrote the checkpoint it had and returned. Rerunning resumes.
+    #[error(
+        "interrupted by {} during {during}{}",
+        crate::stop::signal_name(*.signal),
+        .checkpoint.as_ref().map(|c| format!(" (checkpoint written: {c})")).unwrap_or_default()
+    )]
+    Interrupted {
+        /// The number of the signal that asked for the stop.
+        signal: usize,
+        /// What was running.
+        during: String,
+        /// The checkpoint written on the way out, if the run keeps one.
+        checkpoint: Option<String>,
+    },
+    /// A trainer's iteration produced a NaN or infinite metric (a loss, a
+    /// return, a parameter norm): the run stopped without writing that
+    /// iteration's checkpoint, so the last good one stays.
+    #[error(
+        "{trainer} diverged at iteration {iter}: {metric} = {value}{}",
+        .checkpoint.as_ref().map(|c| format!(" (the last good checkpoint, {c}, is kept)")).unwrap_or_default()
+    )]
+    Diverged {
+        /// The trainer's name.
+        trainer: String,
+        /// The iteration (0-based) whose metrics were not finite.
+        iter: usize,
+        /// The first metric that was not finite.
+        metric: String,
+        /// Its value.
+        value: f64,
+        /// The checkpoint kept, if the run keeps one.
+        checkpoint: Option<String>,
+    },
     /// A trainer-specific failure, reported by a trainer crate.
     #[error("trainer: {0}")]
     Trainer(String),

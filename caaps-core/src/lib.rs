@@ -43,6 +43,7 @@ pub mod rollout;
 pub mod selector;
 pub mod space;
 pub mod stats;
+pub mod stop;
 pub mod testing;
 pub mod trainer;
 

@@ -1,9 +1,10 @@
 //! Small numeric kernels used on the hot path: a vectorisable `tanh`, dense
 //! layer application and summary statistics.
 //!
-//! `f32::tanh` calls libm one element at a time (about 10-20 ns each); a
-//! `[64, 64, 64]` policy needs 192 of them per step, which would cost more
-//! than the matrix products. [`tanh_inplace`] evaluates an odd Taylor
+//! `f32::tanh` calls libm one element at a time; a `[64, 64, 64]` policy
+//! needs 192 of them per step, which would cost more than the matrix
+//! products (the forward pass per shape: docs/RESULTS.md, "MLP forward pass
+//! per shape"). [`tanh_inplace`] evaluates an odd Taylor
 //! polynomial near zero and `(1 - e) / (1 + e)` with `e = exp(-2|x|)`
 //! elsewhere, with a branch-free `exp` (Cody-Waite range reduction and a
 //! degree-7 polynomial), so LLVM vectorises it. Maximum absolute error

@@ -8,7 +8,8 @@
 //! vectorised axpys; model files use PyTorch's `[out, in]` layout and are
 //! transposed on load.
 //!
-//! FLOPs of one forward pass follow the thesis: `2 x sum fan_in x fan_out`
+//! FLOPs of one forward pass follow the thesis
+//! (`docs/THESIS.md#candidates-and-their-cost`): `2 x sum fan_in x fan_out`
 //! over the weight matrices; biases, activations and normalisation are not
 //! counted.
 
@@ -148,7 +149,13 @@ impl ForwardBuf {
 }
 
 /// A multi-layer perceptron policy or network.
+///
+/// Deserialising one (a checkpoint's state) checks it as
+/// [`Mlp::from_layers`] does, and that the stored sizes agree with the
+/// layers, so a corrupt or edited checkpoint is an error rather than a
+/// network whose forward pass would index out of bounds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "MlpFields")]
 pub struct Mlp {
     obs_dim: usize,
     hidden: Vec<usize>,
@@ -160,6 +167,37 @@ pub struct Mlp {
     pub log_std: Vec<f32>,
     /// Optional observation normaliser applied before the first layer.
     pub norm: Option<RunningNorm>,
+}
+
+/// The serialised fields of an [`Mlp`], checked by `TryFrom` on the way in.
+#[derive(Deserialize)]
+struct MlpFields {
+    obs_dim: usize,
+    hidden: Vec<usize>,
+    out_dim: usize,
+    activation: Activation,
+    head: Head,
+    layers: Vec<Layer>,
+    log_std: Vec<f32>,
+    norm: Option<RunningNorm>,
+}
+
+impl TryFrom<MlpFields> for Mlp {
+    type Error = CoreError;
+
+    fn try_from(f: MlpFields) -> Result<Self> {
+        let m = Mlp::from_layers(f.layers, f.activation, f.head, f.log_std, f.norm)?;
+        if (m.obs_dim, &m.hidden, m.out_dim) != (f.obs_dim, &f.hidden, f.out_dim) {
+            return Err(CoreError::config(
+                "mlp",
+                format!(
+                    "stored sizes (obs_dim {}, hidden {:?}, out_dim {}) disagree with its layers (obs_dim {}, hidden {:?}, out_dim {})",
+                    f.obs_dim, f.hidden, f.out_dim, m.obs_dim, m.hidden, m.out_dim
+                ),
+            ));
+        }
+        Ok(m)
+    }
 }
 
 impl Mlp {
@@ -216,10 +254,20 @@ impl Mlp {
             }
         }
         for (k, l) in layers.iter().enumerate() {
-            if l.w.len() != l.fan_in * l.fan_out || l.b.len() != l.fan_out {
+            let expected = l
+                .fan_in
+                .checked_mul(l.fan_out)
+                .and_then(|n| n.checked_add(l.fan_out));
+            if l.fan_out == 0 {
+                return Err(CoreError::config(
+                    "layers",
+                    format!("layer {k} has no outputs (fan_out 0)"),
+                ));
+            }
+            if Some(l.w.len()) != l.fan_in.checked_mul(l.fan_out) || l.b.len() != l.fan_out {
                 return Err(CoreError::Dimension {
                     what: format!("parameters of layer {k}"),
-                    expected: l.fan_in * l.fan_out + l.fan_out,
+                    expected: expected.unwrap_or(usize::MAX),
                     got: l.w.len() + l.b.len(),
                 });
             }
@@ -367,21 +415,34 @@ impl Mlp {
     /// Whether any weight, bias, log std or normaliser statistic is NaN or
     /// infinite; returns where.
     pub fn find_non_finite(&self) -> Option<String> {
+        self.first_non_finite().map(|(at, _)| at)
+    }
+
+    /// The first NaN or infinite weight, bias, log std or normaliser
+    /// statistic: where (`layers.1.weight`, `log_std`, `obs_norm`) and its
+    /// value.
+    pub fn first_non_finite(&self) -> Option<(String, f64)> {
+        let bad = |v: &[f32]| v.iter().find(|x| !x.is_finite()).map(|x| *x as f64);
         for (k, l) in self.layers.iter().enumerate() {
-            if l.w.iter().any(|x| !x.is_finite()) {
-                return Some(format!("layers.{k}.weight"));
+            if let Some(x) = bad(&l.w) {
+                return Some((format!("layers.{k}.weight"), x));
             }
-            if l.b.iter().any(|x| !x.is_finite()) {
-                return Some(format!("layers.{k}.bias"));
+            if let Some(x) = bad(&l.b) {
+                return Some((format!("layers.{k}.bias"), x));
             }
         }
-        if self.log_std.iter().any(|x| !x.is_finite()) {
-            return Some("log_std".into());
+        if let Some(x) = bad(&self.log_std) {
+            return Some(("log_std".into(), x));
         }
         if let Some(n) = &self.norm
-            && (n.mean.iter().chain(&n.var).any(|x| !x.is_finite()) || !n.count.is_finite())
+            && let Some(x) = n
+                .mean
+                .iter()
+                .chain(&n.var)
+                .chain(std::iter::once(&n.count))
+                .find(|x| !x.is_finite())
         {
-            return Some("obs_norm".into());
+            return Some(("obs_norm".into(), *x));
         }
         None
     }

@@ -227,9 +227,9 @@ pub fn save_mlp(path: &Path, mlp: &Mlp, kind: ModelKind, meta: &ModelMeta) -> Re
     {
         std::fs::create_dir_all(dir).map_err(|e| CoreError::io(dir, e))?;
     }
-    let tmp = path.with_extension("safetensors.tmp");
-    std::fs::write(&tmp, bytes).map_err(|e| CoreError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| CoreError::io(path, e))
+    // Temporary file, fsync, rename, folder fsync: a killed run or a full
+    // disk leaves the previous file or none, never a torn one.
+    crate::trainer::write_atomic(path, &bytes)
 }
 
 /// The same safetensors file with its JSON header's keys sorted, so that
@@ -330,13 +330,22 @@ fn meta_usize(path: &Path, md: &HashMap<String, String>, key: &str) -> Result<us
 /// Reads a model file: the network, what it is, and its metadata.
 pub fn load_mlp(path: &Path) -> Result<(Mlp, ModelKind, ModelMeta)> {
     let bytes = std::fs::read(path).map_err(|e| CoreError::io(path, e))?;
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| {
+    parse_mlp(&bytes, &path.display().to_string())
+}
+
+/// Parses the bytes of a model file (what [`load_mlp`] does once the file
+/// is read): the network, what it is, and its metadata. `what` names the
+/// bytes in errors (a path, or `"<memory>"`). Every malformed input is an
+/// error ([`CoreError::Model`]) naming what is wrong, never a panic.
+pub fn parse_mlp(bytes: &[u8], what: &str) -> Result<(Mlp, ModelKind, ModelMeta)> {
+    let path = Path::new(what);
+    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| {
         err(
             path,
             format!("not a readable safetensors file ({e}); truncated or corrupt?"),
         )
     })?;
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| {
+    let st = SafeTensors::deserialize(bytes).map_err(|e| {
         err(
             path,
             format!("not a readable safetensors file ({e}); truncated or corrupt?"),

@@ -5,7 +5,13 @@ use serde::{Deserialize, Serialize};
 
 /// Running mean and variance of observations, merged with Chan et al.'s
 /// parallel update, and the normalising map they define.
+///
+/// Deserialising one (from a checkpoint) checks that `mean` and `var` have
+/// the same length, that `clip` is a non-negative number and `eps` a finite
+/// non-negative one, and computes the coefficients [`RunningNorm::apply`]
+/// uses.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "NormFields")]
 pub struct RunningNorm {
     /// Running mean per dimension.
     pub mean: Vec<f64>,
@@ -26,6 +32,50 @@ struct NormCache {
     mean: Vec<f32>,
     inv_std: Vec<f32>,
     clip: f32,
+}
+
+/// The serialised fields of a [`RunningNorm`], checked on the way in.
+#[derive(Deserialize)]
+struct NormFields {
+    mean: Vec<f64>,
+    var: Vec<f64>,
+    count: f64,
+    clip: f64,
+    eps: f64,
+}
+
+impl TryFrom<NormFields> for RunningNorm {
+    type Error = crate::error::CoreError;
+
+    fn try_from(f: NormFields) -> std::result::Result<Self, Self::Error> {
+        let bad = |reason: String| crate::error::CoreError::config("obs_norm", reason);
+        if f.mean.len() != f.var.len() {
+            return Err(bad(format!(
+                "`mean` has {} entries but `var` has {}",
+                f.mean.len(),
+                f.var.len()
+            )));
+        }
+        if f.clip.is_nan() || f.clip < 0.0 {
+            return Err(bad(format!("`clip` is {}; a number >= 0 expected", f.clip)));
+        }
+        if !f.eps.is_finite() || f.eps < 0.0 {
+            return Err(bad(format!(
+                "`eps` is {}; a finite number >= 0 expected",
+                f.eps
+            )));
+        }
+        let mut n = RunningNorm {
+            mean: f.mean,
+            var: f.var,
+            count: f.count,
+            clip: f.clip,
+            eps: f.eps,
+            cache: None,
+        };
+        n.refresh();
+        Ok(n)
+    }
 }
 
 impl RunningNorm {

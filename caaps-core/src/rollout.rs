@@ -2,7 +2,8 @@
 //!
 //! Per episode: the task return (undiscounted, what the thesis tables
 //! show), the discounted augmented return of the objective
-//! `sum_t gamma^t (r_t - w p(chosen_t) - s [switched_t])`, the length, the
+//! `sum_t gamma^t (r_t - w p(chosen_t) - s [switched_t])`
+//! (`docs/THESIS.md#augmented-reward`), the length, the
 //! FLOPs spent in policies and in the selector, how often each candidate
 //! acted and how often the choice switched.
 
@@ -246,6 +247,7 @@ where
     let episodes = seeds
         .par_iter()
         .map(|s| {
+            crate::stop::check("evaluation")?;
             let mut env = maker();
             let mut agent = make_agent()?;
             run_episode(env.as_mut(), agent.as_mut(), *s, spec, None)

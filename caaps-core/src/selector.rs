@@ -1,9 +1,10 @@
 //! Selectors: networks that score the candidates from the observation.
 //!
 //! The thesis selector is `obs -> Linear(4K) -> tanh -> Linear(K) -> argmax`
-//! ([`MlpSelector::thesis`]). A [`Selector`] only produces the `K` scores;
-//! how they become a choice (argmax, or softmax sampling for policy-gradient
-//! trainers) is the [`SelectMode`] of the [`crate::MetaPolicy`].
+//! ([`MlpSelector::thesis`]; `docs/THESIS.md#selector-and-meta-policy`).
+//! A [`Selector`] only produces the `K` scores; how they become a choice
+//! (argmax, or softmax sampling for policy-gradient trainers) is the
+//! [`SelectMode`] of the [`crate::MetaPolicy`].
 
 use serde::{Deserialize, Serialize};
 
@@ -128,7 +129,8 @@ mod tests {
 
     #[test]
     fn thesis_selector_flops() {
-        // SPEC.md: 44 observations, 3 candidates -> 1128 FLOPs.
+        // Thesis Table B.2 (docs/THESIS.md#table-b2): 44 observations,
+        // 3 candidates -> 1128 FLOPs.
         assert_eq!(MlpSelector::thesis(44, 3).flops(), 1128);
         assert_eq!(
             MlpSelector::thesis(3, 4).num_params(),

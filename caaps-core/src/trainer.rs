@@ -19,6 +19,9 @@ use std::path::{Path, PathBuf};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+use std::sync::Arc;
+use std::sync::atomic::AtomicUsize;
+
 use crate::error::{CoreError, Result};
 use crate::rng::{Rng, derive_seed, rng};
 
@@ -79,6 +82,14 @@ pub trait Trainer {
     /// Stop early with a reason (convergence and the like).
     fn terminate(&self, _state: &Self::State) -> Option<String> {
         None
+    }
+    /// Whether the metric `name` may legitimately be NaN or infinite (a
+    /// mean over no finished episode, say). Every other metric must be
+    /// finite: the [`Executor`] stops a run whose iteration reports a
+    /// non-finite one with [`CoreError::Diverged`]. The default allows
+    /// none.
+    fn metric_may_be_undefined(&self, _name: &str) -> bool {
+        false
     }
 }
 
@@ -166,7 +177,7 @@ impl LogObserver {
 
 impl Observer for LogObserver {
     fn iteration(&mut self, iter: usize, metrics: &Metrics) -> Result<()> {
-        if (iter + 1) % self.every == 0 {
+        if (iter + 1).is_multiple_of(self.every) {
             let msg = metrics
                 .0
                 .iter()
@@ -218,8 +229,12 @@ impl Observer for JsonlObserver {
         } else {
             String::new()
         };
-        let mut f = fs::File::create(&self.path).map_err(|e| CoreError::io(&self.path, e))?;
-        f.write_all(kept.as_bytes())
+        // The kept lines replace the file atomically: a run killed here
+        // leaves the old curve, not a truncated one.
+        write_atomic(&self.path, kept.as_bytes())?;
+        let f = fs::OpenOptions::new()
+            .append(true)
+            .open(&self.path)
             .map_err(|e| CoreError::io(&self.path, e))?;
         self.file = Some(f);
         Ok(())
@@ -262,18 +277,64 @@ pub fn read_checkpoint<S: DeserializeOwned>(path: &Path) -> Result<(usize, S)> {
 
 fn load_checkpoint<S: DeserializeOwned>(path: &Path) -> Result<CheckpointFile<S>> {
     let text = fs::read_to_string(path).map_err(|e| CoreError::io(path, e))?;
-    let f: CheckpointFile<S> = serde_json::from_str(&text).map_err(|e| CoreError::Checkpoint {
-        path: path.display().to_string(),
-        reason: format!("not a readable caaps checkpoint: {e}"),
+    parse_checkpoint_file(&text, &path.display().to_string())
+}
+
+/// Parses the text of a checkpoint file (what [`read_checkpoint`] does once
+/// the file is read): the next iteration index and the state. `what` names
+/// the text in errors. Every malformed input is an error
+/// ([`CoreError::Checkpoint`]), never a panic.
+pub fn parse_checkpoint<S: DeserializeOwned>(text: &str, what: &str) -> Result<(usize, S)> {
+    let f: CheckpointFile<S> = parse_checkpoint_file(text, what)?;
+    Ok((f.next_iter, f.state))
+}
+
+fn parse_checkpoint_file<S: DeserializeOwned>(text: &str, what: &str) -> Result<CheckpointFile<S>> {
+    let f: CheckpointFile<S> = serde_json::from_str(text).map_err(|e| CoreError::Checkpoint {
+        path: what.to_string(),
+        reason: format!("{UNREADABLE}: {e}"),
     })?;
     if f.format != "caaps-checkpoint-1" {
         return Err(CoreError::Checkpoint {
-            path: path.display().to_string(),
+            path: what.to_string(),
             reason: format!("unknown format {:?}", f.format),
         });
     }
     Ok(f)
 }
+
+/// Reads the checkpoint at `path`; one that cannot be parsed at all (a torn
+/// or foreign file) is renamed to `<path>.corrupt` with a message on
+/// standard error, and the run starts over (`None`). A readable checkpoint
+/// of another format is still an error.
+fn load_or_set_aside<S: DeserializeOwned>(path: &Path) -> Result<Option<CheckpointFile<S>>> {
+    match load_checkpoint(path) {
+        Ok(f) => Ok(Some(f)),
+        Err(CoreError::Checkpoint { reason, .. }) if reason.starts_with(UNREADABLE) => {
+            let aside = set_aside(path)?;
+            eprintln!(
+                "caaps: checkpoint {} is corrupt ({reason}); moved to {}, starting this trainer over",
+                path.display(),
+                aside.display()
+            );
+            Ok(None)
+        }
+        Err(e) => Err(e),
+    }
+}
+
+/// Renames a corrupt `path` to `<path>.corrupt` (replacing an older one)
+/// and returns the new name, so that it is kept for inspection but never
+/// read again.
+pub fn set_aside(path: &Path) -> Result<PathBuf> {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".corrupt");
+    let aside = path.with_file_name(name);
+    fs::rename(path, &aside).map_err(|e| CoreError::io(path, e))?;
+    Ok(aside)
+}
+
+const UNREADABLE: &str = "not a readable caaps checkpoint";
 
 /// Writes `value` as JSON to `path` atomically (a temporary file renamed
 /// over the target), so a run killed while writing leaves the previous
@@ -299,11 +360,28 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(".tmp");
     let tmp = path.with_file_name(name);
-    let mut f = fs::File::create(&tmp).map_err(|e| CoreError::io(&tmp, e))?;
-    f.write_all(bytes)
-        .and_then(|_| f.sync_all())
-        .map_err(|e| CoreError::io(&tmp, e))?;
-    fs::rename(&tmp, path).map_err(|e| CoreError::io(path, e))
+    let written = fs::File::create(&tmp).and_then(|mut f| {
+        f.write_all(bytes)?;
+        f.sync_all()
+    });
+    if let Err(e) = written {
+        // A full disk: free what was written, keep the old file.
+        let _ = fs::remove_file(&tmp);
+        return Err(CoreError::io(path, e));
+    }
+    fs::rename(&tmp, path).map_err(|e| CoreError::io(path, e))?;
+    // The rename itself is made durable by syncing the folder (where the
+    // platform allows opening one).
+    if let Some(dir) = path.parent()
+        && let Ok(d) = fs::File::open(if dir.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            dir
+        })
+    {
+        let _ = d.sync_all();
+    }
+    Ok(())
 }
 
 /// How a run ended.
@@ -327,6 +405,7 @@ pub struct Executor<T: Trainer> {
     checkpoint: Option<(PathBuf, usize)>,
     resume: bool,
     observers: Vec<Box<dyn Observer>>,
+    stop: Arc<AtomicUsize>,
 }
 
 impl<T: Trainer> Executor<T> {
@@ -339,6 +418,7 @@ impl<T: Trainer> Executor<T> {
             checkpoint: None,
             resume: true,
             observers: Vec::new(),
+            stop: crate::stop::flag(),
         }
     }
 
@@ -359,6 +439,15 @@ impl<T: Trainer> Executor<T> {
     /// Whether to resume from an existing checkpoint (default true).
     pub fn resume(mut self, yes: bool) -> Self {
         self.resume = yes;
+        self
+    }
+
+    /// Watches `flag` instead of the process-wide [`crate::stop::flag`]:
+    /// when it is set (to a signal number), the run writes its checkpoint
+    /// before the next iteration and returns [`CoreError::Interrupted`].
+    #[must_use]
+    pub fn stop_flag(mut self, flag: Arc<AtomicUsize>) -> Self {
+        self.stop = flag;
         self
     }
 
@@ -384,8 +473,8 @@ impl<T: Trainer> Executor<T> {
         if let Some((path, _)) = &self.checkpoint
             && self.resume
             && path.exists()
+            && let Some(f) = load_or_set_aside::<T::State>(path)?
         {
-            let f: CheckpointFile<T::State> = load_checkpoint(path)?;
             let bad = |reason: String| CoreError::Checkpoint {
                 path: path.display().to_string(),
                 reason,
@@ -427,10 +516,59 @@ impl<T: Trainer> Executor<T> {
             reason = r;
         } else {
             while iter < max_iters {
+                if let Some(signal) = crate::stop::requested_on(&self.stop) {
+                    let checkpoint = match &self.checkpoint {
+                        Some((path, _)) => {
+                            self.save(path, iter, &state, &fingerprint)?;
+                            Some(path.display().to_string())
+                        }
+                        None => None,
+                    };
+                    return Err(CoreError::Interrupted {
+                        signal,
+                        during: format!("{name} iteration {iter}"),
+                        checkpoint,
+                    });
+                }
                 let mut r = rng(derive_seed(self.seed, STREAM_ITER, iter as u64));
-                last = self.trainer.next_iter(problem, &mut state, &mut r)?;
+                last = match self.trainer.next_iter(problem, &mut state, &mut r) {
+                    Ok(m) => m,
+                    // A trainer's own divergence check: name the checkpoint
+                    // that stays.
+                    Err(CoreError::Diverged {
+                        trainer,
+                        iter,
+                        metric,
+                        value,
+                        checkpoint: None,
+                    }) => {
+                        return Err(CoreError::Diverged {
+                            trainer,
+                            iter,
+                            metric,
+                            value,
+                            checkpoint: self.kept_checkpoint(),
+                        });
+                    }
+                    Err(e) => return Err(e),
+                };
                 for o in &mut self.observers {
                     o.iteration(iter, &last)?;
+                }
+                if let Some((metric, value)) = last
+                    .0
+                    .iter()
+                    .find(|(n, v)| !v.is_finite() && !self.trainer.metric_may_be_undefined(n))
+                {
+                    // This iteration's state is not saved: the last good
+                    // checkpoint stays.
+                    return Err(CoreError::Diverged {
+                        trainer: name.to_string(),
+                        iter,
+                        metric: metric.clone(),
+                        value: *value,
+                        checkpoint: self.kept_checkpoint(),
+                    });
                 }
                 iter += 1;
                 if let Some((path, every)) = &self.checkpoint
@@ -456,6 +594,14 @@ impl<T: Trainer> Executor<T> {
             reason,
             last_metrics: last,
         })
+    }
+
+    /// The checkpoint file on disk, if the run keeps one.
+    fn kept_checkpoint(&self) -> Option<String> {
+        self.checkpoint
+            .as_ref()
+            .filter(|(p, _)| p.exists())
+            .map(|(p, _)| p.display().to_string())
     }
 
     fn save(
@@ -505,6 +651,124 @@ mod tests {
         }
     }
 
+    /// A walk whose iteration `at` reports a NaN loss.
+    struct Blowup {
+        at: usize,
+    }
+    impl Trainer for Blowup {
+        type Problem = ();
+        type State = Vec<f64>;
+        fn name(&self) -> &'static str {
+            "blowup"
+        }
+        fn max_iters(&self) -> usize {
+            10
+        }
+        fn init(&mut self, _: &(), _: &mut Rng) -> Result<Vec<f64>> {
+            Ok(Vec::new())
+        }
+        fn next_iter(&mut self, _: &(), s: &mut Vec<f64>, _: &mut Rng) -> Result<Metrics> {
+            s.push(s.len() as f64);
+            let loss = if s.len() == self.at + 1 {
+                f64::NAN
+            } else {
+                1.0
+            };
+            Ok(Metrics::new()
+                .with("undefined", f64::NAN)
+                .with("loss", loss))
+        }
+        fn metric_may_be_undefined(&self, name: &str) -> bool {
+            name == "undefined"
+        }
+    }
+
+    #[test]
+    fn a_diverging_run_names_the_iteration_and_keeps_the_last_good_checkpoint() {
+        let dir = tempfile::tempdir().unwrap();
+        let ck = dir.path().join("ck.json");
+        let e = Executor::new(Blowup { at: 5 }, 1)
+            .checkpoint(&ck, 2)
+            .run(&())
+            .unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            matches!(e, CoreError::Diverged { iter: 5, ref metric, .. } if metric == "loss"),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("iteration 5") && msg.contains("loss = NaN"),
+            "{msg}"
+        );
+        assert!(msg.contains("ck.json"), "{msg}");
+        // The checkpoint of iterations 0..4 stays: the bad state was not saved.
+        let (next, state): (usize, Vec<f64>) = read_checkpoint(&ck).unwrap();
+        assert_eq!(next, 4);
+        assert_eq!(state, vec![0.0, 1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn a_stop_request_writes_the_checkpoint_and_resumes_exactly() {
+        let dir = tempfile::tempdir().unwrap();
+        let ck = dir.path().join("ck.json");
+        let full = Executor::new(Walk, 3).run(&()).unwrap().state;
+        let flag = Arc::new(AtomicUsize::new(0));
+        // An observer that raises the flag after iteration 5, as a signal
+        // arriving mid-run would.
+        struct Raise(Arc<AtomicUsize>);
+        impl Observer for Raise {
+            fn iteration(&mut self, iter: usize, _: &Metrics) -> Result<()> {
+                if iter == 5 {
+                    self.0.store(2, std::sync::atomic::Ordering::SeqCst);
+                }
+                Ok(())
+            }
+        }
+        let e = Executor::new(Walk, 3)
+            .checkpoint(&ck, 100)
+            .stop_flag(Arc::clone(&flag))
+            .observe(Raise(Arc::clone(&flag)))
+            .run(&())
+            .unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            matches!(e, CoreError::Interrupted { signal: 2, .. }),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("SIGINT") && msg.contains("walk iteration 6"),
+            "{msg}"
+        );
+        let (next, _): (usize, Vec<f64>) = read_checkpoint(&ck).unwrap();
+        assert_eq!(next, 6);
+        let rest = Executor::new(Walk, 3)
+            .checkpoint(&ck, 100)
+            .stop_flag(Arc::new(AtomicUsize::new(0)))
+            .run(&())
+            .unwrap();
+        assert_eq!(rest.state, full);
+    }
+
+    #[test]
+    fn a_torn_checkpoint_is_set_aside_and_the_run_starts_over() {
+        let dir = tempfile::tempdir().unwrap();
+        let ck = dir.path().join("ck.json");
+        let full = Executor::new(Walk, 9).run(&()).unwrap().state;
+        Executor::new(Walk, 9)
+            .max_iters(4)
+            .checkpoint(&ck, 1)
+            .run(&())
+            .unwrap();
+        let text = fs::read(&ck).unwrap();
+        fs::write(&ck, &text[..text.len() / 2]).unwrap();
+        let out = Executor::new(Walk, 9).checkpoint(&ck, 1).run(&()).unwrap();
+        assert_eq!(out.state, full);
+        assert_eq!(
+            fs::read(dir.path().join("ck.json.corrupt")).unwrap(),
+            &text[..text.len() / 2]
+        );
+    }
+
     #[test]
     fn resume_gives_the_uninterrupted_result() {
         let dir = tempfile::tempdir().unwrap();
@@ -529,12 +793,12 @@ mod tests {
         assert_eq!(lines.lines().count(), 10);
         // another seed refuses the checkpoint
         assert!(Executor::new(Walk, 8).checkpoint(&ck, 2).run(&()).is_err());
-        // a corrupt checkpoint is a clear error
-        fs::write(&ck, "{\"format\":").unwrap();
+        // a checkpoint of another format is a clear error
+        fs::write(&ck, "{\"format\":\"caaps-checkpoint-9\",\"trainer\":\"walk\",\"fingerprint\":\"\",\"seed\":7,\"next_iter\":1,\"state\":[0.5]}").unwrap();
         let e = Executor::new(Walk, 7)
             .checkpoint(&ck, 2)
             .run(&())
             .unwrap_err();
-        assert!(e.to_string().contains("checkpoint"), "{e}");
+        assert!(e.to_string().contains("unknown format"), "{e}");
     }
 }

@@ -1,5 +1,5 @@
 //! `Env::step` throughput of the MuJoCo environments, the same loop as
-//! `shared/peers/gym_step_peer.py`: 1000 random actions drawn uniformly in
+//! `scripts/peers/gym_step_peer.py`: 1000 random actions drawn uniformly in
 //! the action bounds, cycled, one step per iteration, reset on termination or
 //! truncation.
 //!

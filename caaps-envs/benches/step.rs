@@ -1,7 +1,7 @@
 //! Steps per second of every environment in [`caaps_envs::registry`],
 //! through `Box<dyn Env>` as a user of the registry sees them.
 //!
-//! Like `shared/peers/gym_step_peer.py`: 1000 random actions drawn from the
+//! Like `scripts/peers/gym_step_peer.py`: 1000 random actions drawn from the
 //! action space up front and cycled, `reset` whenever an episode ends, so the
 //! figure is `step` (plus the occasional reset), not action sampling. Each
 //! iteration is [`STEPS`] steps; criterion reports the throughput in steps/s

@@ -100,8 +100,22 @@ fn rk4(y0: &[f64; 4], a: f64, dt: f64) -> [f64; 4] {
 }
 
 /// Gymnasium's `wrap`: shifts `x` by whole periods `M - m` into `[m, M]`.
+///
+/// Gymnasium's loops, one period at a time, so the angles a step produces
+/// (within a period or two of the range) come out bit for bit as in Python.
+/// An angle far outside (a state set by hand with huge speeds: found by
+/// fuzzing the trace replay) first jumps most of the way with `rem_euclid`,
+/// where the loops would run for hours, or forever once `x - diff == x`; an
+/// infinite or NaN angle is returned as is (the step's finiteness check
+/// reports it).
 fn wrap(mut x: f64, m: f64, big_m: f64) -> f64 {
     let diff = big_m - m;
+    if !x.is_finite() {
+        return x;
+    }
+    if (x - m).abs() > 64.0 * diff {
+        x = m + (x - m).rem_euclid(diff);
+    }
     while x > big_m {
         x -= diff;
     }
@@ -249,6 +263,11 @@ mod tests {
         assert_eq!(wrap(0.5, -PI, PI), 0.5);
         assert!((wrap(PI + 0.5, -PI, PI) - (0.5 - PI)).abs() < 1e-15);
         assert!((wrap(-PI - 0.5 - 4.0 * PI, -PI, PI) - (PI - 0.5)).abs() < 1e-12);
+        // Far outside or infinite: no endless loop (found by fuzzing).
+        assert!((-PI..=PI).contains(&wrap(1e17, -PI, PI)));
+        assert!((-PI..=PI).contains(&wrap(-3.0e6, -PI, PI)));
+        assert_eq!(wrap(f64::INFINITY, -PI, PI), f64::INFINITY);
+        assert!(wrap(f64::NAN, -PI, PI).is_nan());
         assert_eq!(bound(20.0, -MAX_VEL_1, MAX_VEL_1), MAX_VEL_1);
         assert_eq!(bound(-40.0, -MAX_VEL_2, MAX_VEL_2), -MAX_VEL_2);
         let mut env = Acrobot::new();

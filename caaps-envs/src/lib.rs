@@ -75,6 +75,7 @@ mod mountain_car;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
 mod pendulum;
+pub mod trace;
 mod util;
 pub mod wrappers;
 

@@ -30,13 +30,14 @@
 //! | `terminated`, `truncated` | exact | | |
 //!
 //! On failure the test names the file, line, replay, step and field of each
-//! mismatch (the first few per episode and replay).
+//! mismatch (the first few per episode and replay). The format is parsed by
+//! [`caaps_envs::trace`].
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use caaps_core::{Env, EnvRegistry};
-use serde::Deserialize;
+use caaps_envs::trace::{Action, Episode, TraceStep};
 
 const OBS_RTOL: f64 = 1e-5;
 const OBS_ATOL: f64 = 1e-7;
@@ -50,40 +51,6 @@ const ONE_STEP_ONLY: &[&str] = &["Acrobot-v1"];
 
 /// Mismatches reported per episode and replay before the rest are counted.
 const REPORT_PER_EPISODE: usize = 3;
-
-#[derive(Debug, Deserialize)]
-struct Episode {
-    env: String,
-    init_state: Vec<f64>,
-    steps: Vec<TraceStep>,
-}
-
-#[derive(Debug, Clone, Deserialize)]
-struct TraceStep {
-    action: Action,
-    state: Vec<f64>,
-    obs: Vec<f64>,
-    reward: f64,
-    terminated: bool,
-    truncated: bool,
-}
-
-/// An integer for discrete spaces, a list for Box spaces.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(untagged)]
-enum Action {
-    Index(f64),
-    Vector(Vec<f64>),
-}
-
-impl Action {
-    fn to_vec(&self) -> Vec<f64> {
-        match self {
-            Action::Index(i) => vec![*i],
-            Action::Vector(v) => v.clone(),
-        }
-    }
-}
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Replay {
@@ -201,11 +168,12 @@ fn replay_episode(
             replay,
             step: k,
         };
-        if replay == Replay::OneStep && k > 0 {
-            if let Err(e) = env.set_state(&ep.steps[k - 1].state) {
-                errors.push(format!("{at}: set_state: {e}"));
-                break;
-            }
+        if replay == Replay::OneStep
+            && k > 0
+            && let Err(e) = env.set_state(&ep.steps[k - 1].state)
+        {
+            errors.push(format!("{at}: set_state: {e}"));
+            break;
         }
         let mut step_errors = Vec::new();
         let state_before = env.state();
@@ -293,21 +261,14 @@ fn check_file(reg: &EnvRegistry, path: &Path) -> (String, Vec<String>) {
     let mut env_ids: Vec<String> = Vec::new();
     let mut max_open = MaxErr::default();
     let mut max_one = MaxErr::default();
-    for (i, raw) in text.lines().enumerate() {
-        let line = i + 1;
-        if raw.trim().is_empty() {
-            continue;
-        }
-        let ep: Episode = match serde_json::from_str(raw) {
+    for (line, ep) in caaps_envs::trace::episodes::<Episode>(&text) {
+        let ep = match ep {
             Ok(ep) => ep,
             Err(e) => {
-                errors.push(format!("{name}:{line}: not a trace episode: {e}"));
+                errors.push(format!("{name}:{line}: {}", e.message));
                 continue;
             }
         };
-        if ep.steps.is_empty() {
-            errors.push(format!("{name}:{line}: episode without steps"));
-        }
         episodes += 1;
         steps += ep.steps.len();
         if !env_ids.contains(&ep.env) {
@@ -417,6 +378,7 @@ fn mismatches_name_file_line_step_and_field() {
         .collect();
     let mut ep = Episode {
         env: "Pendulum-v1".into(),
+        seed: Some(1),
         init_state,
         steps,
     };

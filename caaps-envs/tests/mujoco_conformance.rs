@@ -2,12 +2,13 @@
 //! (`$CAAPS_TRACES/mujoco/*.jsonl`, default `shared/traces` beside the
 //! workspace) and checks the initial observation and, at every step, the
 //! observation, reward, terminated, truncated, qpos and qvel to 1e-8
-//! (absolute, or relative for values above 1), over whole episodes.
+//! (absolute, or relative for values above 1), over whole episodes. The
+//! format is parsed by [`caaps_envs::trace`].
 #![cfg(feature = "mujoco")]
 
 use std::path::PathBuf;
 
-use serde_json::Value;
+use caaps_envs::trace::MujocoEpisode;
 
 const TOL: f64 = 1e-8;
 
@@ -16,21 +17,6 @@ fn traces_dir() -> PathBuf {
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/traces")));
     root.join("mujoco")
-}
-
-fn floats(v: &Value, what: &str) -> Result<Vec<f64>, String> {
-    v.as_array()
-        .ok_or_else(|| format!("{what} is not an array"))?
-        .iter()
-        .map(|x| {
-            x.as_f64()
-                .ok_or_else(|| format!("{what} holds a non-number"))
-        })
-        .collect()
-}
-
-fn field<'a>(v: &'a Value, key: &str, at: &str) -> Result<&'a Value, String> {
-    v.get(key).ok_or_else(|| format!("{at}: missing `{key}`"))
 }
 
 /// Worst absolute difference seen, per field, for the summary.
@@ -68,78 +54,62 @@ fn compare(at: &str, name: &str, got: &[f64], want: &[f64], worst: &mut f64) -> 
 }
 
 /// Replays one episode (one line of a trace file).
-fn replay(line: &str, at: &str, worst: &mut Worst) -> Result<usize, String> {
-    let ep: Value = serde_json::from_str(line).map_err(|e| format!("{at}: bad JSON: {e}"))?;
-    let id = field(&ep, "env", at)?
-        .as_str()
-        .ok_or(format!("{at}: `env` is not a string"))?;
-    let seed = field(&ep, "seed", at)?.as_u64().unwrap_or(0);
+fn replay(ep: &MujocoEpisode, at: &str, worst: &mut Worst) -> Result<usize, String> {
+    let (id, seed) = (&ep.env, ep.seed);
     let at = format!("{at} ({id}, seed {seed})");
     let mut env = caaps_envs::registry()
         .make(id)
         .map_err(|e| format!("{at}: {e}"))?;
     env.reset(Some(seed));
-    let mut state = floats(field(&ep, "init_qpos", &at)?, "init_qpos")?;
-    state.extend(floats(field(&ep, "init_qvel", &at)?, "init_qvel")?);
-    env.set_state(&state)
+    env.set_state(&ep.init_state())
         .map_err(|e| format!("{at}: set_state: {e}"))?;
-    let init_obs = floats(field(&ep, "init_obs", &at)?, "init_obs")?;
     compare(
         &format!("{at} init"),
         "obs",
         env.obs(),
-        &init_obs,
+        &ep.init_obs,
         &mut worst.obs,
     )?;
-
-    let steps = field(&ep, "steps", &at)?
-        .as_array()
-        .ok_or(format!("{at}: `steps` is not an array"))?;
-    if steps.is_empty() {
-        return Err(format!("{at}: no steps"));
-    }
-    let nq = floats(field(&ep, "init_qpos", &at)?, "init_qpos")?.len();
-    for (t, s) in steps.iter().enumerate() {
+    let nq = ep.init_qpos.len();
+    for (t, s) in ep.steps.iter().enumerate() {
         let at = format!("{at} step {t}");
-        let action = floats(field(s, "action", &at)?, "action")?;
-        let want_obs = floats(field(s, "obs", &at)?, "obs")?;
-        let want_reward = field(s, "reward", &at)?
-            .as_f64()
-            .ok_or(format!("{at}: bad reward"))?;
-        let want_term = field(s, "terminated", &at)?
-            .as_bool()
-            .ok_or(format!("{at}: bad terminated"))?;
-        let want_trunc = field(s, "truncated", &at)?
-            .as_bool()
-            .ok_or(format!("{at}: bad truncated"))?;
-        let want_qpos = floats(field(s, "qpos", &at)?, "qpos")?;
-        let want_qvel = floats(field(s, "qvel", &at)?, "qvel")?;
-
         let step = env
-            .step(&action)
+            .step(&s.action)
             .map_err(|e| format!("{at}: step failed: {e}"))?;
         let (reward, terminated, truncated) = (step.reward, step.terminated, step.truncated);
-        compare(&at, "obs", step.obs, &want_obs, &mut worst.obs)?;
-        worst.reward = worst.reward.max((reward - want_reward).abs());
-        if !close(reward, want_reward) {
+        compare(&at, "obs", step.obs, &s.obs, &mut worst.obs)?;
+        worst.reward = worst.reward.max((reward - s.reward).abs());
+        if !close(reward, s.reward) {
             return Err(format!(
-                "{at}: reward = {reward:.17e}, trace {want_reward:.17e} (diff {:.3e})",
-                reward - want_reward
+                "{at}: reward = {reward:.17e}, trace {:.17e} (diff {:.3e})",
+                s.reward,
+                reward - s.reward
             ));
         }
-        if terminated != want_term {
+        if terminated != s.terminated {
             return Err(format!(
-                "{at}: terminated = {terminated}, trace {want_term}"
+                "{at}: terminated = {terminated}, trace {}",
+                s.terminated
             ));
         }
-        if truncated != want_trunc {
-            return Err(format!("{at}: truncated = {truncated}, trace {want_trunc}"));
+        if truncated != s.truncated {
+            return Err(format!(
+                "{at}: truncated = {truncated}, trace {}",
+                s.truncated
+            ));
         }
         let state = env.state();
-        compare(&at, "qpos", &state[..nq], &want_qpos, &mut worst.qpos)?;
-        compare(&at, "qvel", &state[nq..], &want_qvel, &mut worst.qvel)?;
+        if state.len() != nq + ep.init_qvel.len() {
+            return Err(format!(
+                "{at}: state() has {} entries, the trace's qpos and qvel {}",
+                state.len(),
+                nq + ep.init_qvel.len()
+            ));
+        }
+        compare(&at, "qpos", &state[..nq], &s.qpos, &mut worst.qpos)?;
+        compare(&at, "qvel", &state[nq..], &s.qvel, &mut worst.qvel)?;
     }
-    Ok(steps.len())
+    Ok(ep.steps.len())
 }
 
 #[test]
@@ -174,14 +144,13 @@ fn mujoco_traces_match_gymnasium() {
             std::fs::read_to_string(file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
         let mut worst = Worst::default();
         let mut steps = 0;
-        for (n, line) in text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty())
-        {
-            let at = format!("{name} line {}", n + 1);
+        for (n, ep) in caaps_envs::trace::episodes::<MujocoEpisode>(&text) {
+            let at = format!("{name} line {n}");
             episodes += 1;
-            match replay(line, &at, &mut worst) {
+            match ep
+                .map_err(|e| format!("{at}: {}", e.message))
+                .and_then(|ep| replay(&ep, &at, &mut worst))
+            {
                 Ok(k) => steps += k,
                 Err(e) => failures.push(e),
             }

@@ -1,5 +1,6 @@
-//! Configuration: every CHOICE of `ROVER.md` is a field here, with its
-//! default documented and checked once by `validate`.
+//! Configuration: every choice the project made where the thesis is silent
+//! (`docs/THESIS.md#rover-study`, marked CHOICE below) is a field here,
+//! with its default documented and checked once by `validate`.
 //!
 //! All structs are serde structs with `Default` and
 //! `#[serde(deny_unknown_fields)]`, so a misspelt key in a TOML/JSON file is
@@ -92,7 +93,8 @@ impl TerrainConfig {
     }
 }
 
-/// Rocker-bogie geometry, in the table coordinates of `ROVER.md`: heights
+/// Rocker-bogie geometry, in the table coordinates of
+/// `docs/THESIS.md#rover-geometry-and-safety`: heights
 /// above flat ground with all wheels down, x forward, y left. Only the left
 /// side is given (y > 0); the right side mirrors it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -149,8 +151,8 @@ impl RoverGeometry {
     }
 }
 
-/// The box the settling solver keeps the unknowns in (degrees). CHOICE of
-/// `ROVER.md`; the URDF has no joint limits.
+/// The box the settling solver keeps the unknowns in (degrees). CHOICE
+/// (`docs/THESIS.md#rover-geometry-and-safety`): the URDF has no joint limits.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SolverBounds {
@@ -202,7 +204,8 @@ impl SolverBounds {
 }
 
 /// Safety criteria applied to a settled pose (OBKS) or to its bounds (ACE).
-/// Defaults are Curiosity's nominal limits as `ROVER.md` lists them.
+/// Defaults are Curiosity's nominal limits
+/// (`docs/THESIS.md#rover-geometry-and-safety`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SafetyLimits {
@@ -295,8 +298,8 @@ impl SafetyLimits {
 pub enum StepStrategy {
     /// Solve the damped normal equations on the free variables, project onto
     /// the box, backtrack; variables at a bound whose gradient points out of
-    /// the box are frozen. The default: it is the faster of the two (see the
-    /// crate docs for the measured numbers) and equally accurate here.
+    /// the box are frozen. The default: it is the faster of the two
+    /// (docs/RESULTS.md, "Rover study") and equally accurate here.
     Projected,
     /// Solve the exact box-constrained QP
     /// `min 1/2 dx'(J'J + lambda I)dx + (J'r)'dx, lo - u <= dx <= hi - u`
@@ -309,7 +312,8 @@ pub enum StepStrategy {
 #[serde(rename_all = "snake_case")]
 pub enum LinearSolver {
     /// A hand-written, allocation-free 6x6 Cholesky on stack arrays. The
-    /// default: measured several times faster than faer at this size.
+    /// default: several times faster than faer at this size
+    /// (docs/RESULTS.md, "Rover study").
     Fixed6,
     /// faer's dense LLT on a `faer::Mat<f64>` (kept for comparison; faer is
     /// tuned for large matrices).
@@ -673,13 +677,10 @@ pub enum TimeBasis {
 /// (enumerating and ranking the candidates) plus the checker's cost per pose
 /// check.
 ///
-/// CHOICE, calibrated by least squares (`time = cycle_us x cycles +
-/// check_us x pose_checks`, R^2 = 0.87 over 672 traversals) on the measured
-/// times of the default `select` run (release build, 2 worker threads on
-/// the shared 2-core machine): 1126 us per cycle, 1.69 us per ACE check,
-/// 13.3 us per OBKS check (the per-check costs agree with the placement
-/// experiment's 1.6-1.9 us and 13-15 us). Labels by this model and by the
-/// measured times agreed on 94 % of those maps.
+/// CHOICE: the defaults are a least-squares fit of `time = cycle_us x
+/// cycles + check_us x pose_checks` to the measured times of the default
+/// `select` run; the fit, and how often its labels agree with labels by
+/// measured time, are in docs/RESULTS.md, "Rover study".
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlanningCostModel {

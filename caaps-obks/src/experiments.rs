@@ -685,8 +685,8 @@ fn write_outputs<T: serde::Serialize>(
 ) -> Result<Vec<PathBuf>> {
     let p_md = dir.join(format!("{stem}.md"));
     let p_js = dir.join(format!("{stem}.json"));
-    std::fs::write(&p_md, md)?;
-    std::fs::write(&p_js, serde_json::to_string_pretty(result)?)?;
+    caaps_core::write_atomic(&p_md, md.as_bytes())?;
+    caaps_core::write_atomic(&p_js, serde_json::to_string_pretty(result)?.as_bytes())?;
     let p_svg = dir.join(format!("{fig}.svg"));
     let p_png = dir.join(format!("{fig}.png"));
     plot_panels(&p_svg, &p_png, panels)?;
@@ -1251,8 +1251,8 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
     let p_md = dir.join("select.md");
     let p_js = dir.join("select.json");
     let p_model = dir.join("selector.safetensors");
-    std::fs::write(&p_md, md)?;
-    std::fs::write(&p_js, serde_json::to_string_pretty(result)?)?;
+    caaps_core::write_atomic(&p_md, md.as_bytes())?;
+    caaps_core::write_atomic(&p_js, serde_json::to_string_pretty(result)?.as_bytes())?;
     let mut extra = std::collections::BTreeMap::new();
     extra.insert(
         "features".to_string(),
@@ -1359,7 +1359,7 @@ pub fn run_study(
         Experiment::Select => write_select(&run_select(&cfg.select, progress)?, out)?,
     };
     let p_cfg = out.join(format!("{}_config.toml", which.name()));
-    std::fs::write(&p_cfg, cfg.to_toml_string()?)?;
+    caaps_core::write_atomic(&p_cfg, cfg.to_toml_string()?.as_bytes())?;
     files.push(p_cfg);
     Ok(files)
 }

@@ -214,7 +214,7 @@ impl Rover {
         let p = Self::mirror(self.pivot, sigma);
         let (sa, ca) = (sigma * delta).sin_cos();
         let w = Self::mirror(self.wheels[i % 3], sigma);
-        if i % 3 == 0 {
+        if i.is_multiple_of(3) {
             add(p, ry(ca, sa, sub(w, p)))
         } else {
             let b = Self::mirror(self.bogie, sigma);

@@ -152,7 +152,8 @@ pub(crate) fn shape(field: &'static str, s: &[usize]) -> Result<()> {
     }
 }
 
-/// PPO (Schulman et al. 2017) with the thesis' Table A.1 as defaults.
+/// PPO (Schulman et al. 2017) with the thesis' Table A.1 as defaults
+/// (`docs/THESIS.md#candidate-training-ppo`).
 ///
 /// | field | default | Table A.1 |
 /// |---|---|---|
@@ -328,7 +329,7 @@ impl PpoConfig {
                 ),
             });
         }
-        if self.frames_per_update % self.num_envs != 0 {
+        if !self.frames_per_update.is_multiple_of(self.num_envs) {
             return Err(PgError::Inconsistent {
                 field: "num_envs",
                 reason: format!(

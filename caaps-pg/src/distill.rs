@@ -1,6 +1,7 @@
 //! Distillation of a large policy into smaller ones (thesis future work 5:
-//! "candidate families made similar"), by DAgger (Ross, Gordon & Bagnell
-//! 2011).
+//! cheap candidates trained to imitate one expensive policy, so that the
+//! set is similar; `docs/THESIS.md#future-work`), by DAgger (Ross, Gordon &
+//! Bagnell 2011).
 //!
 //! Candidates trained independently disagree in the states where a
 //! selector would like to swap them, so a switch in the middle of a
@@ -347,6 +348,9 @@ pub fn distill(
     let (mut tape, mut grad) = (Tape::new(), MlpGrad::zeros_like(&student));
     let mut flat = vec![0.0f32; np];
     for round in 0..cfg.rounds {
+        // A stop request (Ctrl-C, SIGTERM) ends the student here; it has
+        // no checkpoint, so the resumed run distils it again.
+        caaps_core::stop::check(&format!("distillation round {round}"))?;
         let beta = if cfg.rounds > 1 {
             let f = round as f64 / (cfg.rounds - 1) as f64;
             cfg.beta0 + (cfg.beta_min - cfg.beta0) * f

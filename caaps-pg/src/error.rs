@@ -75,15 +75,6 @@ pub enum PgError {
         /// What does not fit.
         reason: String,
     },
-    /// Training diverged: a loss, gradient or parameter became NaN or
-    /// infinite.
-    #[error("training diverged: non-finite {what} at iteration {iter}")]
-    Diverged {
-        /// What became non-finite.
-        what: String,
-        /// The iteration.
-        iter: usize,
-    },
     /// A model file that would be reused was trained with other settings
     /// than the ones asked for.
     #[error(

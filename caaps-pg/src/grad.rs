@@ -18,7 +18,8 @@
 //! use at run time, so training sees the network that is deployed.
 //!
 //! Why hand-written backpropagation over faer products: see the crate
-//! docs (benchmark `benches/grad.rs`).
+//! docs; the benchmark that chose faer (`benches/grad.rs`) is in
+//! docs/RESULTS.md, "PPO".
 
 use caaps_core::math::fast_tanh;
 use caaps_core::{Activation, Layer, Mlp};
@@ -31,7 +32,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 ///
 /// One kernel computes `X W` (`A = X`), `X^T D` (`A = X^T`, transposed)
 /// and `D W^T` (with `W^T` materialised). It is faer's sequential
-/// `matmul` (the benchmark in the crate docs), so the result does not
+/// `matmul` (chosen by benchmark, see the crate docs), so the result does not
 /// depend on the number of threads.
 ///
 /// # Panics

@@ -176,6 +176,12 @@ fn evaluate_members(
 }
 
 impl Trainer for Hybrid {
+    /// The means of an empty half of the population (no RL members, or
+    /// no ES members) are undefined, and so is the value loss of a
+    /// baseline without a value function.
+    fn metric_may_be_undefined(&self, name: &str) -> bool {
+        matches!(name, "rl_mean" | "es_mean" | "value_loss")
+    }
     type Problem = SelectorTask;
     type State = HybridState;
 

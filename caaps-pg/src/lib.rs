@@ -12,7 +12,8 @@
 //! | [`Reinforce`] | [`ReinforceConfig`] (`"reinforce"`) | [`caaps_core::SelectorTask`] | the softmax selector |
 //! | [`Hybrid`] | [`HybridConfig`] (`"hybrid"`) | [`caaps_core::SelectorTask`] | the selector, CEM-RL style |
 //!
-//! [`train_policy_set`] trains the four candidate shapes of SPEC.md from one
+//! [`train_policy_set`] trains the thesis' four candidate shapes
+//! (`docs/THESIS.md#candidates-and-their-cost`) from one
 //! config in one call and writes core model files with their training
 //! curves (the function the CLI calls). [`distill()`] copies a teacher into
 //! smaller candidates by DAgger, and [`finetune_policy`] continues PPO from
@@ -50,17 +51,10 @@
 //! softmax with temperature. An autodiff crate was not needed: the nets are
 //! small dense stacks with two heads, and the backward pass is 40 lines.
 //!
-//! `cargo bench -p caaps-pg --bench grad` decides the product kernel:
-//! forward + backward of a 250-row minibatch (SB3's 8000 frames / 32
-//! minibatches), measured on the shared project machine (2 cores, busy):
-//!
-//! | network | faer `matmul` (used) | hand-written 4x16 register tile |
-//! |---|---|---|
-//! | `[64, 64, 64]` | 0.45 ms (0.61 ms in a second run) | 0.70 ms (1.18 ms) |
-//! | `[64, 64]` | 0.21 ms (0.27 ms) | 0.47 ms (0.72 ms) |
-//!
-//! faer's small-matrix kernels win by 1.5-2.7x, so the library uses them
-//! (with `Par::Seq`: results do not depend on the number of threads).
+//! `cargo bench -p caaps-pg --bench grad` decided the product kernel:
+//! faer's small-matrix `matmul` beat a hand-written register tile on the
+//! candidate shapes (docs/RESULTS.md, "PPO"), so the library uses it (with
+//! `Par::Seq`: results do not depend on the number of threads).
 //!
 //! ## PPO ([`ppo`])
 //!
@@ -76,37 +70,12 @@
 //! from fresh resets seeded by the iteration's generator, so a resumed run
 //! is bit-identical to an uninterrupted one (tested).
 //!
-//! Measured (100 evaluation episodes, deterministic action, seed 0, one
-//! thread; `cargo run --release -p caaps-pg --example ppo_train -- ENV
-//! HIDDEN UPDATES FRAMES [SEED] [key=value]`):
-//!
-//! | env | shape | budget | settings | return |
-//! |---|---|---|---|---|
-//! | CartPole-v1 | `[64]` | 15 x 32000 frames | Table A.1, `clip_range_vf=null` | 500.0 +- 0.0 |
-//! | CartPole-v1 | `[64,64]` | 15 x 32000 | same | 500.0 +- 0.0 |
-//! | CartPole-v1 | `[64,64,64]` | 15 x 32000 | same | 500.0 +- 0.0 |
-//! | Pendulum-v1 | `[64,64]` | 30 x 8000 frames | Table A.1 | -162.4 +- 22.5 |
-//! | Pendulum-v1 | `[64,64]` | 40 x 32000 frames | Table A.1 | -148.9 +- 19.8 |
-//!
-//! With value clipping at 0.2 (the Table A.1 default) CartPole reaches 500
-//! during training and then falls back to about 250: the clip holds the
-//! value function within 0.2 of its old prediction per update, too slow
-//! for the growing returns once episodes reach the limit. Without it (or
-//! without observation normalisation) it stays at 500. Pendulum learns
-//! with either setting.
-//!
-//! Speed (training frames per second, one thread each, Pendulum-v1,
-//! policy `[64, 64, 64]`, value `[64, 64]`, 8000 frames per update, 32
-//! minibatches, 10 epochs, same machine at the same time):
-//! Stable-Baselines3 2.9.2 (`scripts/peers/sb3_ppo_peer.py
-//! Pendulum-v1 40000 64,64,64 1`) against caaps-pg (`ppo_train
-//! Pendulum-v1 64,64,64 5 8000`, `RAYON_NUM_THREADS=1`, wall clock
-//! including start-up):
-//!
-//! | machine load | SB3 | caaps-pg | ratio |
-//! |---|---|---|---|
-//! | busy (load average 5.5 on 2 cores) | 1553 frames/s | 18742 frames/s | 12x |
-//! | quiet (load average 1.4) | 2693 frames/s | 47949-51946 frames/s | 18-19x |
+//! Table A.1's value clip (0.2) is too slow for CartPole's growing returns
+//! once episodes reach the time limit; `clip_range_vf = None` is the
+//! override. The example `ppo_train` (`cargo run --release -p caaps-pg
+//! --example ppo_train -- ENV HIDDEN UPDATES FRAMES [SEED] [key=value]`)
+//! trains one policy; its returns, and its speed against Stable-Baselines3,
+//! are in docs/RESULTS.md, "PPO".
 //!
 //! ## REINFORCE ([`reinforce`])
 //!
@@ -116,23 +85,12 @@
 //! the default), an entropy bonus, normalised advantages (Monte-Carlo, or
 //! GAE over decisions with `gae_lambda < 1`) and a clipped Adam step.
 //!
-//! Convergence on the test task whose answer is known (candidate A right
-//! for `x > 0`, B for `x < 0`; 8 episodes of 20 steps per iteration; a run
-//! converges when the argmax selector is right on 95% of a grid of `x`;
-//! `cargo test -p caaps-pg --release --test reinforce -- --ignored
-//! --nocapture`):
-//!
-//! | baseline | 30 iterations | 60 iterations |
-//! |---|---|---|
-//! | none | 13/20 seeds | 19/20 |
-//! | running mean | 19/20 | 20/20 |
-//! | value network (default) | 20/20 | 20/20 |
-//!
-//! On Pendulum-v1 over four PPO candidates (`w = 1`) it is less reliable:
-//! in the comparison below one run in three ends far below the others at
-//! each budget (-322.7, -319.5), the instability the thesis reported,
-//! while its best run (-210.2 at 7482 FLOPs per step) is the best selector
-//! of the table.
+//! Its convergence is tested on a task whose answer is known
+//! ([`caaps_core::testing`]; `cargo test -p caaps-pg --release --test
+//! reinforce -- --ignored --nocapture` runs it over 20 seeds). On Pendulum
+//! it varies more from run to run than CEM, the instability the thesis
+//! reported (`docs/THESIS.md#cem-training`); docs/RESULTS.md, "REINFORCE
+//! and the hybrid", has both.
 //!
 //! ## Hybrid ([`hybrid`])
 //!
@@ -145,26 +103,10 @@
 //! distribution (initial variance 1): with 0.01 the members hardly moved
 //! and the hybrid was no better than CEM.
 //!
-//! Comparison at equal environment steps (`cargo run --release --example
-//! hybrid_selector`, Pendulum-v1, four PPO candidates, `w = 1`, thesis
-//! costs, CEM with 20 samples / 5 elites / 2 rollouts / common random
-//! numbers for both CEM and the hybrid; each trained selector scored as
-//! deployed, argmax, on 100 fresh episodes; augmented return, higher is
-//! better; seeds 0, 1, 2):
-//!
-//! | env steps | CEM | REINFORCE | hybrid |
-//! |---|---|---|---|
-//! | 240 000 | -271.7, -242.4, -237.1 (mean -250.4) | -228.8, -234.1, -322.7 (mean -261.9) | -236.1, -230.9, -229.8 (mean -232.3) |
-//! | 480 000 | -270.8, -243.1, -237.8 (mean -250.6) | -210.2, -319.5, -231.4 (mean -253.7) | -229.6, -229.9, -229.0 (mean -229.5) |
-//!
-//! The hybrid beats CEM alone on every seed at both budgets and REINFORCE
-//! alone on the mean and the worst case (REINFORCE's best run is better);
-//! it is the only method whose three runs agree within 7. What it finds is
-//! close to running the large candidate everywhere (about 16 000 FLOPs per
-//! step), not yet a cheaper mix. On the sign task, where REINFORCE needs a
-//! median of 480 steps, the hybrid and CEM both need a median of 3200
-//! (`cargo test -p caaps-pg --release --test hybrid -- --ignored
-//! --nocapture`): there the gradient alone is best.
+//! `cargo run --release --example hybrid_selector` compares it with CEM
+//! and REINFORCE alone at equal environment steps (Pendulum-v1, four PPO
+//! candidates, `w = 1`); the outcome is in docs/RESULTS.md, "REINFORCE and
+//! the hybrid".
 
 pub mod adam;
 pub mod config;

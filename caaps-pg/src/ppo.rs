@@ -762,6 +762,17 @@ fn loss_and_grad(
     }
 }
 
+/// The divergence of PPO update `iter`: `metric` became `value`.
+fn diverged(iter: usize, metric: &str, value: f64) -> PgError {
+    PgError::Core(caaps_core::CoreError::Diverged {
+        trainer: "ppo".into(),
+        iter,
+        metric: metric.into(),
+        value,
+        checkpoint: None,
+    })
+}
+
 fn minibatch_step(
     cfg: &PpoConfig,
     state: &mut PpoState,
@@ -772,11 +783,11 @@ fn minibatch_step(
     adam_cfg: &AdamConfig,
 ) -> Result<MbLoss> {
     let l = loss_and_grad(cfg, &state.policy, &state.value, b, idx, od, sc, true);
-    if !l.total.is_finite() || !l.grad_norm.is_finite() {
-        return Err(PgError::Diverged {
-            what: "PPO loss or gradient".into(),
-            iter: state.updates,
-        });
+    if let Some((metric, value)) = [("loss", l.total), ("grad_norm", l.grad_norm)]
+        .into_iter()
+        .find(|(_, v)| !v.is_finite())
+    {
+        return Err(diverged(state.updates, metric, value));
     }
     let np = state.policy.num_params();
     let nl = state.policy.log_std.len();
@@ -804,6 +815,15 @@ fn minibatch_step(
 }
 
 impl Trainer for Ppo {
+    /// The means over finished episodes are undefined in a batch where
+    /// none finished, the explained variance is for constant returns, and
+    /// the mean standard deviation is for a deterministic head.
+    fn metric_may_be_undefined(&self, name: &str) -> bool {
+        matches!(
+            name,
+            "ep_return" | "ep_length" | "explained_variance" | "std"
+        )
+    }
     type Problem = PpoProblem;
     type State = PpoState;
 
@@ -864,20 +884,18 @@ impl Trainer for Ppo {
         let s = self.optimise(state, &batch, lr, rng)?;
         state.frames += batch.n as u64;
         state.updates += 1;
-        if let Some(w) = state
-            .policy
-            .find_non_finite()
-            .or_else(|| state.value.find_non_finite().map(|w| format!("value {w}")))
-        {
-            return Err(PgError::Diverged {
-                what: w,
-                iter: state.updates - 1,
-            }
-            .into());
+        if let Some((at, value)) = state.policy.first_non_finite().or_else(|| {
+            state
+                .value
+                .first_non_finite()
+                .map(|(w, x)| (format!("value {w}"), x))
+        }) {
+            return Err(diverged(state.updates - 1, &format!("policy {at}"), value).into());
         }
         let mut eval_return = None;
         if self.cfg.eval_every > 0
-            && (state.updates % self.cfg.eval_every == 0 || state.updates >= self.cfg.updates)
+            && (state.updates.is_multiple_of(self.cfg.eval_every)
+                || state.updates >= self.cfg.updates)
         {
             let rep = evaluate_policy(
                 &problem.maker,
@@ -1011,8 +1029,8 @@ pub fn shape_seed(seed: u64, hidden: &[usize]) -> u64 {
     derive_seed(seed, STREAM_SHAPE, h)
 }
 
-/// The four candidate shapes of SPEC.md: `[]`, `[64]`, `[64, 64]`,
-/// `[64, 64, 64]`.
+/// The thesis' four candidate shapes: `[]`, `[64]`, `[64, 64]`,
+/// `[64, 64, 64]` (`docs/THESIS.md#candidates-and-their-cost`).
 pub fn thesis_shapes() -> Vec<Vec<usize>> {
     vec![vec![], vec![64], vec![64, 64], vec![64, 64, 64]]
 }

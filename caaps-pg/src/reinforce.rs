@@ -5,7 +5,8 @@
 //! sampled from `softmax(scores / T)` ([`SelectMode::Softmax`], through the
 //! same [`MetaPolicy`] that evaluation uses, so `min_dwell` and costs are
 //! honoured). Every decision `t` of an episode is credited with the
-//! discounted return-to-go of the augmented reward of SPEC.md,
+//! discounted return-to-go of the thesis' augmented reward
+//! (`docs/THESIS.md#augmented-reward`),
 //! `G_t = sum_{t' >= t} gamma^(t' - t) (r_t' - w p(chosen_t') - s [switched_t'])`.
 //! One iteration collects `episodes_per_iter` episodes and takes one Adam
 //! step on
@@ -37,7 +38,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::adam::{Adam, AdamConfig};
 use crate::config::{Baseline, ReinforceConfig};
-use crate::error::{PgError, Result};
+use crate::error::Result;
 use crate::grad::{self, MlpGrad, Tape};
 use crate::ppo::ScalarStats;
 
@@ -562,6 +563,10 @@ pub(crate) fn refresh_norm(s: &mut MlpSelector) {
 }
 
 impl Trainer for Reinforce {
+    /// A baseline without a value function has no value loss (NaN).
+    fn metric_may_be_undefined(&self, name: &str) -> bool {
+        name == "value_loss"
+    }
     type Problem = SelectorTask;
     type State = ReinforceState;
 
@@ -619,12 +624,17 @@ impl Trainer for Reinforce {
             cfg.max_grad_norm,
         );
         let vloss = state.baseline.learn(&eps, cfg);
-        if !norm.is_finite() || state.selector.net().find_non_finite().is_some() {
-            return Err(PgError::Diverged {
-                what: "selector gradient or weights".into(),
+        if let Some((metric, value)) = (!norm.is_finite())
+            .then(|| ("grad_norm".to_string(), norm))
+            .or_else(|| state.selector.net().first_non_finite())
+        {
+            return Err(caaps_core::CoreError::Diverged {
+                trainer: "reinforce".into(),
                 iter: state.iters,
-            }
-            .into());
+                metric,
+                value,
+                checkpoint: None,
+            });
         }
         state.iters += 1;
         state.episodes += eps.len() as u64;

@@ -184,6 +184,7 @@ impl Study {
         };
         study.check_memory()?;
         study.lock = Some(Arc::new(super::lock::FolderLock::acquire(&study.out)?));
+        study.sweep()?;
         // `config.toml` records the config of the files in the folder, so
         // it is written only once the files already there are known to
         // agree with this config.
@@ -283,6 +284,67 @@ impl Study {
         )
     }
 
+    /// Clears the study folder of what a killed writer or another program
+    /// may have left: `*.tmp` files (a write that never reached its rename)
+    /// are removed, and a model file or JSON result (checkpoint, evaluation,
+    /// report) that does not parse is renamed to `<file>.corrupt`, with a
+    /// message, so the stage that writes it is redone instead of loading it.
+    /// Returns the files set aside.
+    pub fn sweep(&self) -> Result<Vec<PathBuf>> {
+        let mut aside = Vec::new();
+        let mut todo = vec![self.out.clone()];
+        while let Some(dir) = todo.pop() {
+            let Ok(entries) = std::fs::read_dir(&dir) else {
+                continue;
+            };
+            for entry in entries {
+                let path = entry
+                    .with_context(|| format!("listing {}", dir.display()))?
+                    .path();
+                if path.is_dir() {
+                    todo.push(path);
+                    continue;
+                }
+                let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+                let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+                let reason = match ext {
+                    _ if name.contains(".tmp.") => {
+                        // A plot drawn into `<name>.tmp.png` before its rename.
+                        std::fs::remove_file(&path)
+                            .with_context(|| format!("removing {}", path.display()))?;
+                        continue;
+                    }
+                    "tmp" => {
+                        std::fs::remove_file(&path)
+                            .with_context(|| format!("removing {}", path.display()))?;
+                        continue;
+                    }
+                    "safetensors" => caaps_core::model::load_mlp(&path)
+                        .err()
+                        .map(|e| e.to_string()),
+                    "json" => std::fs::read(&path)
+                        .map_err(|e| e.to_string())
+                        .and_then(|b| {
+                            serde_json::from_slice::<serde_json::Value>(&b)
+                                .map_err(|e| e.to_string())
+                        })
+                        .err(),
+                    _ => None,
+                };
+                if let Some(reason) = reason {
+                    let to = caaps_core::trainer::set_aside(&path)?;
+                    eprintln!(
+                        "caaps: {} is corrupt ({reason}); moved to {}, its stage is redone",
+                        path.display(),
+                        to.display()
+                    );
+                    aside.push(to);
+                }
+            }
+        }
+        Ok(aside)
+    }
+
     fn write_config(&self) -> Result<()> {
         let text = toml::to_string_pretty(&self.cfg).context("serialising the config")?;
         caaps_core::write_atomic(&self.out.join("config.toml"), text.as_bytes())
@@ -327,11 +389,25 @@ impl Study {
         self.seed_studies().iter().map(f).collect()
     }
 
+    /// Runs stage `n` (1 to 4) of this training seed: refused if a stop
+    /// was requested before it, and any error names the stage and seed.
+    fn stage<T>(&self, n: usize, f: impl Fn(&Study) -> Result<T>) -> Result<T> {
+        let name = match n {
+            1 => "1 (policies)",
+            2 => "2 (selectors)",
+            3 => "3 (evaluation)",
+            _ => "4 (report)",
+        };
+        let what = format!("stage {name} of {} seed {}", self.cfg.name, self.cfg.seed);
+        caaps_core::stop::check(&what)?;
+        f(self).with_context(|| what)
+    }
+
     /// Stage 1: trains the candidates and the distilled baselines (or
     /// checks the given files), per training seed; the model files.
     pub fn train_policies(&self) -> Result<Vec<PathBuf>> {
         Ok(self
-            .per_seed(Study::train_policies_one)?
+            .per_seed(|s| s.stage(1, Study::train_policies_one))?
             .into_iter()
             .flatten()
             .collect())
@@ -340,7 +416,8 @@ impl Study {
     /// Stage 2: one selector per `w` (one cascade per `w`; one
     /// budget-conditioned selector for all budgets), per training seed.
     pub fn train_selectors(&self) -> Result<()> {
-        self.per_seed(Study::train_selectors_one).map(|_| ())
+        self.per_seed(|s| s.stage(2, Study::train_selectors_one))
+            .map(|_| ())
     }
 
     /// Stage 3: evaluates every single policy and every meta-policy on the
@@ -349,13 +426,13 @@ impl Study {
     /// episode of the headline meta-policy (chosen on validation); one
     /// evaluation per training seed.
     pub fn evaluate(&self) -> Result<Vec<Evaluation>> {
-        self.per_seed(Study::evaluate_one)
+        self.per_seed(|s| s.stage(3, Study::evaluate_one))
     }
 
     /// Stage 4: the report (markdown, JSON, plots), per training seed and,
     /// with several, the across-seed report in the study folder.
     pub fn report(&self) -> Result<()> {
-        self.per_seed(Study::report_one)?;
+        self.per_seed(|s| s.stage(4, Study::report_one))?;
         self.write_seeds_report()
     }
 
@@ -440,10 +517,10 @@ impl Study {
             if self.is_multi() {
                 println!("[seeds] training seed {}: {}", s.cfg.seed, s.out.display());
             }
-            s.train_policies_one()?;
-            s.train_selectors_one()?;
-            s.evaluate_one()?;
-            s.report_one()
+            s.stage(1, Study::train_policies_one)?;
+            s.stage(2, Study::train_selectors_one)?;
+            s.stage(3, Study::evaluate_one)?;
+            s.stage(4, Study::report_one)
         })?;
         self.write_seeds_report()?;
         println!(

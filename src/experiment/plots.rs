@@ -9,7 +9,7 @@
 
 use std::path::Path;
 
-use anyhow::{Result, anyhow};
+use anyhow::{Context, Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -315,27 +315,51 @@ pub fn write_plots(out: &Path, e: &Evaluation, pick: Option<usize>, front: &[usi
     let dir = out.join("plots");
     std::fs::create_dir_all(&dir)?;
     let size = (900, 620);
-    {
-        let p = dir.join("return_vs_flops.svg");
-        let root = SVGBackend::new(&p, size).into_drawing_area();
-        draw_flops(&root, e, pick, front).map_err(|m| anyhow!("{}: {m}", p.display()))?;
-    }
-    {
-        let p = dir.join("return_vs_flops.png");
-        let root = BitMapBackend::new(&p, size).into_drawing_area();
-        draw_flops(&root, e, pick, front).map_err(|m| anyhow!("{}: {m}", p.display()))?;
-    }
+    svg(&dir.join("return_vs_flops.svg"), size, |root| {
+        draw_flops(root, e, pick, front)
+    })?;
+    png(&dir.join("return_vs_flops.png"), size, |root| {
+        draw_flops(root, e, pick, front)
+    })?;
     let size = (1000, 640);
+    svg(&dir.join("trajectory.svg"), size, |root| {
+        draw_trajectory(root, e)
+    })?;
+    png(&dir.join("trajectory.png"), size, |root| {
+        draw_trajectory(root, e)
+    })?;
+    Ok(())
+}
+
+/// Draws an SVG in memory and writes it atomically to `p`.
+fn svg(
+    p: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<SVGBackend, Shift>) -> Result<(), String>,
+) -> Result<()> {
+    let mut text = String::new();
     {
-        let p = dir.join("trajectory.svg");
-        let root = SVGBackend::new(&p, size).into_drawing_area();
-        draw_trajectory(&root, e).map_err(|m| anyhow!("{}: {m}", p.display()))?;
+        let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
+        draw(&root).map_err(|m| anyhow!("{}: {m}", p.display()))?;
     }
+    caaps_core::write_atomic(p, text.as_bytes())?;
+    Ok(())
+}
+
+/// Draws a PNG into `<name>.tmp.png` beside `p` (the encoder picks the
+/// format from the extension), then renames it over `p`, so that a killed
+/// run never leaves a torn image.
+fn png(
+    p: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<BitMapBackend, Shift>) -> Result<(), String>,
+) -> Result<()> {
+    let tmp = p.with_extension("tmp.png");
     {
-        let p = dir.join("trajectory.png");
-        let root = BitMapBackend::new(&p, size).into_drawing_area();
-        draw_trajectory(&root, e).map_err(|m| anyhow!("{}: {m}", p.display()))?;
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+        draw(&root).map_err(|m| anyhow!("{}: {m}", p.display()))?;
     }
+    std::fs::rename(&tmp, p).with_context(|| format!("writing {}", p.display()))?;
     Ok(())
 }
 
