@@ -1,6 +1,7 @@
 //! Conformance with Gymnasium: replays the reference traces recorded with
 //! Gymnasium 1.4.0 (`$CAAPS_TRACES/classic/*.jsonl`, by default
-//! `shared/traces/classic/` beside the workspace; format in its README).
+//! `caaps-envs/tests/traces/classic/` in the repository; format in its
+//! README).
 //!
 //! Each line of a trace file is one episode: the environment's internal
 //! state after `reset(seed)`, then per step the action and the resulting

@@ -1,6 +1,6 @@
 //! Replays Gymnasium 1.4.0 + MuJoCo 3.17.0 reference trajectories
-//! (`$CAAPS_TRACES/mujoco/*.jsonl`, default `shared/traces` beside the
-//! workspace) and checks the initial observation and, at every step, the
+//! (`$CAAPS_TRACES/mujoco/*.jsonl`, default `caaps-envs/tests/traces` in
+//! the repository) and checks the initial observation and, at every step, the
 //! observation, reward, terminated, truncated, qpos and qvel to 1e-8
 //! (absolute, or relative for values above 1), over whole episodes. The
 //! format is parsed by [`caaps_envs::trace`].
