@@ -63,6 +63,15 @@ fn caaps(cfg: &Path) -> Command {
     c
 }
 
+/// `caaps run` in the background, its output discarded.
+fn spawn_quiet(cfg: &Path) -> std::process::Child {
+    caaps(cfg)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
 fn run(cfg: &Path) -> Output {
     caaps(cfg).output().unwrap()
 }
@@ -176,11 +185,7 @@ fn killed_at_twenty_random_moments_each_resumed_run_gives_the_same_report() {
     // The uninterrupted run, timing its four stages by their files.
     let out = root.path().join("reference");
     let cfg = write_config(&out, 6);
-    let mut child = caaps(&cfg)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_quiet(&cfg);
     let t = Instant::now();
     let mut ends = Vec::new();
     for done in 1..=3 {
@@ -206,11 +211,7 @@ fn killed_at_twenty_random_moments_each_resumed_run_gives_the_same_report() {
         let stage = k % 4;
         let out = root.path().join(format!("kill{k}"));
         let cfg = write_config(&out, 6);
-        let mut child = caaps(&cfg)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
+        let mut child = spawn_quiet(&cfg);
         wait_stage(&mut child, &out, stage);
         std::thread::sleep(lengths[stage].mul_f64(frac));
         if child.try_wait().unwrap().is_none() {
