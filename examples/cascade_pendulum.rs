@@ -96,7 +96,7 @@ fn main() -> Result<()> {
     let evaluator = RayonEvaluator::global();
     let out =
         Executor::new(Cem::new(cem.clone())?, 0).run(&BlackBox::new(&objective, &evaluator))?;
-    let params = Cem::new(cem.clone())?.solution(&out.state).to_vec();
+    let params = out.trainer.solution(&out.state).to_vec();
     let r = evaluate(
         &task.maker,
         || Ok(Box::new(task.factory.meta_policy(&params)?) as Box<dyn Agent>),

@@ -42,7 +42,7 @@ fn main() -> Result<()> {
 
     let registry = caaps::envs::registry();
     let maker = registry.maker(&env_id)?;
-    let factory = Arc::new(PolicyFactory::for_env(maker().as_ref(), &[]));
+    let factory = Arc::new(PolicyFactory::for_env(maker()?.as_ref(), &[]));
     // gamma = 1: the fitness is the plain task return.
     let spec = RolloutSpec {
         gamma: 1.0,
@@ -50,12 +50,11 @@ fn main() -> Result<()> {
     };
     let objective = RolloutObjective::new(maker.clone(), factory.clone(), spec, 10)?;
     let config = CemConfig::default().samples(200).elites(20).epochs(epochs);
-    let cem = Cem::new(config)?;
-    let trainer = cem.clone();
+    let trainer = Cem::new(config)?;
     println!(
         "{env_id}: linear policy, {} parameters; CEM {} samples x {} epochs x 10 episodes",
         factory.num_params(),
-        cem.config().samples,
+        trainer.config().samples,
         epochs
     );
 
@@ -67,7 +66,7 @@ fn main() -> Result<()> {
     let secs = t.elapsed().as_secs_f64();
 
     // Score the result on 100 episodes it was not trained on.
-    let params = cem.solution(&out.state).to_vec();
+    let params = out.trainer.solution(&out.state).to_vec();
     let seeds: Vec<u64> = (0..100).map(|i| derive_seed(99, 0, i)).collect();
     let zero = vec![0.0; factory.num_params()];
     let before = evaluate(&maker, || factory.build(&zero), &seeds, &spec)?;

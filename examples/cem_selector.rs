@@ -73,7 +73,7 @@ fn main() -> Result<()> {
         .observe(LogObserver::new("cem", (epochs / 5).max(1)))
         .run(&BlackBox::new(&objective, &evaluator))?;
     println!("trained in {:.1} s", t0.elapsed().as_secs_f64());
-    let params = Cem::new(cem)?.solution(&out.state).to_vec();
+    let params = out.trainer.solution(&out.state).to_vec();
     let seeds: Vec<u64> = (0..100).map(|i| derive_seed(99, 1, i)).collect();
     let maker = reg.maker(env_id)?;
     let rep = evaluate(

@@ -13,7 +13,7 @@ use crate::error::{CemError, Result};
 use crate::state::{CemState, Member};
 
 /// Seed stream of the per-sample evaluation seeds of an epoch.
-const STREAM_EVAL: u64 = 0xCE3E;
+use caaps_core::streams::CEM_EVAL as STREAM_EVAL;
 
 /// The Cross-Entropy Method (thesis Algorithm 2) over any
 /// [`caaps_core::Objective`].
@@ -387,22 +387,10 @@ impl<'a> Cem<'a> {
     }
 }
 
-/// FNV-1a over the bits of a vector: a digest that, unlike std's hasher,
-/// stays the same across Rust releases (checkpoints outlive toolchains).
-fn digest(v: &[f64]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for x in v {
-        for b in x.to_bits().to_le_bytes() {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-    }
-    h
-}
-
 impl<'a> Trainer for Cem<'a> {
     type Problem = BlackBox<'a>;
     type State = CemState;
+    type Error = CemError;
 
     fn name(&self) -> &'static str {
         CemConfig::KIND
@@ -411,7 +399,11 @@ impl<'a> Trainer for Cem<'a> {
     fn fingerprint(&self) -> String {
         let mut f = serde_json::to_string(&self.config).unwrap_or_default();
         if let Some(m) = &self.init_mean {
-            f.push_str(&format!(";init_mean={}:{:016x}", m.len(), digest(m)));
+            f.push_str(&format!(
+                ";init_mean={}:{:016x}",
+                m.len(),
+                caaps_core::digest::Digest::new().f64s(m).finish()
+            ));
         }
         f
     }
@@ -420,8 +412,8 @@ impl<'a> Trainer for Cem<'a> {
         self.config.epochs
     }
 
-    fn init(&mut self, problem: &BlackBox<'a>, _rng: &mut Rng) -> caaps_core::Result<CemState> {
-        Ok(self.initial_state(problem.objective.dim())?)
+    fn init(&mut self, problem: &BlackBox<'a>, _rng: &mut Rng) -> Result<CemState> {
+        self.initial_state(problem.objective.dim())
     }
 
     fn next_iter(
@@ -429,7 +421,7 @@ impl<'a> Trainer for Cem<'a> {
         problem: &BlackBox<'a>,
         state: &mut CemState,
         rng: &mut Rng,
-    ) -> caaps_core::Result<Metrics> {
+    ) -> Result<Metrics> {
         Ok(self.epoch(problem, state, rng)?.metrics(&self.config))
     }
 }

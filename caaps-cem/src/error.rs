@@ -176,7 +176,8 @@ impl CemError {
 
 impl From<CemError> for CoreError {
     /// Core's [`CoreError::Config`] for rejections (with the field), the
-    /// wrapped error for core failures, [`CoreError::Trainer`] otherwise.
+    /// wrapped error for core failures, [`CoreError::External`] (the
+    /// error itself, for `downcast_ref`) otherwise.
     fn from(e: CemError) -> Self {
         match e {
             CemError::Core(c) => c,
@@ -185,8 +186,17 @@ impl From<CemError> for CoreError {
                     field: field.to_string(),
                     reason: e.to_string(),
                 },
-                None => CoreError::Trainer(format!("cem: {e}")),
+                None => CoreError::external(e),
             },
+        }
+    }
+}
+
+impl caaps_core::TrainerError for CemError {
+    fn as_core_mut(&mut self) -> Option<&mut CoreError> {
+        match self {
+            CemError::Core(c) => Some(c),
+            _ => None,
         }
     }
 }

@@ -102,7 +102,7 @@ struct KillAt(usize);
 impl Observer for KillAt {
     fn iteration(&mut self, iter: usize, _: &Metrics) -> caaps_core::Result<()> {
         if iter == self.0 {
-            Err(CoreError::Trainer("killed".into()))
+            Err(CoreError::config("killed", "by the test"))
         } else {
             Ok(())
         }

@@ -59,8 +59,10 @@ pub trait Env: Send {
     fn obs(&self) -> &[f64];
 }
 
-/// A constructor of environments, shareable between threads.
-pub type EnvMaker = Arc<dyn Fn() -> Box<dyn Env> + Send + Sync>;
+/// A constructor of environments, shareable between threads. Fallible: an
+/// environment that cannot be built (a MuJoCo model its library refuses)
+/// is an error for the caller, not a panic in a worker thread.
+pub type EnvMaker = Arc<dyn Fn() -> Result<Box<dyn Env>> + Send + Sync>;
 
 /// One registered environment.
 #[derive(Clone)]
@@ -99,10 +101,19 @@ impl EnvRegistry {
         Self::default()
     }
 
-    /// Adds (or replaces) an environment.
+    /// Adds (or replaces) an environment whose construction cannot fail.
     pub fn register<F>(&mut self, id: &str, description: &str, make: F)
     where
         F: Fn() -> Box<dyn Env> + Send + Sync + 'static,
+    {
+        self.register_fallible(id, description, move || Ok(make()));
+    }
+
+    /// Adds (or replaces) an environment whose construction may fail (its
+    /// error reaches whoever asks for an instance).
+    pub fn register_fallible<F>(&mut self, id: &str, description: &str, make: F)
+    where
+        F: Fn() -> Result<Box<dyn Env>> + Send + Sync + 'static,
     {
         self.specs.retain(|s| s.id != id);
         self.specs.push(EnvSpec {
@@ -149,7 +160,7 @@ impl EnvRegistry {
 
     /// A new environment `id`.
     pub fn make(&self, id: &str) -> Result<Box<dyn Env>> {
-        Ok((self.maker(id)?)())
+        (self.maker(id)?)()
     }
 }
 

@@ -109,9 +109,11 @@ pub enum CoreError {
         /// The checkpoint kept, if the run keeps one.
         checkpoint: Option<String>,
     },
-    /// A trainer-specific failure, reported by a trainer crate.
-    #[error("trainer: {0}")]
-    Trainer(String),
+    /// An error of another crate that travelled through one of core's
+    /// traits (an [`crate::Objective`], an [`crate::AgentFactory`]): kept
+    /// whole, so [`CoreError::downcast_ref`] gives the original type back.
+    #[error(transparent)]
+    External(Box<dyn std::error::Error + Send + Sync + 'static>),
     /// Input/output failure, with the path involved.
     #[error("{path}: {source}")]
     Io {
@@ -141,6 +143,26 @@ impl CoreError {
         }
     }
 
+    /// Wraps another crate's error as [`CoreError::External`].
+    pub fn external(e: impl std::error::Error + Send + Sync + 'static) -> Self {
+        CoreError::External(Box::new(e))
+    }
+
+    /// The wrapped error of a [`CoreError::External`], if it is an `E`.
+    ///
+    /// ```
+    /// use caaps_core::CoreError;
+    /// let e = CoreError::external(std::fmt::Error);
+    /// assert!(e.downcast_ref::<std::fmt::Error>().is_some());
+    /// assert!(CoreError::config("x", "y").downcast_ref::<std::fmt::Error>().is_none());
+    /// ```
+    pub fn downcast_ref<E: std::error::Error + 'static>(&self) -> Option<&E> {
+        match self {
+            CoreError::External(b) => b.downcast_ref::<E>(),
+            _ => None,
+        }
+    }
+
     /// Shorthand for a [`CoreError::Io`].
     pub fn io(path: impl AsRef<std::path::Path>, source: std::io::Error) -> Self {
         CoreError::Io {
@@ -152,3 +174,29 @@ impl CoreError {
 
 /// Result with [`CoreError`].
 pub type Result<T, E = CoreError> = std::result::Result<T, E>;
+
+/// The error type of a [`crate::Trainer`]: the trainer crate's own type,
+/// which the [`crate::Executor`] hands back unchanged, so a caller matches
+/// on `CemError`, `PgError`, ... and never on a flattened string.
+///
+/// The executor's own failures (checkpoints, observers,
+/// [`CoreError::Interrupted`], [`CoreError::Diverged`]) are core errors, so
+/// the type must wrap one (`From<CoreError>`), and say where it holds one
+/// ([`TrainerError::as_core_mut`]) so the executor can complete a
+/// divergence a trainer reports with the checkpoint it keeps.
+///
+/// ```
+/// use caaps_core::{CoreError, TrainerError};
+/// let mut e = CoreError::config("samples", "must be at least 1");
+/// assert!(e.as_core_mut().is_some());
+/// ```
+pub trait TrainerError: std::error::Error + From<CoreError> + Send + Sync + 'static {
+    /// The core error this is, if it is one.
+    fn as_core_mut(&mut self) -> Option<&mut CoreError>;
+}
+
+impl TrainerError for CoreError {
+    fn as_core_mut(&mut self) -> Option<&mut CoreError> {
+        Some(self)
+    }
+}

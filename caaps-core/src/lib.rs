@@ -29,6 +29,7 @@
 
 pub mod agent;
 pub mod cost;
+pub mod digest;
 pub mod env;
 pub mod error;
 pub mod math;
@@ -44,13 +45,14 @@ pub mod selector;
 pub mod space;
 pub mod stats;
 pub mod stop;
+pub mod streams;
 pub mod testing;
 pub mod trainer;
 
 pub use agent::{Agent, Decision, MetaPolicy, SinglePolicyAgent};
 pub use cost::{CostModel, Costs};
 pub use env::{Env, EnvMaker, EnvRegistry, EnvSpec, Step};
-pub use error::{CoreError, Result};
+pub use error::{CoreError, Result, TrainerError};
 pub use math::Summary;
 pub use mlp::{Activation, ForwardBuf, Head, Layer, Mlp};
 pub use model::{ModelKind, ModelMeta};
@@ -66,6 +68,6 @@ pub use rollout::{EpisodeStats, EvalReport, RolloutSpec, StepRecord, evaluate, r
 pub use selector::{MlpSelector, SelectMode, Selector};
 pub use space::Space;
 pub use trainer::{
-    Executor, JsonlObserver, LogObserver, Metrics, Observer, ProgressObserver, RunOutput, Trainer,
-    write_atomic, write_json_atomic,
+    Executor, JsonlObserver, LogObserver, Metrics, Observer, Progress, ProgressObserver, RunOutput,
+    RunRecord, Termination, Trainer, write_atomic, write_json_atomic,
 };

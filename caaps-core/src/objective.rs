@@ -23,7 +23,7 @@ use crate::rollout::{RolloutSpec, run_episode};
 use crate::selector::{MlpSelector, SelectMode};
 
 /// Seed stream for the episodes of one fitness evaluation.
-const STREAM_ROLLOUT: u64 = 0x5EED;
+use crate::streams::OBJECTIVE_ROLLOUT as STREAM_ROLLOUT;
 
 /// A fitness function over flat parameter vectors (maximised).
 pub trait Objective: Sync {
@@ -293,7 +293,7 @@ impl SelectorTask {
             ));
         }
         let maker = registry.maker(env_id)?;
-        let env = maker();
+        let env = maker()?;
         if env.observation_space().flat_dim() != set.obs_dim() {
             return Err(CoreError::Dimension {
                 what: format!("policy observation size for {env_id}"),
@@ -405,7 +405,7 @@ impl Objective for RolloutObjective {
         self.factory.num_params()
     }
     fn fitness(&self, params: &[f64], seed: u64) -> Result<f64> {
-        let mut env = (self.maker)();
+        let mut env = (self.maker)()?;
         let mut agent = self.factory.build(params)?;
         let mut total = 0.0;
         for j in 0..self.rollouts {

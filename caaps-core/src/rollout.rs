@@ -17,7 +17,7 @@ use crate::math::Summary;
 use crate::rng::{derive_seed, rng};
 
 /// Seed stream for the agent's own randomness within an episode.
-const STREAM_AGENT: u64 = 0xA6E7;
+use crate::streams::ROLLOUT_AGENT as STREAM_AGENT;
 
 /// How an episode is scored.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -248,7 +248,7 @@ where
         .par_iter()
         .map(|s| {
             crate::stop::check("evaluation")?;
-            let mut env = maker();
+            let mut env = maker()?;
             let mut agent = make_agent()?;
             run_episode(env.as_mut(), agent.as_mut(), *s, spec, None)
         })

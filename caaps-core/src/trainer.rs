@@ -22,11 +22,10 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::sync::atomic::AtomicUsize;
 
-use crate::error::{CoreError, Result};
+use crate::error::{CoreError, Result, TrainerError};
 use crate::rng::{Rng, derive_seed, rng};
 
-const STREAM_INIT: u64 = 0x1417;
-const STREAM_ITER: u64 = 0x17E8;
+use crate::streams::{TRAINER_INIT as STREAM_INIT, TRAINER_ITER as STREAM_ITER};
 
 /// Named numbers that an iteration reports (in the order given).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -60,6 +59,9 @@ pub trait Trainer {
     type Problem: ?Sized;
     /// Everything that must survive a restart; serialised in checkpoints.
     type State: Clone + Serialize + DeserializeOwned;
+    /// The trainer crate's own error type (`CemError`, `PgError`, ...,
+    /// or [`CoreError`]); [`Executor::run`] returns it unchanged.
+    type Error: TrainerError;
 
     /// Short name (`"cem"`, `"ppo"`, ...), stored in checkpoints.
     fn name(&self) -> &'static str;
@@ -71,16 +73,18 @@ pub trait Trainer {
     /// The trainer's own iteration budget (CEM's epochs, PPO's updates).
     fn max_iters(&self) -> usize;
     /// The initial state.
-    fn init(&mut self, problem: &Self::Problem, rng: &mut Rng) -> Result<Self::State>;
+    fn init(&mut self, problem: &Self::Problem, rng: &mut Rng) -> Result<Self::State, Self::Error>;
     /// Takes one iteration and reports its metrics.
     fn next_iter(
         &mut self,
         problem: &Self::Problem,
         state: &mut Self::State,
         rng: &mut Rng,
-    ) -> Result<Metrics>;
-    /// Stop early with a reason (convergence and the like).
-    fn terminate(&self, _state: &Self::State) -> Option<String> {
+    ) -> Result<Metrics, Self::Error>;
+    /// Stop before the iteration budget: `Some(Termination::Converged
+    /// {..})` when the trainer's own rule says it is done. Asked before the
+    /// first iteration and after every one.
+    fn terminate(&self, _state: &Self::State) -> Option<Termination> {
         None
     }
     /// Whether the metric `name` may legitimately be NaN or infinite (a
@@ -101,10 +105,47 @@ pub trait Observer {
     }
     /// Called after every iteration with its index (0-based) and metrics.
     fn iteration(&mut self, iter: usize, metrics: &Metrics) -> Result<()>;
-    /// Called once at the end.
-    fn finish(&mut self, _reason: &str) -> Result<()> {
+    /// Called once at the end, with why the run stopped.
+    fn finish(&mut self, _termination: &Termination) -> Result<()> {
         Ok(())
     }
+    /// Called when the run's checkpoint could not be parsed at all (a torn
+    /// or foreign file) and was renamed to `moved_to`; the trainer starts
+    /// over. Printing observers say so; the default does nothing.
+    fn set_aside(&mut self, _path: &Path, _moved_to: &Path, _reason: &str) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// Why a run stopped.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum Termination {
+    /// The iteration budget was reached.
+    MaxIters,
+    /// The trainer's own rule ([`Trainer::terminate`]) ended the run: it
+    /// converged, or reached its target, as the reason says.
+    Converged {
+        /// What the rule saw, in words.
+        reason: String,
+    },
+}
+
+impl std::fmt::Display for Termination {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Termination::MaxIters => f.write_str("reached the iteration budget"),
+            Termination::Converged { reason } => write!(f, "converged: {reason}"),
+        }
+    }
+}
+
+fn set_aside_message(path: &Path, moved_to: &Path, reason: &str) -> String {
+    format!(
+        "caaps: checkpoint {} is corrupt ({reason}); moved to {}, starting this trainer over",
+        path.display(),
+        moved_to.display()
+    )
 }
 
 /// A progress bar (indicatif) showing the latest metrics.
@@ -151,10 +192,14 @@ impl Observer for ProgressObserver {
         }
         Ok(())
     }
-    fn finish(&mut self, _reason: &str) -> Result<()> {
+    fn finish(&mut self, _termination: &Termination) -> Result<()> {
         if let Some(b) = self.bar.take() {
             b.finish();
         }
+        Ok(())
+    }
+    fn set_aside(&mut self, path: &Path, moved_to: &Path, reason: &str) -> Result<()> {
+        eprintln!("{}", set_aside_message(path, moved_to, reason));
         Ok(())
     }
 }
@@ -186,6 +231,10 @@ impl Observer for LogObserver {
                 .join(" ");
             eprintln!("[{}] iter {} {}", self.label, iter + 1, msg);
         }
+        Ok(())
+    }
+    fn set_aside(&mut self, path: &Path, moved_to: &Path, reason: &str) -> Result<()> {
+        eprintln!("{}", set_aside_message(path, moved_to, reason));
         Ok(())
     }
 }
@@ -303,21 +352,23 @@ fn parse_checkpoint_file<S: DeserializeOwned>(text: &str, what: &str) -> Result<
     Ok(f)
 }
 
+/// What [`load_or_set_aside`] found.
+enum Loaded<S> {
+    /// A checkpoint to resume from.
+    File(CheckpointFile<S>),
+    /// None could be parsed: it was moved to the path given, for the reason
+    /// given, and the run starts over.
+    SetAside(PathBuf, String),
+}
+
 /// Reads the checkpoint at `path`; one that cannot be parsed at all (a torn
-/// or foreign file) is renamed to `<path>.corrupt` with a message on
-/// standard error, and the run starts over (`None`). A readable checkpoint
-/// of another format is still an error.
-fn load_or_set_aside<S: DeserializeOwned>(path: &Path) -> Result<Option<CheckpointFile<S>>> {
+/// or foreign file) is renamed to `<path>.corrupt` and the run starts over.
+/// A readable checkpoint of another format is still an error.
+fn load_or_set_aside<S: DeserializeOwned>(path: &Path) -> Result<Loaded<S>> {
     match load_checkpoint(path) {
-        Ok(f) => Ok(Some(f)),
+        Ok(f) => Ok(Loaded::File(f)),
         Err(CoreError::Checkpoint { reason, .. }) if reason.starts_with(UNREADABLE) => {
-            let aside = set_aside(path)?;
-            eprintln!(
-                "caaps: checkpoint {} is corrupt ({reason}); moved to {}, starting this trainer over",
-                path.display(),
-                aside.display()
-            );
-            Ok(None)
+            Ok(Loaded::SetAside(set_aside(path)?, reason))
         }
         Err(e) => Err(e),
     }
@@ -384,17 +435,115 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-/// How a run ended.
-#[derive(Clone, Debug)]
-pub struct RunOutput<S> {
+/// What a run gives back, in the manner of argmin's
+/// `OptimizationResult`: the trainer itself (so its accessors read the
+/// answer out of the state, e.g. `out.trainer.solution(&out.state)` for
+/// CEM) and the final state.
+pub struct RunOutput<T: Trainer> {
+    /// The trainer, as the run left it.
+    pub trainer: T,
     /// The final state.
-    pub state: S,
+    pub state: T::State,
     /// Iterations done in total (including those before a resume).
     pub iters: usize,
     /// Why the loop stopped.
-    pub reason: String,
-    /// The metrics of the last iteration.
+    pub termination: Termination,
+    /// The metrics of the last iteration (empty when the run resumed a
+    /// finished checkpoint and took no iteration).
     pub last_metrics: Metrics,
+    /// Where an unreadable checkpoint found at the start was moved (the
+    /// run then started over), if that happened.
+    pub set_aside: Option<PathBuf>,
+}
+
+impl<T: Trainer> std::fmt::Debug for RunOutput<T>
+where
+    T::State: std::fmt::Debug,
+{
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RunOutput")
+            .field("trainer", &self.trainer.name())
+            .field("state", &self.state)
+            .field("iters", &self.iters)
+            .field("termination", &self.termination)
+            .field("last_metrics", &self.last_metrics)
+            .field("set_aside", &self.set_aside)
+            .finish()
+    }
+}
+
+/// How a run shows its progress (see [`RunRecord`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Progress {
+    /// Nothing is shown.
+    #[default]
+    Quiet,
+    /// A progress bar ([`ProgressObserver`]).
+    Bar,
+    /// A log line every `every` iterations ([`LogObserver`]).
+    Log {
+        /// Iterations between lines.
+        every: usize,
+    },
+    /// A bar when rayon's pool has one thread, log lines every `every`
+    /// iterations otherwise (bars of runs in parallel would overwrite one
+    /// another). Decided when [`Executor::record`] is called.
+    Auto {
+        /// Iterations between lines.
+        every: usize,
+    },
+}
+
+/// The files a run keeps and how it shows progress: what every study stage
+/// sets up for its trainers, in one value for [`Executor::record`].
+///
+/// ```
+/// use caaps_core::{Progress, RunRecord};
+/// let dir = std::path::Path::new("runs/x/selectors/w1");
+/// let record = RunRecord::new("cem w=1")
+///     .checkpoint(dir.join("checkpoint.json"), 1)
+///     .metrics(dir.join("metrics.jsonl"))
+///     .progress(Progress::Bar);
+/// assert_eq!(record.checkpoint.as_ref().unwrap().1, 1);
+/// ```
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RunRecord {
+    /// The progress display's label.
+    pub label: String,
+    /// The checkpoint file and how often (in iterations) it is written.
+    pub checkpoint: Option<(PathBuf, usize)>,
+    /// The metrics curve, as JSON lines ([`JsonlObserver`]).
+    pub metrics: Option<PathBuf>,
+    /// How progress is shown.
+    pub progress: Progress,
+}
+
+impl RunRecord {
+    /// Nothing kept, nothing shown, `label` for the display.
+    pub fn new(label: &str) -> Self {
+        RunRecord {
+            label: label.to_string(),
+            ..RunRecord::default()
+        }
+    }
+    /// Keeps a checkpoint at `path`, written every `every` iterations.
+    #[must_use]
+    pub fn checkpoint(mut self, path: impl Into<PathBuf>, every: usize) -> Self {
+        self.checkpoint = Some((path.into(), every));
+        self
+    }
+    /// Writes the metrics curve to `path`.
+    #[must_use]
+    pub fn metrics(mut self, path: impl Into<PathBuf>) -> Self {
+        self.metrics = Some(path.into());
+        self
+    }
+    /// Shows progress as `progress` says.
+    #[must_use]
+    pub fn progress(mut self, progress: Progress) -> Self {
+        self.progress = progress;
+        self
+    }
 }
 
 /// Runs a [`Trainer`]: the loop, its limit, observers and checkpoints.
@@ -423,6 +572,7 @@ impl<T: Trainer> Executor<T> {
     }
 
     /// Overrides the trainer's own iteration budget.
+    #[must_use]
     pub fn max_iters(mut self, n: usize) -> Self {
         self.max_iters = Some(n);
         self
@@ -431,12 +581,14 @@ impl<T: Trainer> Executor<T> {
     /// Writes a checkpoint to `path` every `every` iterations and at the
     /// end; resumes from it if it exists (unless [`Executor::resume`] is
     /// turned off).
+    #[must_use]
     pub fn checkpoint(mut self, path: impl Into<PathBuf>, every: usize) -> Self {
         self.checkpoint = Some((path.into(), every.max(1)));
         self
     }
 
     /// Whether to resume from an existing checkpoint (default true).
+    #[must_use]
     pub fn resume(mut self, yes: bool) -> Self {
         self.resume = yes;
         self
@@ -452,9 +604,36 @@ impl<T: Trainer> Executor<T> {
     }
 
     /// Adds an observer.
+    #[must_use]
     pub fn observe(mut self, o: impl Observer + 'static) -> Self {
         self.observers.push(Box::new(o));
         self
+    }
+
+    /// Keeps the files and shows the progress `record` names: the
+    /// checkpoint (resumed from when it exists), the metrics curve, and a
+    /// progress bar or log lines.
+    #[must_use]
+    pub fn record(mut self, record: RunRecord) -> Self {
+        if let Some((path, every)) = record.checkpoint {
+            self = self.checkpoint(path, every);
+        }
+        if let Some(path) = record.metrics {
+            self = self.observe(JsonlObserver::new(path));
+        }
+        let progress = match record.progress {
+            Progress::Auto { every } if rayon::current_num_threads() == 1 => {
+                let _ = every;
+                Progress::Bar
+            }
+            Progress::Auto { every } => Progress::Log { every },
+            p => p,
+        };
+        match progress {
+            Progress::Quiet | Progress::Auto { .. } => self,
+            Progress::Bar => self.observe(ProgressObserver::new(&record.label)),
+            Progress::Log { every } => self.observe(LogObserver::new(&record.label, every)),
+        }
     }
 
     /// The trainer (for example to read its configuration back).
@@ -463,18 +642,38 @@ impl<T: Trainer> Executor<T> {
     }
 
     /// Runs to the end (or to the trainer's termination) and returns the
-    /// final state.
-    pub fn run(mut self, problem: &T::Problem) -> Result<RunOutput<T::State>> {
+    /// trainer with its final state.
+    ///
+    /// # Errors
+    /// The trainer's own errors, unchanged; and, as core errors inside
+    /// it: a checkpoint of another trainer, configuration or seed
+    /// ([`CoreError::Checkpoint`]), a failing observer or file, a stop
+    /// request ([`CoreError::Interrupted`], after writing the checkpoint)
+    /// and a non-finite metric ([`CoreError::Diverged`], naming the last
+    /// good checkpoint, which is kept).
+    pub fn run(mut self, problem: &T::Problem) -> Result<RunOutput<T>, T::Error> {
         let max_iters = self.max_iters.unwrap_or_else(|| self.trainer.max_iters());
         let name = self.trainer.name();
         let fingerprint = self.trainer.fingerprint();
         let mut start = 0;
         let mut state = None;
+        let mut set_aside = None;
+        let mut found = None;
         if let Some((path, _)) = &self.checkpoint
             && self.resume
             && path.exists()
-            && let Some(f) = load_or_set_aside::<T::State>(path)?
         {
+            match load_or_set_aside::<T::State>(path)? {
+                Loaded::File(f) => found = Some((path.clone(), f)),
+                Loaded::SetAside(to, reason) => {
+                    for o in &mut self.observers {
+                        o.set_aside(path, &to, &reason)?;
+                    }
+                    set_aside = Some(to);
+                }
+            }
+        }
+        if let Some((path, f)) = found {
             let bad = |reason: String| CoreError::Checkpoint {
                 path: path.display().to_string(),
                 reason,
@@ -483,18 +682,22 @@ impl<T: Trainer> Executor<T> {
                 return Err(bad(format!(
                     "written by trainer {:?}, this run is {:?}",
                     f.trainer, name
-                )));
+                ))
+                .into());
             }
             if f.fingerprint != fingerprint {
                 return Err(bad(
-                    "written under another configuration; delete it or run with --force".into(),
-                ));
+                    "written under another configuration; delete it to start this trainer over"
+                        .into(),
+                )
+                .into());
             }
             if f.seed != self.seed {
                 return Err(bad(format!(
                     "written with seed {}, this run has seed {}",
                     f.seed, self.seed
-                )));
+                ))
+                .into());
             }
             start = f.next_iter;
             state = Some(f.state);
@@ -511,9 +714,9 @@ impl<T: Trainer> Executor<T> {
         }
         let mut iter = start;
         let mut last = Metrics::new();
-        let mut reason = format!("reached {max_iters} iterations");
-        if let Some(r) = self.trainer.terminate(&state) {
-            reason = r;
+        let mut termination = Termination::MaxIters;
+        if let Some(t) = self.trainer.terminate(&state) {
+            termination = t;
         } else {
             while iter < max_iters {
                 if let Some(signal) = crate::stop::requested_on(&self.stop) {
@@ -528,29 +731,22 @@ impl<T: Trainer> Executor<T> {
                         signal,
                         during: format!("{name} iteration {iter}"),
                         checkpoint,
-                    });
+                    }
+                    .into());
                 }
                 let mut r = rng(derive_seed(self.seed, STREAM_ITER, iter as u64));
                 last = match self.trainer.next_iter(problem, &mut state, &mut r) {
                     Ok(m) => m,
-                    // A trainer's own divergence check: name the checkpoint
-                    // that stays.
-                    Err(CoreError::Diverged {
-                        trainer,
-                        iter,
-                        metric,
-                        value,
-                        checkpoint: None,
-                    }) => {
-                        return Err(CoreError::Diverged {
-                            trainer,
-                            iter,
-                            metric,
-                            value,
-                            checkpoint: self.kept_checkpoint(),
-                        });
+                    Err(mut e) => {
+                        // A trainer's own divergence check: name the
+                        // checkpoint that stays.
+                        if let Some(CoreError::Diverged { checkpoint, .. }) = e.as_core_mut()
+                            && checkpoint.is_none()
+                        {
+                            *checkpoint = self.kept_checkpoint();
+                        }
+                        return Err(e);
                     }
-                    Err(e) => return Err(e),
                 };
                 for o in &mut self.observers {
                     o.iteration(iter, &last)?;
@@ -568,7 +764,8 @@ impl<T: Trainer> Executor<T> {
                         metric: metric.clone(),
                         value: *value,
                         checkpoint: self.kept_checkpoint(),
-                    });
+                    }
+                    .into());
                 }
                 iter += 1;
                 if let Some((path, every)) = &self.checkpoint
@@ -576,8 +773,8 @@ impl<T: Trainer> Executor<T> {
                 {
                     self.save(path, iter, &state, &fingerprint)?;
                 }
-                if let Some(r) = self.trainer.terminate(&state) {
-                    reason = r;
+                if let Some(t) = self.trainer.terminate(&state) {
+                    termination = t;
                     break;
                 }
             }
@@ -586,13 +783,15 @@ impl<T: Trainer> Executor<T> {
             self.save(path, iter, &state, &fingerprint)?;
         }
         for o in &mut self.observers {
-            o.finish(&reason)?;
+            o.finish(&termination)?;
         }
         Ok(RunOutput {
+            trainer: self.trainer,
             state,
             iters: iter,
-            reason,
+            termination,
             last_metrics: last,
+            set_aside,
         })
     }
 
@@ -635,6 +834,7 @@ mod tests {
     impl Trainer for Walk {
         type Problem = ();
         type State = Vec<f64>;
+        type Error = CoreError;
         fn name(&self) -> &'static str {
             "walk"
         }
@@ -658,6 +858,7 @@ mod tests {
     impl Trainer for Blowup {
         type Problem = ();
         type State = Vec<f64>;
+        type Error = CoreError;
         fn name(&self) -> &'static str {
             "blowup"
         }
@@ -763,6 +964,7 @@ mod tests {
         fs::write(&ck, &text[..text.len() / 2]).unwrap();
         let out = Executor::new(Walk, 9).checkpoint(&ck, 1).run(&()).unwrap();
         assert_eq!(out.state, full);
+        assert_eq!(out.set_aside, Some(dir.path().join("ck.json.corrupt")));
         assert_eq!(
             fs::read(dir.path().join("ck.json.corrupt")).unwrap(),
             &text[..text.len() / 2]
@@ -800,5 +1002,116 @@ mod tests {
             .run(&())
             .unwrap_err();
         assert!(e.to_string().contains("unknown format"), "{e}");
+    }
+
+    /// A trainer crate's own error type.
+    #[derive(Debug, thiserror::Error)]
+    enum EdgeError {
+        #[error("walked off the edge at {0}")]
+        Off(usize),
+        #[error(transparent)]
+        Core(#[from] CoreError),
+    }
+    impl TrainerError for EdgeError {
+        fn as_core_mut(&mut self) -> Option<&mut CoreError> {
+            match self {
+                EdgeError::Core(c) => Some(c),
+                EdgeError::Off(_) => None,
+            }
+        }
+    }
+
+    /// Fails with its own error at iteration `off`, or reports a NaN at
+    /// iteration `nan`.
+    struct Edge {
+        off: usize,
+        nan: usize,
+    }
+    impl Trainer for Edge {
+        type Problem = ();
+        type State = usize;
+        type Error = EdgeError;
+        fn name(&self) -> &'static str {
+            "edge"
+        }
+        fn max_iters(&self) -> usize {
+            10
+        }
+        fn init(&mut self, _: &(), _: &mut Rng) -> Result<usize, EdgeError> {
+            Ok(0)
+        }
+        fn next_iter(&mut self, _: &(), s: &mut usize, _: &mut Rng) -> Result<Metrics, EdgeError> {
+            if *s == self.off {
+                return Err(EdgeError::Off(*s));
+            }
+            *s += 1;
+            let v = if *s == self.nan + 1 { f64::NAN } else { 1.0 };
+            Ok(Metrics::new().with("v", v))
+        }
+        fn terminate(&self, s: &usize) -> Option<Termination> {
+            (*s == 7).then(|| Termination::Converged {
+                reason: "seven".into(),
+            })
+        }
+    }
+
+    #[test]
+    fn a_trainers_own_error_comes_back_unchanged() {
+        let e = Executor::new(Edge { off: 3, nan: 99 }, 0)
+            .run(&())
+            .unwrap_err();
+        assert!(matches!(e, EdgeError::Off(3)), "{e}");
+        // The executor's own checks arrive inside it, typed.
+        let dir = tempfile::tempdir().unwrap();
+        let ck = dir.path().join("ck.json");
+        let e = Executor::new(Edge { off: 99, nan: 4 }, 0)
+            .checkpoint(&ck, 1)
+            .run(&())
+            .unwrap_err();
+        assert!(
+            matches!(&e, EdgeError::Core(CoreError::Diverged { iter: 4, checkpoint: Some(c), .. }) if c.ends_with("ck.json")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_output_carries_the_trainer_and_why_it_stopped() {
+        let out = Executor::new(Edge { off: 99, nan: 99 }, 0)
+            .run(&())
+            .unwrap();
+        assert_eq!(out.state, 7);
+        assert_eq!(out.iters, 7);
+        assert_eq!(
+            out.termination,
+            Termination::Converged {
+                reason: "seven".into()
+            }
+        );
+        assert_eq!(out.trainer.off, 99);
+        let out = Executor::new(Walk, 1).run(&()).unwrap();
+        assert_eq!(out.termination, Termination::MaxIters);
+        assert_eq!(out.termination.to_string(), "reached the iteration budget");
+    }
+
+    #[test]
+    fn a_run_record_keeps_the_checkpoint_and_the_curve_it_names() {
+        let dir = tempfile::tempdir().unwrap();
+        let record = RunRecord::new("walk")
+            .checkpoint(dir.path().join("ck.json"), 3)
+            .metrics(dir.path().join("m.jsonl"))
+            .progress(Progress::Log { every: 100 });
+        let full = Executor::new(Walk, 5).run(&()).unwrap().state;
+        let half = Executor::new(Walk, 5)
+            .max_iters(4)
+            .record(record.clone())
+            .run(&())
+            .unwrap();
+        assert_eq!(half.iters, 4);
+        let (next, _): (usize, Vec<f64>) = read_checkpoint(&dir.path().join("ck.json")).unwrap();
+        assert_eq!(next, 4);
+        let rest = Executor::new(Walk, 5).record(record).run(&()).unwrap();
+        assert_eq!(rest.state, full);
+        let lines = fs::read_to_string(dir.path().join("m.jsonl")).unwrap();
+        assert_eq!(lines.lines().count(), 10);
     }
 }

@@ -40,7 +40,7 @@ fn step_throughput(c: &mut Criterion) {
     let mut group = c.benchmark_group("step");
     group.throughput(Throughput::Elements(STEPS as u64));
     for spec in reg.specs() {
-        let mut env: Box<dyn Env> = (spec.make)();
+        let mut env: Box<dyn Env> = (spec.make)().expect("a registered environment");
         let actions = random_actions(env.action_space(), 0);
         env.reset(Some(0));
         let mut i = 0usize;

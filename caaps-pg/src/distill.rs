@@ -20,14 +20,14 @@ use serde::{Deserialize, Serialize};
 use caaps_core::rng::{derive_seed, rng};
 use caaps_core::{Activation, EnvMaker, ForwardBuf, Mlp, Policy};
 
-use crate::adam::{Adam, AdamConfig};
 use crate::config::PpoConfig;
 use crate::error::{PgError, Result};
-use crate::grad::{MlpGrad, Tape, backward, forward, read_params, write_params};
+use caaps_nn::adam::{Adam, AdamConfig};
+use caaps_nn::grad::{MlpGrad, Tape, backward, forward, read_params, write_params};
 
-const STREAM_EPISODE: u64 = 0xD157;
-const STREAM_INIT: u64 = 0xD158;
-const STREAM_TRAIN: u64 = 0xD159;
+use caaps_core::streams::{
+    DISTILL_EPISODE as STREAM_EPISODE, DISTILL_INIT as STREAM_INIT, DISTILL_TRAIN as STREAM_TRAIN,
+};
 
 /// DAgger settings (`[policies.distill]` in a study config).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -340,7 +340,7 @@ pub fn distill(
     let mut xs: Vec<f32> = Vec::new();
     let mut ys: Vec<f32> = Vec::new();
     let mut report = DistillReport::default();
-    let mut env = maker();
+    let mut env = maker()?;
     let ad = env.action_space().flat_dim();
     let (mut buf, mut out, mut input) =
         (ForwardBuf::default(), vec![0.0f32; outd], vec![0.0f32; od]);

@@ -1,6 +1,6 @@
 //! The error type of caaps-pg.
 
-use caaps_core::CoreError;
+use caaps_core::{CoreError, TrainerError};
 use thiserror::Error;
 
 /// Everything that can go wrong in caaps-pg.
@@ -86,6 +86,9 @@ pub enum PgError {
         /// What differs, `field: on file -> asked`.
         diff: String,
     },
+    /// An error of the CEM half of the hybrid (caaps-cem).
+    #[error(transparent)]
+    Cem(#[from] caaps_cem::CemError),
     /// An error from caaps-core (environments, model files, the run loop).
     #[error(transparent)]
     Core(#[from] CoreError),
@@ -101,6 +104,7 @@ impl PgError {
             | PgError::Zero { field }
             | PgError::BadShape { field, .. }
             | PgError::Inconsistent { field, .. } => Some(field),
+            PgError::Cem(e) => e.field(),
             _ => None,
         }
     }
@@ -115,8 +119,18 @@ impl From<PgError> for CoreError {
                     field: field.to_string(),
                     reason: other.to_string(),
                 },
-                None => CoreError::Trainer(other.to_string()),
+                None => CoreError::external(other),
             },
+        }
+    }
+}
+
+impl TrainerError for PgError {
+    fn as_core_mut(&mut self) -> Option<&mut CoreError> {
+        match self {
+            PgError::Core(c) => Some(c),
+            PgError::Cem(e) => e.as_core_mut(),
+            _ => None,
         }
     }
 }

@@ -48,15 +48,15 @@ use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::adam::Adam;
 use crate::config::{Baseline, ReinforceConfig, unit_closed};
 use crate::error::{PgError, Result};
 use crate::reinforce::{
     BaselineState, SelectorEpisode, advantages, apply_gradient, refresh_norm,
     run_selector_episodes, selector_gradient,
 };
+use caaps_nn::adam::Adam;
 
-const STREAM_EVAL: u64 = 0xE7A;
+use caaps_core::streams::HYBRID_EVAL as STREAM_EVAL;
 
 /// Configuration of the hybrid.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -184,6 +184,7 @@ impl Trainer for Hybrid {
     }
     type Problem = SelectorTask;
     type State = HybridState;
+    type Error = PgError;
 
     fn name(&self) -> &'static str {
         "hybrid"
@@ -199,11 +200,8 @@ impl Trainer for Hybrid {
         self.cfg.cem.epochs
     }
 
-    fn init(&mut self, task: &SelectorTask, rng: &mut Rng) -> caaps_core::Result<HybridState> {
-        let cem = self
-            .cem
-            .initial_state(task.num_params())
-            .map_err(|e| caaps_core::CoreError::Trainer(e.to_string()))?;
+    fn init(&mut self, task: &SelectorTask, rng: &mut Rng) -> Result<HybridState, PgError> {
+        let cem = self.cem.initial_state(task.num_params())?;
         let kind = match self.cfg.pg.baseline {
             // the shared critic is the point of the design; a running mean
             // or none are allowed for ablations
@@ -211,7 +209,7 @@ impl Trainer for Hybrid {
         };
         Ok(HybridState {
             cem,
-            baseline: BaselineState::new(kind, &self.cfg.pg, task, rng),
+            baseline: BaselineState::new(kind, &self.cfg.pg, task, rng)?,
             steps: 0,
             best: None,
         })
@@ -222,7 +220,7 @@ impl Trainer for Hybrid {
         task: &SelectorTask,
         state: &mut HybridState,
         rng: &mut Rng,
-    ) -> caaps_core::Result<Metrics> {
+    ) -> Result<Metrics, PgError> {
         let cfg = &self.cfg;
         let pop = self.cem.sample_population(&state.cem, rng);
         let n = pop.len();
@@ -297,10 +295,7 @@ impl Trainer for Hybrid {
         let steps: u64 = experience.iter().map(|e| e.length as u64).sum();
         state.steps += steps;
         let vloss = state.baseline.learn(&experience, &cfg.pg);
-        let stats = self
-            .cem
-            .update(&mut state.cem, &population, &fitness)
-            .map_err(|e| caaps_core::CoreError::Trainer(e.to_string()))?;
+        let stats = self.cem.update(&mut state.cem, &population, &fitness)?;
         if state.best.as_ref().is_none_or(|(_, f)| stats.best > *f) {
             state.best = Some((population[stats.best_index].clone(), stats.best));
         }

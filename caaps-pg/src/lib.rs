@@ -39,22 +39,13 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
-//! ## Gradients: hand-written backpropagation over faer products
+//! ## Gradients
 //!
-//! [`grad`] runs the candidate and selector MLPs on minibatches and
-//! back-propagates by hand (`dW += X^T D`, `db += sum D`, `dX = D W^T`,
-//! then `* (1 - h^2)`); the three products per layer go through faer
-//! 0.24's sequential `matmul`. Every gradient is checked against central
-//! finite differences in the tests: the MLP alone (tanh and ReLU), the
-//! full PPO minibatch loss (clipped surrogate, clipped value loss, entropy,
-//! Gaussian and categorical heads) and the REINFORCE loss through the
-//! softmax with temperature. An autodiff crate was not needed: the nets are
-//! small dense stacks with two heads, and the backward pass is 40 lines.
-//!
-//! `cargo bench -p caaps-pg --bench grad` decided the product kernel:
-//! faer's small-matrix `matmul` beat a hand-written register tile on the
-//! candidate shapes (docs/RESULTS.md, "PPO"), so the library uses it (with
-//! `Par::Seq`: results do not depend on the number of threads).
+//! The batched forward and backward passes of the MLPs and Adam are
+//! caaps-nn's ([`caaps_nn::grad`], [`caaps_nn::Adam`]), shared with the
+//! cascade's gates and the rover's selector. The PPO and REINFORCE losses
+//! written over them are checked against central finite differences in
+//! this crate's tests.
 //!
 //! ## PPO ([`ppo`])
 //!
@@ -108,22 +99,21 @@
 //! candidates, `w = 1`); the outcome is in docs/RESULTS.md, "REINFORCE and
 //! the hybrid".
 
-pub mod adam;
 pub mod config;
 pub mod distill;
 pub mod error;
-pub mod grad;
 pub mod hybrid;
+pub mod policy_set;
 pub mod ppo;
 pub mod reinforce;
 
-pub use adam::{Adam, AdamConfig};
 pub use config::{Baseline, PgConfig, PpoConfig, ReinforceConfig};
 pub use distill::{DistillConfig, DistillReport, FinetuneConfig, check_distilled_with, distill};
 pub use error::{PgError, Result};
 pub use hybrid::{Hybrid, HybridConfig, HybridState};
-pub use ppo::{
-    BestPolicy, Finetuned, Ppo, PpoProblem, PpoState, evaluate_policy, finetune_policy, shape_name,
-    shape_stem, thesis_shapes, train_policy, train_policy_set,
+pub use policy_set::{
+    Finetuned, check_policy_file, finetune_policy, shape_name, shape_seed, shape_stem,
+    thesis_shapes, train_policy, train_policy_set,
 };
+pub use ppo::{BestPolicy, Ppo, PpoProblem, PpoState, evaluate_policy};
 pub use reinforce::{Reinforce, ReinforceState, run_selector_episode};

@@ -33,32 +33,28 @@
 //! normaliser statistics, the reward-scale statistics, counters) is in
 //! [`PpoState`].
 
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use caaps_core::model::{ModelMeta, save_policy};
 use caaps_core::rng::{Rng, derive_seed};
 use caaps_core::{
-    Activation, Agent, Env, EnvMaker, EnvRegistry, EvalReport, Executor, ForwardBuf, Head,
-    JsonlObserver, LogObserver, Metrics, Mlp, ProgressObserver, RolloutSpec, RunningNorm,
-    SinglePolicyAgent, Space, Trainer, evaluate,
+    Activation, Agent, Env, EnvMaker, EnvRegistry, EvalReport, ForwardBuf, Head, Metrics, Mlp,
+    RolloutSpec, RunningNorm, SinglePolicyAgent, Space, Trainer, evaluate,
 };
 use rand::RngExt;
 use rand_distr::StandardNormal;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::adam::{Adam, AdamConfig};
 use crate::config::PpoConfig;
 use crate::error::{PgError, Result};
-use crate::grad::{self, MlpGrad, Tape};
+use crate::policy_set::shape_name;
+use caaps_nn::adam::{Adam, AdamConfig};
+use caaps_nn::grad::{self, MlpGrad, Tape};
 
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
-const STREAM_SHAPE: u64 = 0x5AA9;
-const STREAM_EVAL: u64 = 0xE7A1;
-/// The seed of the fixed episodes of `eval_every`'s evaluations.
-const SELECT_SEED: u64 = 0x5E1E_C7ED_BE57;
+use caaps_core::digest::Digest;
+use caaps_core::streams::PPO_EVAL as STREAM_EVAL;
+use caaps_core::streams::PPO_SELECTION_SEED as SELECT_SEED;
 
 /// What PPO trains on: an environment (any id of a registry).
 #[derive(Clone)]
@@ -353,7 +349,9 @@ impl Ppo {
         let ne = cfg.num_envs;
         let t_len = cfg.frames_per_update / ne;
         let n = t_len * ne;
-        let mut envs: Vec<Box<dyn Env>> = (0..ne).map(|_| (problem.maker)()).collect();
+        let mut envs: Vec<Box<dyn Env>> = (0..ne)
+            .map(|_| (problem.maker)())
+            .collect::<caaps_core::Result<_>>()?;
         let od = envs[0].observation_space().flat_dim();
         let head = state.policy.head();
         let out_dim = state.policy.out_dim();
@@ -826,6 +824,7 @@ impl Trainer for Ppo {
     }
     type Problem = PpoProblem;
     type State = PpoState;
+    type Error = PgError;
 
     fn name(&self) -> &'static str {
         "ppo"
@@ -849,8 +848,8 @@ impl Trainer for Ppo {
         self.cfg.updates
     }
 
-    fn init(&mut self, problem: &PpoProblem, rng: &mut Rng) -> caaps_core::Result<PpoState> {
-        let env = (problem.maker)();
+    fn init(&mut self, problem: &PpoProblem, rng: &mut Rng) -> Result<PpoState, PgError> {
+        let env = (problem.maker)()?;
         Ok(self.init_state(env.as_ref(), rng)?)
     }
 
@@ -859,7 +858,7 @@ impl Trainer for Ppo {
         problem: &PpoProblem,
         state: &mut PpoState,
         rng: &mut Rng,
-    ) -> caaps_core::Result<Metrics> {
+    ) -> Result<Metrics, PgError> {
         let t0 = Instant::now();
         // The policy acts and trains with the statistics of all earlier
         // batches; refreshing also rebuilds the f32 cache that a
@@ -958,18 +957,11 @@ impl Trainer for Ppo {
 /// A digest (FNV-1a) of a policy's parameters, log std and normaliser,
 /// for the fingerprint of a run that starts from it.
 fn policy_digest(p: &Mlp) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    let mut eat = |x: u64| {
-        for b in x.to_le_bytes() {
-            h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
-        }
-    };
-    p.params_flat().iter().for_each(|x| eat(x.to_bits()));
-    p.log_std.iter().for_each(|x| eat(x.to_bits() as u64));
+    let mut d = Digest::new().f64s(&p.params_flat()).f32s(&p.log_std);
     if let Some(n) = &p.norm {
-        n.mean.iter().chain(&n.var).for_each(|x| eat(x.to_bits()));
+        d = d.f64s(&n.mean).f64s(&n.var);
     }
-    h
+    d.finish()
 }
 
 fn explained_variance(pred: &[f32], target: &[f32]) -> f64 {
@@ -989,244 +981,6 @@ fn explained_variance(pred: &[f32], target: &[f32]) -> f64 {
         .sum::<f64>()
         / n;
     if vt == 0.0 { f64::NAN } else { 1.0 - vd / vt }
-}
-
-/// The name of a shape in model metadata: `"[]"`, `"[64]"`, `"[64,64]"`.
-pub fn shape_name(hidden: &[usize]) -> String {
-    format!(
-        "[{}]",
-        hidden
-            .iter()
-            .map(|w| w.to_string())
-            .collect::<Vec<_>>()
-            .join(",")
-    )
-}
-
-/// The file stem of a shape: `policy_linear`, `policy_64`, `policy_64x64`.
-pub fn shape_stem(hidden: &[usize]) -> String {
-    if hidden.is_empty() {
-        "policy_linear".into()
-    } else {
-        format!(
-            "policy_{}",
-            hidden
-                .iter()
-                .map(|w| w.to_string())
-                .collect::<Vec<_>>()
-                .join("x")
-        )
-    }
-}
-
-/// The run seed of one shape of a policy set: derived from the set's seed
-/// and the shape itself (not its position in the list), so training a
-/// subset of shapes gives the same policies.
-pub fn shape_seed(seed: u64, hidden: &[usize]) -> u64 {
-    let h = hidden.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, w| {
-        (h ^ (*w as u64 + 1)).wrapping_mul(0x0100_0000_01b3)
-    });
-    derive_seed(seed, STREAM_SHAPE, h)
-}
-
-/// The thesis' four candidate shapes: `[]`, `[64]`, `[64, 64]`,
-/// `[64, 64, 64]` (`docs/THESIS.md#candidates-and-their-cost`).
-pub fn thesis_shapes() -> Vec<Vec<usize>> {
-    vec![vec![], vec![64], vec![64, 64], vec![64, 64, 64]]
-}
-
-/// Trains one policy of shape `hidden` on `env_id` and writes, in
-/// `out_dir`, the model file `<stem>.safetensors` (policy with normaliser,
-/// metadata `env_id`, `name`, and `trainer`, `frames`, `seed`, `ppo_config`
-/// in the extra metadata), the training curve `<stem>.jsonl` and the
-/// checkpoint `<stem>.ckpt.json` (a rerun resumes from it). With
-/// [`PpoConfig::eval_every`] the saved policy is the best one evaluated
-/// (metadata `selected_update`, `selected_eval_return`). Returns the
-/// model path; an existing model file is not retrained.
-pub fn train_policy(
-    cfg: &PpoConfig,
-    registry: &EnvRegistry,
-    env_id: &str,
-    hidden: &[usize],
-    out_dir: &Path,
-    seed: u64,
-    progress: bool,
-) -> Result<PathBuf> {
-    let stem = shape_stem(hidden);
-    let model = out_dir.join(format!("{stem}.safetensors"));
-    let run_seed = shape_seed(seed, hidden);
-    if model.exists() {
-        check_trained_with(&model, cfg, env_id, run_seed)?;
-        return Ok(model);
-    }
-    let problem = PpoProblem::new(registry, env_id)?;
-    let trainer = Ppo::new(cfg.clone(), hidden)?;
-    let label = format!("ppo {env_id} {}", shape_name(hidden));
-    let out = run_ppo(
-        trainer, &problem, out_dir, &stem, &label, run_seed, progress,
-    )?;
-    let mut meta = ModelMeta {
-        env_id: Some(env_id.to_string()),
-        name: Some(shape_name(hidden)),
-        ..Default::default()
-    };
-    meta.extra.insert("trainer".into(), "ppo".into());
-    meta.extra
-        .insert("frames".into(), out.state.frames.to_string());
-    meta.extra.insert("seed".into(), run_seed.to_string());
-    meta.extra.insert(
-        "ppo_config".into(),
-        serde_json::to_string(cfg).unwrap_or_default(),
-    );
-    if let Some(b) = &out.state.best {
-        meta.extra
-            .insert("selected_update".into(), b.update.to_string());
-        meta.extra
-            .insert("selected_eval_return".into(), b.mean_return.to_string());
-    }
-    save_policy(&model, out.state.selected_policy(), &meta)?;
-    Ok(model)
-}
-
-/// Runs `trainer` on `problem` with the checkpoint `<stem>.ckpt.json`
-/// (every 10 updates; a rerun resumes from it) and the curve
-/// `<stem>.jsonl` in `out_dir`.
-fn run_ppo(
-    trainer: Ppo,
-    problem: &PpoProblem,
-    out_dir: &Path,
-    stem: &str,
-    label: &str,
-    seed: u64,
-    progress: bool,
-) -> Result<caaps_core::RunOutput<PpoState>> {
-    let every = (trainer.cfg.updates / 20).max(1);
-    let mut exec = Executor::new(trainer, seed)
-        .checkpoint(out_dir.join(format!("{stem}.ckpt.json")), 10)
-        .observe(JsonlObserver::new(out_dir.join(format!("{stem}.jsonl"))));
-    if progress {
-        if rayon::current_num_threads() == 1 {
-            exec = exec.observe(ProgressObserver::new(label));
-        } else {
-            exec = exec.observe(LogObserver::new(label, every));
-        }
-    }
-    Ok(exec.run(problem)?)
-}
-
-/// What [`finetune_policy`] gives back.
-#[derive(Clone, Debug)]
-pub struct Finetuned {
-    /// The policy to deploy (the best evaluated one with
-    /// [`PpoConfig::eval_every`], else the last).
-    pub policy: Mlp,
-    /// Frames collected by the fine-tuning.
-    pub frames: u64,
-    /// The best evaluation kept by `eval_every`, if on.
-    pub best: Option<BestPolicy>,
-}
-
-/// Fine-tunes `init` with PPO on `env_id` ([`Ppo::starting_from`]), with
-/// the checkpoint `<stem>.ckpt.json` and the curve `<stem>.jsonl` in
-/// `out_dir` (a rerun resumes from the checkpoint; one written for another
-/// starting policy or config is refused). Saves nothing else: the caller
-/// records how the result was made.
-#[allow(clippy::too_many_arguments)]
-pub fn finetune_policy(
-    cfg: &PpoConfig,
-    registry: &EnvRegistry,
-    env_id: &str,
-    init: &Mlp,
-    out_dir: &Path,
-    stem: &str,
-    seed: u64,
-    progress: bool,
-) -> Result<Finetuned> {
-    std::fs::create_dir_all(out_dir).map_err(|e| caaps_core::CoreError::io(out_dir, e))?;
-    let problem = PpoProblem::new(registry, env_id)?;
-    let trainer = Ppo::new(cfg.clone(), init.hidden())?.starting_from(init.clone())?;
-    let label = format!("ppo fine-tune {env_id} {}", shape_name(init.hidden()));
-    let out = run_ppo(trainer, &problem, out_dir, stem, &label, seed, progress)?;
-    Ok(Finetuned {
-        policy: out.state.selected_policy().clone(),
-        frames: out.state.frames,
-        best: out.state.best,
-    })
-}
-
-/// Checks the model file that [`train_policy`] would reuse for `hidden` in
-/// `out_dir` (if there is one) against `cfg`, `env_id` and `seed`, without
-/// training anything: the error [`train_policy`] would give, before any
-/// other work is done ([`PgError::StaleModel`] names the differing fields).
-pub fn check_policy_file(
-    cfg: &PpoConfig,
-    env_id: &str,
-    hidden: &[usize],
-    out_dir: &Path,
-    seed: u64,
-) -> Result<()> {
-    let model = out_dir.join(format!("{}.safetensors", shape_stem(hidden)));
-    if model.exists() {
-        check_trained_with(&model, cfg, env_id, shape_seed(seed, hidden))?;
-    }
-    Ok(())
-}
-
-/// Refuses to reuse the PPO model file `model` if its metadata says it was
-/// trained on another environment, from another seed or with another
-/// config than `cfg` (files without that metadata are taken as they are).
-fn check_trained_with(model: &Path, cfg: &PpoConfig, env_id: &str, seed: u64) -> Result<()> {
-    let (_, meta) = caaps_core::model::load_policy(model)?;
-    if meta.extra.get("trainer").map(String::as_str) != Some("ppo") {
-        return Ok(());
-    }
-    let mut diff = Vec::new();
-    if let Some(e) = &meta.env_id
-        && e != env_id
-    {
-        diff.push(format!("env: {e} -> {env_id}"));
-    }
-    if let Some(s) = meta.extra.get("seed")
-        && *s != seed.to_string()
-    {
-        diff.push(format!("seed: {s} -> {seed}"));
-    }
-    if let Some(have) = meta.extra.get("ppo_config") {
-        diff.extend(crate::config::settings_diff(
-            model,
-            "ppo_config",
-            have,
-            "",
-            cfg,
-        )?);
-    }
-    crate::config::refuse_if_any(model, &diff)
-}
-
-/// Trains a candidate policy set: one PPO run per shape (in parallel on
-/// rayon's pool, each run single-threaded and seeded by [`shape_seed`], so
-/// the policies do not depend on the number of threads), each saved as
-/// described in [`train_policy`]. Shapes whose model file exists are
-/// skipped. Returns the model paths in the order of `shapes`.
-pub fn train_policy_set(
-    cfg: &PpoConfig,
-    registry: &EnvRegistry,
-    env_id: &str,
-    shapes: &[Vec<usize>],
-    out_dir: &Path,
-    seed: u64,
-    progress: bool,
-) -> Result<Vec<PathBuf>> {
-    cfg.validate()?;
-    for s in shapes {
-        crate::config::shape("shapes", s)?;
-    }
-    std::fs::create_dir_all(out_dir).map_err(|e| caaps_core::CoreError::io(out_dir, e))?;
-    shapes
-        .par_iter()
-        .with_max_len(1)
-        .map(|h| train_policy(cfg, registry, env_id, h, out_dir, seed, progress))
-        .collect()
 }
 
 /// Evaluates `policy` deterministically (Gaussian mean / argmax) on

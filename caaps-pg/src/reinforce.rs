@@ -36,14 +36,13 @@ use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::adam::{Adam, AdamConfig};
 use crate::config::{Baseline, ReinforceConfig};
-use crate::error::Result;
-use crate::grad::{self, MlpGrad, Tape};
+use crate::error::{PgError, Result};
 use crate::ppo::ScalarStats;
+use caaps_nn::adam::{Adam, AdamConfig};
+use caaps_nn::grad::{self, MlpGrad, Tape};
 
-const STREAM_ENV: u64 = 0xE11;
-const STREAM_AGENT: u64 = 0xA9E;
+use caaps_core::streams::{REINFORCE_AGENT as STREAM_AGENT, REINFORCE_ENV as STREAM_ENV};
 
 /// One recorded episode of the softmax meta-policy: the decisions the
 /// selector took and the return-to-go of each.
@@ -107,7 +106,7 @@ pub fn run_selector_episode(
     let f = &task.factory;
     let mut meta = MetaPolicy::new(selector.clone(), f.set.clone(), f.costs.clone(), mode)
         .with_min_dwell(f.min_dwell);
-    let mut env: Box<dyn Env> = (task.maker)();
+    let mut env: Box<dyn Env> = (task.maker)()?;
     let mut r = rng(derive_seed(seed, STREAM_AGENT, 0));
     let od = selector.net().obs_dim();
     let k = f.set.len();
@@ -280,12 +279,21 @@ pub enum BaselineState {
 
 impl BaselineState {
     /// A fresh baseline of kind `kind`.
-    pub fn new(kind: Baseline, cfg: &ReinforceConfig, task: &SelectorTask, rng: &mut Rng) -> Self {
-        match kind {
+    ///
+    /// # Errors
+    /// A value baseline builds the task's environment (for its time
+    /// limit): that environment's construction error.
+    pub fn new(
+        kind: Baseline,
+        cfg: &ReinforceConfig,
+        task: &SelectorTask,
+        rng: &mut Rng,
+    ) -> caaps_core::Result<Self> {
+        Ok(match kind {
             Baseline::None => BaselineState::None,
             Baseline::Mean => BaselineState::Mean(Vec::new()),
             Baseline::Value => {
-                let env = (task.maker)();
+                let env = (task.maker)()?;
                 let horizon = task
                     .spec
                     .max_steps
@@ -298,7 +306,7 @@ impl BaselineState {
                     rng,
                 )))
             }
-        }
+        })
     }
 
     /// Baseline values of every decision of `episodes`, in order.
@@ -569,6 +577,7 @@ impl Trainer for Reinforce {
     }
     type Problem = SelectorTask;
     type State = ReinforceState;
+    type Error = PgError;
 
     fn name(&self) -> &'static str {
         "reinforce"
@@ -584,13 +593,13 @@ impl Trainer for Reinforce {
         self.cfg.iterations
     }
 
-    fn init(&mut self, task: &SelectorTask, rng: &mut Rng) -> caaps_core::Result<ReinforceState> {
+    fn init(&mut self, task: &SelectorTask, rng: &mut Rng) -> Result<ReinforceState, PgError> {
         let selector = init_selector(task, self.cfg.init_gain, rng);
         let n = selector.num_params();
         Ok(ReinforceState {
             selector,
             adam: Adam::new(n),
-            baseline: BaselineState::new(self.cfg.baseline, &self.cfg, task, rng),
+            baseline: BaselineState::new(self.cfg.baseline, &self.cfg, task, rng)?,
             iters: 0,
             episodes: 0,
             steps: 0,
@@ -602,7 +611,7 @@ impl Trainer for Reinforce {
         task: &SelectorTask,
         state: &mut ReinforceState,
         rng: &mut Rng,
-    ) -> caaps_core::Result<Metrics> {
+    ) -> Result<Metrics, PgError> {
         let cfg = &self.cfg;
         refresh_norm(&mut state.selector);
         let seeds: Vec<u64> = (0..cfg.episodes_per_iter).map(|_| rng.random()).collect();
@@ -634,7 +643,8 @@ impl Trainer for Reinforce {
                 metric,
                 value,
                 checkpoint: None,
-            });
+            }
+            .into());
         }
         state.iters += 1;
         state.episodes += eps.len() as u64;

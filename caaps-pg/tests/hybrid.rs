@@ -73,10 +73,12 @@ fn hybrid_rejections_name_their_field() {
 
 /// Sample efficiency on the sign task: environment steps until the
 /// deployed (argmax) selector is right on 95% of the inputs, for CEM alone,
-/// REINFORCE alone and the hybrid, over 10 seeds (the numbers of the crate
-/// docs). `cargo test -p caaps-pg --release --test hybrid -- --ignored --nocapture`
+/// REINFORCE alone and the hybrid, over 10 seeds: the medians docs/RESULTS.md
+/// gives ("REINFORCE and the hybrid"), which this test checks exactly (the
+/// runs are deterministic). Ignored because it takes minutes in a debug
+/// build: `cargo test -p caaps-pg --release --test hybrid -- --ignored --nocapture`
 #[test]
-#[ignore]
+#[ignore = "minutes in a debug build; run with --release -- --ignored"]
 fn steps_to_solve_the_sign_task() {
     use caaps_cem::{Cem, CemConfig};
     use caaps_core::{BlackBox, SelectMode, SerialEvaluator};
@@ -150,4 +152,17 @@ fn steps_to_solve_the_sign_task() {
         rows.iter().filter(|r| r.2.is_some()).count(),
         med(rows.iter().filter_map(|r| r.2).collect()),
     );
+    if std::env::var_os("CAAPS_HYBRID").is_none() {
+        let medians = (
+            med(rows.iter().filter_map(|r| r.0).collect()),
+            med(rows.iter().filter_map(|r| r.1).collect()),
+            med(rows.iter().filter_map(|r| r.2).collect()),
+        );
+        // CEM, REINFORCE, hybrid: docs/RESULTS.md's medians.
+        assert_eq!(
+            medians,
+            (Some(3200), Some(480), Some(3200)),
+            "docs/RESULTS.md's medians are out of date"
+        );
+    }
 }

@@ -73,11 +73,23 @@ fn resume_gives_the_uninterrupted_result() {
 }
 
 /// How often REINFORCE converges on the sign task, per baseline, over 20
-/// seeds (the numbers of the crate docs). `cargo test -p caaps-pg --release
+/// seeds: the table of docs/RESULTS.md ("REINFORCE and the hybrid"), which
+/// this test checks exactly (the runs are deterministic). Ignored because
+/// it takes minutes in a debug build: `cargo test -p caaps-pg --release
 /// --test reinforce -- --ignored --nocapture`
 #[test]
-#[ignore]
+#[ignore = "minutes in a debug build; run with --release -- --ignored"]
 fn convergence_rate_over_20_seeds() {
+    // (baseline, iterations, seeds out of 20 reaching 95% accuracy)
+    let documented = [
+        (Baseline::None, 30, 13),
+        (Baseline::None, 60, 19),
+        (Baseline::Mean, 30, 19),
+        (Baseline::Mean, 60, 20),
+        (Baseline::Value, 30, 20),
+        (Baseline::Value, 60, 20),
+    ];
+    let mut measured = Vec::new();
     for b in [Baseline::None, Baseline::Mean, Baseline::Value] {
         for iterations in [30, 60] {
             let cfg = ReinforceConfig {
@@ -89,6 +101,11 @@ fn convergence_rate_over_20_seeds() {
             eprintln!(
                 "{b:?} baseline, {iterations} iterations of 8 episodes: {ok}/20 seeds reach 95% accuracy"
             );
+            measured.push((b, iterations, ok));
         }
     }
+    assert_eq!(
+        measured, documented,
+        "docs/RESULTS.md's table is out of date"
+    );
 }

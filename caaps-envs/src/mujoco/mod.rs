@@ -59,25 +59,24 @@ pub use task::MujocoTask;
 
 /// Registers the six MuJoCo environments under their Gymnasium ids.
 ///
-/// The makers panic if MuJoCo cannot compile a built-in model, which only
-/// happens with a MuJoCo library of another version.
+/// A maker whose model MuJoCo cannot compile (which only happens with a
+/// MuJoCo library of another version) returns the error.
 pub fn register(registry: &mut EnvRegistry) {
     for task in MujocoTask::ALL {
-        registry.register(task.id(), task.description(), move || {
-            Box::new(MujocoEnv::new(task).unwrap_or_else(|e| panic!("cannot make {task}: {e}")))
+        registry.register_fallible(task.id(), task.description(), move || {
+            Ok(Box::new(MujocoEnv::new(task)?))
         });
     }
-    registry.register(
+    registry.register_fallible(
         HUMANOID_45,
         "Humanoid-v5 without cinert, cvel, qfrc_actuator, cfrc_ext in the observation (45-dim obs; Gymnasium's include_*_in_observation=False)",
         || {
-            let inner = MujocoEnv::new(MujocoTask::Humanoid)
-                .unwrap_or_else(|e| panic!("cannot make Humanoid-v5: {e}"));
-            Box::new(crate::wrappers::ObsPrefix::new(
+            let inner = MujocoEnv::new(MujocoTask::Humanoid)?;
+            Ok(Box::new(crate::wrappers::ObsPrefix::new(
                 Box::new(inner),
                 45,
                 HUMANOID_45,
-            ))
+            )))
         },
     );
 }

@@ -3,11 +3,11 @@
 //! backpropagation with a hand-written register-tiled kernel: the benchmark
 //! behind the choice in the crate docs.
 //!
-//! `cargo bench -p caaps-pg --bench grad`
+//! `cargo bench -p caaps-nn --bench grad`
 
 use caaps_core::rng::rng;
 use caaps_core::{Activation, Head, Mlp};
-use caaps_pg::grad::{self, MlpGrad, Tape};
+use caaps_nn::grad::{self, MlpGrad, Tape};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
