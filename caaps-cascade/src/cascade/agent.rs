@@ -1,0 +1,370 @@
+//! The cascade as an agent: [`Cascade`] (one step and its accounting,
+//! described in the [module docs](crate::cascade)), its [`Agent`] impl,
+//! how a gate's output becomes a decision ([`GateMode`]), the record of a
+//! gate decision that REINFORCE reads ([`GateRecord`]), and
+//! [`CascadeFactory`], which builds cascades of one shape from flat gate
+//! parameters (the layout of `params.rs`).
+
+use std::sync::Arc;
+
+use caaps_core::rng::Rng;
+use caaps_core::{
+    Activation, Agent, AgentFactory, Decision, ForwardBuf, Head, Mlp, Policy, PolicySet,
+    RunningNorm, SelectorTask,
+};
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+
+use super::params;
+use crate::config::CascadeConfig;
+use crate::error::{CascadeError, Result};
+
+/// How a gate's output becomes stop or escalate.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum GateMode {
+    /// Escalate when the gate's logit is positive (CEM, evaluation).
+    #[default]
+    Deterministic,
+    /// Escalate with probability `sigmoid(logit / temperature)` (REINFORCE).
+    Stochastic {
+        /// Temperature, positive.
+        temperature: f64,
+    },
+}
+
+/// One gate decision of a step, as REINFORCE needs it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GateRecord {
+    /// Which gate decided.
+    pub gate: usize,
+    /// Its normalised input (observation and stage action).
+    pub input: Vec<f32>,
+    /// Whether it escalated.
+    pub escalated: bool,
+}
+
+/// The cascade as an [`Agent`] (see the [module docs](crate::cascade) for one
+/// step and its accounting).
+#[derive(Clone, Debug)]
+pub struct Cascade<P = Mlp> {
+    set: Arc<PolicySet<P>>,
+    stages: Arc<[usize]>,
+    gates: Arc<[Mlp]>,
+    costs: Arc<[f64]>,
+    gate_cost: f64,
+    mode: GateMode,
+    min_dwell: usize,
+    current: Option<usize>,
+    held: usize,
+    buf: ForwardBuf,
+    raw: Vec<f64>,
+    input: Vec<f32>,
+    out: [f32; 1],
+}
+
+impl<P: Policy> Cascade<P> {
+    /// A cascade over `stages` of `set` with `gates` (one fewer than the
+    /// stages; each of input `obs_dim + action_dim` and output 1). `costs`
+    /// are the candidates' normalised costs `p`, `gate_cost` the `p`
+    /// charged per gate run.
+    pub fn new(
+        set: Arc<PolicySet<P>>,
+        stages: Arc<[usize]>,
+        gates: Arc<[Mlp]>,
+        costs: Arc<[f64]>,
+        gate_cost: f64,
+        mode: GateMode,
+    ) -> Result<Self> {
+        if stages.is_empty() {
+            return Err(CascadeError::NoStages);
+        }
+        if let Some(&i) = stages.iter().find(|i| **i >= set.len()) {
+            return Err(CascadeError::StageOutOfRange {
+                index: i,
+                candidates: set.len(),
+            });
+        }
+        let need = stages.len() - 1;
+        if gates.len() != need {
+            return Err(caaps_core::CoreError::Dimension {
+                what: "cascade gates (one per stage but the last)".into(),
+                expected: need,
+                got: gates.len(),
+            }
+            .into());
+        }
+        let d = set.obs_dim() + set.action_dim();
+        if let Some(g) = gates.iter().find(|g| g.obs_dim() != d || g.out_dim() != 1) {
+            return Err(caaps_core::CoreError::Dimension {
+                what: "gate input (observation + action)".into(),
+                expected: d,
+                got: g.obs_dim(),
+            }
+            .into());
+        }
+        if costs.len() != set.len() {
+            return Err(caaps_core::CoreError::Dimension {
+                what: "candidate costs".into(),
+                expected: set.len(),
+                got: costs.len(),
+            }
+            .into());
+        }
+        Ok(Cascade {
+            set,
+            stages,
+            gates,
+            costs,
+            gate_cost,
+            mode,
+            min_dwell: 1,
+            current: None,
+            held: 0,
+            buf: ForwardBuf::default(),
+            raw: vec![0.0; d],
+            input: vec![0.0; d],
+            out: [0.0],
+        })
+    }
+
+    /// Keeps every exit stage for at least `d` steps (`d <= 1`: off).
+    pub fn with_min_dwell(mut self, d: usize) -> Self {
+        self.min_dwell = d.max(1);
+        self
+    }
+
+    /// The stages (candidate indices, cheapest first).
+    pub fn stages(&self) -> &[usize] {
+        &self.stages
+    }
+
+    /// The gates.
+    pub fn gates(&self) -> &[Mlp] {
+        &self.gates
+    }
+
+    /// One step; gate decisions are appended to `trace` when given.
+    /// Returns the decision and whether the cascade ran (false on a step
+    /// held by the dwell).
+    pub fn step(
+        &mut self,
+        obs: &[f64],
+        action: &mut [f64],
+        rng: &mut Rng,
+        mut trace: Option<&mut Vec<GateRecord>>,
+    ) -> (Decision, bool) {
+        if let Some(k) = self.current
+            && self.held < self.min_dwell
+        {
+            self.held += 1;
+            let c = self.stages[k];
+            let p = self.set.get(c);
+            p.act(obs, action);
+            return (
+                Decision {
+                    candidate: c,
+                    policy_flops: p.flops(),
+                    selector_flops: 0,
+                    cost: self.costs[c],
+                },
+                false,
+            );
+        }
+        let n = self.stages.len();
+        let od = obs.len();
+        let mut d = Decision::default();
+        let mut exit = n - 1;
+        for k in 0..n {
+            let c = self.stages[k];
+            let p = self.set.get(c);
+            p.act(obs, action);
+            d.policy_flops += p.flops();
+            d.cost += self.costs[c];
+            if k + 1 == n {
+                break;
+            }
+            let g = &self.gates[k];
+            self.raw[..od].copy_from_slice(obs);
+            self.raw[od..].copy_from_slice(action);
+            g.prepare_input(&self.raw, &mut self.input);
+            g.forward_f32(&self.input, &mut self.buf, &mut self.out);
+            d.selector_flops += g.flops();
+            d.cost += self.gate_cost;
+            let z = self.out[0] as f64;
+            let escalate = match self.mode {
+                GateMode::Deterministic => z > 0.0,
+                GateMode::Stochastic { temperature } => {
+                    let u: f64 = rng.random();
+                    u < sigmoid(z / temperature)
+                }
+            };
+            if let Some(t) = trace.as_deref_mut() {
+                t.push(GateRecord {
+                    gate: k,
+                    input: self.input.clone(),
+                    escalated: escalate,
+                });
+            }
+            if !escalate {
+                exit = k;
+                break;
+            }
+        }
+        d.candidate = self.stages[exit];
+        if self.current != Some(exit) {
+            self.held = 1;
+        } else {
+            self.held += 1;
+        }
+        self.current = Some(exit);
+        (d, true)
+    }
+}
+
+impl<P: Policy> Agent for Cascade<P> {
+    fn num_candidates(&self) -> usize {
+        self.set.len()
+    }
+    fn begin_episode(&mut self, _rng: &mut Rng) {
+        self.current = None;
+        self.held = 0;
+    }
+    #[inline]
+    fn act(&mut self, obs: &[f64], action: &mut [f64], rng: &mut Rng) -> Decision {
+        self.step(obs, action, rng, None).0
+    }
+}
+
+pub(crate) fn sigmoid(x: f64) -> f64 {
+    if x >= 0.0 {
+        1.0 / (1.0 + (-x).exp())
+    } else {
+        let e = x.exp();
+        e / (1.0 + e)
+    }
+}
+
+/// Builds cascades of a fixed shape over a fixed candidate set from a
+/// flat gate-parameter vector (gate 0's parameters, then gate 1's, ...,
+/// each in [`Mlp::params_flat`] order): the cascade's parameterisation for
+/// black-box trainers, used with
+/// [`RolloutObjective::new`](caaps_core::RolloutObjective::new).
+#[derive(Clone, Debug)]
+pub struct CascadeFactory {
+    /// The candidates.
+    pub set: Arc<PolicySet<Mlp>>,
+    /// The stages, cheapest first.
+    pub stages: Arc<[usize]>,
+    /// Gate shapes (weights replaced by the parameters); they carry the
+    /// input normaliser.
+    pub gate_templates: Arc<[Mlp]>,
+    /// Normalised cost `p` of each candidate.
+    pub costs: Arc<[f64]>,
+    /// `p` charged per gate run.
+    pub gate_cost: f64,
+    /// How gate logits become decisions.
+    pub mode: GateMode,
+    /// Minimum number of steps an exit stage is kept.
+    pub min_dwell: usize,
+}
+
+impl CascadeFactory {
+    /// The cascade of `cfg` over `task`'s candidates and costs. Gates get
+    /// the task selector's observation normaliser (the largest candidate's
+    /// statistics) extended by the identity on the action. The dwell is the
+    /// larger of `cfg.min_dwell` and the task's `factory.min_dwell`.
+    pub fn new(cfg: &CascadeConfig, task: &SelectorTask) -> Result<Self> {
+        let set = task.factory.set.clone();
+        let stages: Arc<[usize]> = cfg.stages_for(&set)?.into();
+        let (od, ad) = (set.obs_dim(), set.action_dim());
+        let norm = task.factory.template.net().norm.as_ref().map(|n| {
+            let mut mean = n.mean.clone();
+            let mut var = n.var.clone();
+            mean.extend(std::iter::repeat_n(0.0, ad));
+            var.extend(std::iter::repeat_n(1.0, ad));
+            let mut r = RunningNorm::from_stats(mean, var, n.count);
+            r.clip = n.clip;
+            r.eps = n.eps;
+            r
+        });
+        let mut gate = Mlp::new(od + ad, &cfg.gate_hidden, 1, Activation::Tanh, Head::Linear);
+        gate.norm = norm;
+        let gates: Vec<Mlp> = (1..stages.len()).map(|_| gate.clone()).collect();
+        let max_flops = set.flops().into_iter().max().unwrap_or(1).max(1) as f64;
+        let gate_cost = if cfg.charge_gates {
+            gate.flops() as f64 / max_flops
+        } else {
+            0.0
+        };
+        Ok(CascadeFactory {
+            set,
+            stages,
+            gate_templates: gates.into(),
+            costs: task.factory.costs.clone(),
+            gate_cost,
+            mode: GateMode::Deterministic,
+            min_dwell: cfg.min_dwell.max(task.factory.min_dwell),
+        })
+    }
+
+    /// The same factory with another gate mode.
+    pub fn with_mode(mut self, mode: GateMode) -> Self {
+        self.mode = mode;
+        self
+    }
+
+    /// Number of gates (stages - 1).
+    pub fn num_gates(&self) -> usize {
+        self.gate_templates.len()
+    }
+
+    /// FLOPs of one gate evaluation.
+    pub fn gate_flops(&self) -> u64 {
+        self.gate_templates.first().map_or(0, |g| g.flops())
+    }
+
+    /// The gates with parameters `params`.
+    pub fn gates(&self, params: &[f64]) -> Result<Vec<Mlp>> {
+        params::split(&self.gate_templates, params)
+    }
+
+    /// The cascade with the given gates (already shaped).
+    pub fn cascade_from_gates(&self, gates: Vec<Mlp>) -> Result<Cascade> {
+        Ok(Cascade::new(
+            self.set.clone(),
+            self.stages.clone(),
+            gates.into(),
+            self.costs.clone(),
+            self.gate_cost,
+            self.mode,
+        )?
+        .with_min_dwell(self.min_dwell))
+    }
+
+    /// The cascade with parameters `params`, as a concrete type.
+    pub fn cascade(&self, params: &[f64]) -> Result<Cascade> {
+        self.cascade_from_gates(self.gates(params)?)
+    }
+}
+
+impl AgentFactory for CascadeFactory {
+    fn num_params(&self) -> usize {
+        params::num_params(&self.gate_templates)
+    }
+    fn build(&self, params: &[f64]) -> caaps_core::Result<Box<dyn Agent>> {
+        Ok(Box::new(self.cascade(params)?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sigmoid_is_stable() {
+        assert_eq!(sigmoid(0.0), 0.5);
+        assert!(sigmoid(-800.0) >= 0.0 && sigmoid(-800.0) < 1e-300);
+        assert_eq!(sigmoid(800.0), 1.0);
+    }
+}

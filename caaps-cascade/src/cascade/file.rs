@@ -1,0 +1,236 @@
+//! The trained cascade and its files: [`TrainedCascade`] (shape, gate
+//! parameters and how it was trained), writing it as core model files
+//! ([`TrainedCascade::save`], one file per gate at [`gate_path`]) and
+//! reading it back ([`load_cascade`]), and [`train_cascade`], which runs
+//! the configured trainer under core's [`Executor`] and returns the
+//! trained cascade (the crate's executor helper lives here too).
+
+use std::path::Path;
+
+use caaps_cem::Cem;
+use caaps_core::model::{ModelKind, ModelMeta, load_mlp, save_mlp};
+use caaps_core::{
+    Agent, BlackBox, EnvMaker, Executor, JsonlObserver, Metrics, RayonEvaluator, RolloutSpec,
+    SelectorTask, Trainer,
+};
+
+use super::agent::{Cascade, CascadeFactory};
+use super::params;
+use super::trainer::{CascadeReinforce, CascadeTask};
+use crate::config::{CascadeConfig, CascadeTrainer};
+use crate::error::{CascadeError, Result};
+
+/// A trained cascade: its shape and gate parameters.
+#[derive(Clone, Debug)]
+pub struct TrainedCascade {
+    /// The cascade's parameterisation (deterministic gates).
+    pub factory: CascadeFactory,
+    /// The flat gate parameters.
+    pub params: Vec<f64>,
+    /// The trainer kind (`"cem"`, `"reinforce"`, or `"file"` when loaded).
+    pub trainer: String,
+    /// Metrics of the last training iteration.
+    pub last_metrics: Metrics,
+    /// Training iterations done.
+    pub iters: usize,
+}
+
+impl TrainedCascade {
+    /// The deterministic cascade, as a concrete agent.
+    pub fn cascade(&self) -> Result<Cascade> {
+        self.factory.cascade(&self.params)
+    }
+
+    /// The deterministic cascade as a boxed agent (for
+    /// [`caaps_core::evaluate`]).
+    pub fn agent(&self) -> Result<Box<dyn Agent>> {
+        Ok(Box::new(self.cascade()?))
+    }
+
+    /// Evaluates the deterministic cascade on one episode per seed with
+    /// core's [`caaps_core::evaluate`].
+    pub fn evaluate(
+        &self,
+        maker: &EnvMaker,
+        seeds: &[u64],
+        spec: &RolloutSpec,
+    ) -> Result<caaps_core::EvalReport> {
+        Ok(caaps_core::evaluate(
+            maker,
+            || Ok(self.agent()?),
+            seeds,
+            spec,
+        )?)
+    }
+
+    /// Writes the gates to `dir` as core model files `gate_{k}.safetensors`
+    /// ([`ModelKind::Selector`], output 1), with `meta` plus, in `extra`:
+    /// `variant = "cascade_gate"`, `gate`, `num_gates`, `stages` (JSON list
+    /// of candidate indices), `gate_cost`, `min_dwell`, `trainer`.
+    pub fn save(&self, dir: &Path, meta: &ModelMeta) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(|e| caaps_core::CoreError::io(dir, e))?;
+        let gates = self.factory.gates(&self.params)?;
+        let stages: Vec<usize> = self.factory.stages.to_vec();
+        for (k, g) in gates.iter().enumerate() {
+            let mut m = meta.clone();
+            m.candidates = Some(self.factory.set.names().to_vec());
+            m.extra.insert("variant".into(), "cascade_gate".into());
+            m.extra.insert("gate".into(), k.to_string());
+            m.extra.insert("num_gates".into(), gates.len().to_string());
+            m.extra.insert(
+                "stages".into(),
+                serde_json::to_string(&stages).unwrap_or_default(),
+            );
+            m.extra
+                .insert("gate_cost".into(), self.factory.gate_cost.to_string());
+            m.extra
+                .insert("min_dwell".into(), self.factory.min_dwell.to_string());
+            m.extra.insert("trainer".into(), self.trainer.clone());
+            save_mlp(&gate_path(dir, k), g, ModelKind::Selector, &m)?;
+        }
+        Ok(())
+    }
+}
+
+/// The file of gate `k` in a cascade folder.
+pub fn gate_path(dir: &Path, k: usize) -> std::path::PathBuf {
+    dir.join(format!("gate_{k}.safetensors"))
+}
+
+/// Reads a cascade written by [`TrainedCascade::save`] for `task`'s
+/// candidates: stages, gate cost and dwell come from the files, and every
+/// gate's shape is checked against the task.
+pub fn load_cascade(dir: &Path, task: &SelectorTask) -> Result<TrainedCascade> {
+    let bad = |reason: String| CascadeError::Model {
+        path: dir.display().to_string(),
+        reason,
+    };
+    let (g0, kind, meta) = load_mlp(&gate_path(dir, 0))?;
+    let get = |key: &str| {
+        meta.extra
+            .get(key)
+            .cloned()
+            .ok_or_else(|| bad(format!("metadata `{key}` missing (not a cascade folder?)")))
+    };
+    if kind != ModelKind::Selector || get("variant")? != "cascade_gate" {
+        return Err(bad("gate_0 is not a cascade gate file".into()));
+    }
+    let n: usize = get("num_gates")?
+        .parse()
+        .map_err(|e| bad(format!("num_gates: {e}")))?;
+    let stages: Vec<usize> =
+        serde_json::from_str(&get("stages")?).map_err(|e| bad(format!("stages: {e}")))?;
+    let gate_cost: f64 = get("gate_cost")?
+        .parse()
+        .map_err(|e| bad(format!("gate_cost: {e}")))?;
+    let min_dwell: usize = get("min_dwell")?
+        .parse()
+        .map_err(|e| bad(format!("min_dwell: {e}")))?;
+    if stages.len() != n + 1 {
+        return Err(bad(format!("{} stages for {n} gates", stages.len())));
+    }
+    let cfg = CascadeConfig {
+        stages: Some(stages),
+        gate_hidden: g0.hidden().to_vec(),
+        charge_gates: gate_cost > 0.0,
+        min_dwell,
+    };
+    let mut factory = CascadeFactory::new(&cfg, task)?;
+    factory.gate_cost = gate_cost;
+    let mut gates = vec![g0];
+    for k in 1..n {
+        gates.push(load_mlp(&gate_path(dir, k))?.0);
+    }
+    for (k, g) in gates.iter().enumerate() {
+        let t = &factory.gate_templates[k];
+        if g.obs_dim() != t.obs_dim() || g.out_dim() != 1 || g.hidden() != t.hidden() {
+            return Err(bad(format!(
+                "gate {k} has input {} and hidden {:?}; the task needs input {} and hidden {:?}",
+                g.obs_dim(),
+                g.hidden(),
+                t.obs_dim(),
+                t.hidden()
+            )));
+        }
+    }
+    let params = params::join(&gates);
+    // The files' own normalisers are what the gates were trained with.
+    factory.gate_templates = gates.into();
+    Ok(TrainedCascade {
+        factory,
+        params,
+        trainer: meta
+            .extra
+            .get("trainer")
+            .cloned()
+            .unwrap_or_else(|| "file".into()),
+        last_metrics: Metrics::new(),
+        iters: 0,
+    })
+}
+
+/// Trains the gates of the cascade `cfg` on `task` with `trainer` (CEM on
+/// the black-box objective, or REINFORCE with stochastic gates), run by
+/// core's [`Executor`] with run seed `seed`. With `checkpoint` the run
+/// checkpoints every iteration and resumes from the file if it exists;
+/// with `metrics` every iteration's metrics go to that JSON-lines file.
+///
+/// CEM evaluates its population with rayon's global pool; results depend
+/// on the seed only.
+pub fn train_cascade(
+    cfg: &CascadeConfig,
+    task: &SelectorTask,
+    trainer: &CascadeTrainer,
+    seed: u64,
+    checkpoint: Option<&Path>,
+    metrics: Option<&Path>,
+) -> Result<TrainedCascade> {
+    cfg.validate()?;
+    trainer.validate()?;
+    let problem = CascadeTask::new(cfg, task)?;
+    match trainer {
+        CascadeTrainer::Cem(c) => {
+            let objective = problem.objective()?;
+            let evaluator = RayonEvaluator::global();
+            let bb = BlackBox::new(&objective, &evaluator);
+            let cem = Cem::new(c.clone())?;
+            let out = executor(Cem::new(c.clone())?, seed, checkpoint, metrics).run(&bb)?;
+            Ok(TrainedCascade {
+                factory: problem.factory.clone(),
+                // Through the gates' f32 weights, so that the parameters are
+                // those of the deployed (and saved) cascade.
+                params: params::join(&problem.factory.gates(cem.solution(&out.state))?),
+                trainer: "cem".into(),
+                last_metrics: out.last_metrics,
+                iters: out.iters,
+            })
+        }
+        CascadeTrainer::Reinforce(r) => {
+            let out = executor(CascadeReinforce::new(r.clone())?, seed, checkpoint, metrics)
+                .run(&problem)?;
+            Ok(TrainedCascade {
+                factory: problem.factory.clone(),
+                params: out.state.params(),
+                trainer: "reinforce".into(),
+                last_metrics: out.last_metrics,
+                iters: out.iters,
+            })
+        }
+    }
+}
+
+pub(crate) fn executor<T: Trainer>(
+    t: T,
+    seed: u64,
+    checkpoint: Option<&Path>,
+    metrics: Option<&Path>,
+) -> Executor<T> {
+    let mut e = Executor::new(t, seed);
+    if let Some(c) = checkpoint {
+        e = e.checkpoint(c, 1);
+    }
+    if let Some(m) = metrics {
+        e = e.observe(JsonlObserver::new(m));
+    }
+    e
+}

@@ -1,0 +1,426 @@
+//! Training the gates: [`CascadeTask`] (the problem both trainers work on,
+//! and the black-box objective CEM maximises), one recorded episode of the
+//! stochastic cascade ([`CascadeEpisode`], [`run_cascade_episode`]), and
+//! REINFORCE on the gates ([`CascadeReinforce`], its state
+//! [`CascadeReinforceState`], and its loss gradient [`gate_gradient`]).
+
+use std::sync::Arc;
+
+use caaps_core::rng::{Rng, derive_seed, rng};
+use caaps_core::{Agent, Metrics, Mlp, RolloutObjective, SelectorTask, Trainer};
+use caaps_pg::reinforce::{BaselineState, SelectorEpisode, advantages};
+use caaps_pg::{Adam, AdamConfig, ReinforceConfig, grad};
+use rand::RngExt;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::agent::{Cascade, CascadeFactory, GateMode, GateRecord, sigmoid};
+use super::params;
+use crate::config::CascadeConfig;
+use crate::error::Result;
+
+const STREAM_ENV: u64 = 0xCA5E;
+const STREAM_AGENT: u64 = 0xCA5A;
+
+/// What the cascade trainers work on: the task (environment, candidates,
+/// costs, reward weighting, rollouts) and the cascade's shape.
+#[derive(Clone)]
+pub struct CascadeTask {
+    /// The selector task it derives from.
+    pub task: SelectorTask,
+    /// The cascade's parameterisation.
+    pub factory: CascadeFactory,
+}
+
+impl CascadeTask {
+    /// The cascade of `cfg` over `task`.
+    pub fn new(cfg: &CascadeConfig, task: &SelectorTask) -> Result<Self> {
+        Ok(CascadeTask {
+            task: task.clone(),
+            factory: CascadeFactory::new(cfg, task)?,
+        })
+    }
+
+    /// The black-box objective (deterministic gates): the mean discounted
+    /// augmented return of core's [`RolloutObjective`].
+    pub fn objective(&self) -> Result<RolloutObjective> {
+        let f = self.factory.clone().with_mode(GateMode::Deterministic);
+        Ok(RolloutObjective::new(
+            self.task.maker.clone(),
+            Arc::new(f),
+            self.task.spec,
+            self.task.rollouts,
+        )?)
+    }
+}
+
+/// One recorded episode of the stochastic cascade.
+#[derive(Clone, Debug, Default)]
+pub struct CascadeEpisode {
+    /// The decisions as caaps-pg's baselines read them: one row per step at
+    /// which the cascade ran (selector-normalised observation), its step
+    /// index and return-to-go.
+    pub decisions: SelectorEpisode,
+    /// Every gate decision, with the index of the decision (row of
+    /// `decisions`) it belongs to.
+    pub gates: Vec<(usize, GateRecord)>,
+}
+
+/// Runs one episode of `cascade` (any mode) on `task`, recording gate
+/// decisions; every draw derives from `seed`. The augmented reward is the
+/// task's: `r - w cost - s [switched]`.
+pub fn run_cascade_episode(
+    task: &SelectorTask,
+    cascade: &mut Cascade,
+    seed: u64,
+) -> Result<CascadeEpisode> {
+    let mut env = (task.maker)();
+    let mut r = rng(derive_seed(seed, STREAM_AGENT, 0));
+    let sel = task.factory.template.net();
+    let od = sel.obs_dim();
+    let k = task.factory.set.len();
+    let mut ep = CascadeEpisode::default();
+    let e = &mut ep.decisions;
+    e.usage = vec![0; k];
+    let mut action = vec![0.0; env.action_space().flat_dim()];
+    let mut obs = env.reset(Some(derive_seed(seed, STREAM_ENV, 0))).to_vec();
+    cascade.begin_episode(&mut r);
+    let mut x = vec![0.0f32; od];
+    let mut rewards = Vec::new();
+    let mut prev = None;
+    let mut trace = Vec::new();
+    let limit = task.spec.max_steps.unwrap_or(usize::MAX);
+    while e.length < limit {
+        trace.clear();
+        let (d, ran) = cascade.step(&obs, &mut action, &mut r, Some(&mut trace));
+        if ran {
+            let row = e.steps.len();
+            sel.prepare_input(&obs, &mut x);
+            e.inputs.extend_from_slice(&x);
+            e.choices.push(d.candidate);
+            e.steps.push(e.length);
+            ep.gates.extend(trace.drain(..).map(|g| (row, g)));
+        }
+        e.usage[d.candidate] += 1;
+        let switched = prev.is_some_and(|p| p != d.candidate);
+        prev = Some(d.candidate);
+        let step = env.step(&action)?;
+        let aug = task.spec.augmented_reward(step.reward, d.cost, switched);
+        e.task_return += step.reward;
+        rewards.push(aug);
+        e.length += 1;
+        obs.copy_from_slice(step.obs);
+        if step.terminated || step.truncated {
+            break;
+        }
+    }
+    e.finish_returns(&rewards, task.spec.gamma);
+    Ok(ep)
+}
+
+/// Everything cascade REINFORCE needs to continue a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CascadeReinforceState {
+    /// The gates being trained.
+    pub gates: Vec<Mlp>,
+    /// Adam over all gate parameters (gate 0 first).
+    pub adam: Adam,
+    /// The baseline (caaps-pg's, on the observation and elapsed time).
+    pub baseline: BaselineState,
+    /// Iterations done.
+    pub iters: usize,
+    /// Episodes collected.
+    pub episodes: u64,
+    /// Environment steps taken.
+    pub steps: u64,
+}
+
+impl CascadeReinforceState {
+    /// The flat gate parameters (for [`CascadeFactory::cascade`]).
+    pub fn params(&self) -> Vec<f64> {
+        params::join(&self.gates)
+    }
+}
+
+/// REINFORCE for the cascade's gates (Guan et al. 2018): every gate
+/// decision is a Bernoulli stop/continue draw with
+/// `P(continue) = sigmoid(z / T)`, credited with the return-to-go `G_t` of
+/// the augmented reward `r - w cost - s [switched]` from its step, where
+/// `cost` is the accumulated cost of every stage and gate run (the
+/// accounting of [`Cascade`]). One iteration collects
+/// `episodes_per_iter` episodes and takes one Adam step on
+///
+/// ```text
+/// L = -1/N sum_(gate decisions i) (G_t(i) - b_t(i)) log pi(a_i | x_i)
+///     - beta 1/N sum_i H(pi(. | x_i))
+/// ```
+///
+/// with `d log pi / dz = (a - sigmoid(z/T)) / T` and
+/// `dH / dz = -(z/T) p (1 - p) / T`. The baseline, advantage
+/// normalisation, GAE option, clipping and Adam are caaps-pg's
+/// ([`ReinforceConfig`], the same configuration as the selector's
+/// REINFORCE).
+pub struct CascadeReinforce {
+    cfg: ReinforceConfig,
+}
+
+impl CascadeReinforce {
+    /// A trainer; validates `cfg`.
+    pub fn new(cfg: ReinforceConfig) -> Result<Self> {
+        cfg.validate()?;
+        Ok(CascadeReinforce { cfg })
+    }
+
+    /// The training gate mode.
+    pub fn mode(&self) -> GateMode {
+        GateMode::Stochastic {
+            temperature: self.cfg.temperature,
+        }
+    }
+}
+
+impl Trainer for CascadeReinforce {
+    /// A baseline without a value function has no value loss (NaN).
+    fn metric_may_be_undefined(&self, name: &str) -> bool {
+        name == "value_loss"
+    }
+    type Problem = CascadeTask;
+    type State = CascadeReinforceState;
+
+    fn name(&self) -> &'static str {
+        "cascade-reinforce"
+    }
+
+    fn fingerprint(&self) -> String {
+        let mut c = self.cfg.clone();
+        c.iterations = 0;
+        serde_json::to_string(&c).unwrap_or_default()
+    }
+
+    fn max_iters(&self) -> usize {
+        self.cfg.iterations
+    }
+
+    fn init(&mut self, p: &CascadeTask, rng: &mut Rng) -> caaps_core::Result<Self::State> {
+        let mut gates: Vec<Mlp> = p.factory.gate_templates.to_vec();
+        for g in &mut gates {
+            g.init_orthogonal(self.cfg.init_gain as f32, rng);
+        }
+        let n = params::num_params(&gates);
+        Ok(CascadeReinforceState {
+            gates,
+            adam: Adam::new(n),
+            baseline: BaselineState::new(self.cfg.baseline, &self.cfg, &p.task, rng),
+            iters: 0,
+            episodes: 0,
+            steps: 0,
+        })
+    }
+
+    fn next_iter(
+        &mut self,
+        p: &CascadeTask,
+        state: &mut Self::State,
+        rng: &mut Rng,
+    ) -> caaps_core::Result<Metrics> {
+        let cfg = &self.cfg;
+        let factory = p.factory.clone().with_mode(self.mode());
+        let seeds: Vec<u64> = (0..cfg.episodes_per_iter).map(|_| rng.random()).collect();
+        let eps = seeds
+            .par_iter()
+            .with_max_len(1)
+            .map(|s| {
+                let mut c = factory.cascade_from_gates(state.gates.clone())?;
+                run_cascade_episode(&p.task, &mut c, *s)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let decisions: Vec<SelectorEpisode> = eps.iter().map(|e| e.decisions.clone()).collect();
+        let base = state.baseline.predict(&decisions);
+        let adv = advantages(&decisions, &base, cfg.gae_lambda, cfg.normalize_advantage);
+        let (mut g, entropy, escalation) =
+            gate_gradient(&state.gates, &eps, &adv, cfg.temperature, cfg.entropy_coef);
+        let norm = grad::clip_grad_norm(&mut g, cfg.max_grad_norm);
+        let mut flat = params::read_f32(&state.gates);
+        let adam_cfg = AdamConfig {
+            lr: cfg.learning_rate,
+            eps: 1e-8,
+            ..AdamConfig::default()
+        };
+        state.adam.step(&adam_cfg, cfg.learning_rate, &mut flat, &g);
+        params::write_f32(&mut state.gates, &flat);
+        let vloss = state.baseline.learn(&decisions, cfg);
+        if !norm.is_finite() || state.gates.iter().any(|g| g.find_non_finite().is_some()) {
+            return Err(caaps_core::CoreError::Trainer(format!(
+                "cascade REINFORCE diverged at iteration {}: non-finite gate gradient or weights",
+                state.iters
+            )));
+        }
+        state.iters += 1;
+        state.episodes += eps.len() as u64;
+        let steps: usize = decisions.iter().map(|e| e.length).sum();
+        state.steps += steps as u64;
+        let n = decisions.len().max(1) as f64;
+        let mut m = Metrics::new()
+            .with(
+                "augmented_return",
+                decisions.iter().map(|e| e.augmented_return).sum::<f64>() / n,
+            )
+            .with(
+                "task_return",
+                decisions.iter().map(|e| e.task_return).sum::<f64>() / n,
+            );
+        let k = decisions.first().map_or(0, |e| e.usage.len());
+        for c in 0..k {
+            let u: u64 = decisions.iter().map(|e| e.usage[c]).sum();
+            m.push(&format!("usage_{c}"), u as f64 / steps.max(1) as f64);
+        }
+        Ok(m.with("escalation_rate", escalation)
+            .with("entropy", entropy)
+            .with("grad_norm", norm)
+            .with("value_loss", vloss)
+            .with("steps", state.steps as f64))
+    }
+}
+
+/// The REINFORCE loss gradient with respect to the flat gate parameters
+/// (gate 0 first), for the gate decisions of `episodes` whose decision rows
+/// have advantages `adv`. Returns the gradient, the mean Bernoulli entropy
+/// and the fraction of gate decisions that escalated.
+pub fn gate_gradient(
+    gates: &[Mlp],
+    episodes: &[CascadeEpisode],
+    adv: &[f64],
+    temperature: f64,
+    entropy_coef: f64,
+) -> (Vec<f32>, f64, f64) {
+    let total = params::num_params(gates);
+    let mut flat = vec![0.0f32; total];
+    let n_dec: usize = episodes.iter().map(|e| e.gates.len()).sum();
+    if n_dec == 0 {
+        return (flat, f64::NAN, f64::NAN);
+    }
+    let nf = n_dec as f64;
+    let (mut ent, mut esc) = (0.0, 0.0);
+    let mut offset = 0;
+    for (gi, gate) in gates.iter().enumerate() {
+        let mut x = Vec::new();
+        let mut acts = Vec::new();
+        let mut a_rows = Vec::new();
+        let mut base = 0;
+        for e in episodes {
+            for (row, rec) in &e.gates {
+                if rec.gate == gi {
+                    x.extend_from_slice(&rec.input);
+                    acts.push(rec.escalated);
+                    a_rows.push(adv[base + row]);
+                }
+            }
+            base += e.decisions.returns.len();
+        }
+        let rows = acts.len();
+        let m = gate.num_params();
+        if rows > 0 {
+            let mut tape = grad::Tape::new();
+            let z = grad::forward(gate, &x, rows, &mut tape).to_vec();
+            let mut dout = vec![0.0f32; rows];
+            for r in 0..rows {
+                let u = z[r] as f64 / temperature;
+                let p = sigmoid(u);
+                let a = if acts[r] { 1.0 } else { 0.0 };
+                let h = -(p * p.max(1e-300).ln() + (1.0 - p) * (1.0 - p).max(1e-300).ln());
+                ent += h;
+                esc += a;
+                let dlogp = (a - p) / temperature;
+                let dh = -u * p * (1.0 - p) / temperature;
+                dout[r] = ((-a_rows[r] * dlogp - entropy_coef * dh) / nf) as f32;
+            }
+            let mut g = grad::MlpGrad::zeros_like(gate);
+            grad::backward(gate, &mut tape, &dout, &mut g);
+            g.write_flat(&mut flat[offset..offset + m]);
+        }
+        offset += m;
+    }
+    (flat, ent / nf, esc / nf)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use caaps_core::{Activation, Head};
+
+    /// Finite differences of the gate REINFORCE loss against
+    /// [`gate_gradient`].
+    #[test]
+    fn gate_gradient_matches_finite_differences() {
+        let mut r = rng(3);
+        let mut gates = vec![
+            Mlp::new(3, &[5], 1, Activation::Tanh, Head::Linear),
+            Mlp::new(3, &[], 1, Activation::Tanh, Head::Linear),
+        ];
+        for g in &mut gates {
+            g.init_normal(&mut r);
+        }
+        let mut ep = CascadeEpisode::default();
+        let rows = 6;
+        ep.decisions.returns = vec![0.0; rows];
+        for row in 0..rows {
+            for gate in 0..2 {
+                if gate == 1 && row % 2 == 0 {
+                    continue;
+                }
+                ep.gates.push((
+                    row,
+                    GateRecord {
+                        gate,
+                        input: (0..3).map(|_| r.random::<f32>() * 2.0 - 1.0).collect(),
+                        escalated: r.random::<bool>(),
+                    },
+                ));
+            }
+        }
+        let adv: Vec<f64> = (0..rows).map(|_| r.random::<f64>() - 0.5).collect();
+        let (t, beta) = (0.8, 0.05);
+        let eps = [ep];
+        let (g, _, _) = gate_gradient(&gates, &eps, &adv, t, beta);
+        let n = eps[0].gates.len() as f64;
+        let loss = |gs: &[Mlp]| -> f64 {
+            let mut l = 0.0;
+            for (row, rec) in &eps[0].gates {
+                let z = grad::forward(&gs[rec.gate], &rec.input, 1, &mut grad::Tape::new())[0]
+                    as f64
+                    / t;
+                let p = sigmoid(z);
+                let lp = if rec.escalated {
+                    p.ln()
+                } else {
+                    (1.0 - p).ln()
+                };
+                let h = -(p * p.ln() + (1.0 - p) * (1.0 - p).ln());
+                l += -adv[*row] * lp - beta * h;
+            }
+            l / n
+        };
+        let mut k = 0;
+        let mut worst = 0.0f64;
+        for gi in 0..2 {
+            let m = gates[gi].num_params();
+            let mut p = vec![0.0f32; m];
+            grad::read_params(&gates[gi], &mut p);
+            for j in 0..m {
+                let e = 2e-3f32;
+                let mut gs = gates.clone();
+                let mut q = p.clone();
+                q[j] += e;
+                grad::write_params(&mut gs[gi], &q);
+                let lp = loss(&gs);
+                q[j] -= 2.0 * e;
+                grad::write_params(&mut gs[gi], &q);
+                let lm = loss(&gs);
+                let fd = (lp - lm) / (2.0 * e as f64);
+                worst = worst.max((fd - g[k + j] as f64).abs() / (1.0 + fd.abs()));
+            }
+            k += m;
+        }
+        assert!(worst < 2e-3, "worst relative error {worst}");
+    }
+}
