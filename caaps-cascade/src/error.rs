@@ -153,12 +153,24 @@ impl CascadeError {
 }
 
 impl From<CascadeError> for CoreError {
-    /// Inside core's traits (`Trainer`, `Objective`) errors are core
-    /// errors: ours travel as [`CoreError::Trainer`] with their message.
+    /// Inside core's `Objective` and `AgentFactory` errors are core
+    /// errors: ours travel whole as [`CoreError::External`] (its
+    /// `downcast_ref` gives them back).
     fn from(e: CascadeError) -> Self {
         match e {
             CascadeError::Core(c) => c,
-            other => CoreError::Trainer(other.to_string()),
+            other => CoreError::external(other),
+        }
+    }
+}
+
+impl caaps_core::TrainerError for CascadeError {
+    fn as_core_mut(&mut self) -> Option<&mut CoreError> {
+        match self {
+            CascadeError::Core(c) => Some(c),
+            CascadeError::Cem(e) => caaps_core::TrainerError::as_core_mut(e),
+            CascadeError::Pg(e) => caaps_core::TrainerError::as_core_mut(e),
+            _ => None,
         }
     }
 }

@@ -15,8 +15,7 @@ use super::selector::BudgetSelector;
 use crate::config::BudgetConfig;
 use crate::error::{CascadeError, Result};
 
-const STREAM_ROLLOUT: u64 = 0xB0D6;
-const STREAM_BUDGET: u64 = 0xB0D7;
+use caaps_core::streams::{BUDGET_DRAW as STREAM_BUDGET, BUDGET_ROLLOUT as STREAM_ROLLOUT};
 
 /// The budget selector's training problem: the task, the configuration
 /// and the selector's shape.
@@ -162,7 +161,7 @@ impl Objective for BudgetObjective {
     fn fitness(&self, params: &[f64], seed: u64) -> caaps_core::Result<f64> {
         let t = &self.task;
         let spec = t.spec();
-        let mut env = (t.task.maker)();
+        let mut env = (t.task.maker)()?;
         let mut total = 0.0;
         for j in 0..t.task.rollouts {
             let b = self.budget_of(seed, j);

@@ -29,10 +29,9 @@ pub fn train_budget(
     let objective = bt.objective();
     let evaluator = RayonEvaluator::global();
     let bb = BlackBox::new(&objective, &evaluator);
-    let trainer = Cem::new(cem.clone())?;
     let out = executor(Cem::new(cem.clone())?, seed, checkpoint, metrics).run(&bb)?;
     let mut selector = bt.template.clone();
-    selector.set_params_flat(trainer.solution(&out.state))?;
+    selector.set_params_flat(out.trainer.solution(&out.state))?;
     Ok(TrainedBudget {
         selector,
         cfg: cfg.clone(),

@@ -10,7 +10,7 @@ use std::path::Path;
 use caaps_cem::Cem;
 use caaps_core::model::{ModelKind, ModelMeta, load_mlp, save_mlp};
 use caaps_core::{
-    Agent, BlackBox, EnvMaker, Executor, JsonlObserver, Metrics, RayonEvaluator, RolloutSpec,
+    Agent, BlackBox, EnvMaker, Executor, Metrics, RayonEvaluator, RolloutSpec, RunRecord,
     SelectorTask, Trainer,
 };
 
@@ -193,13 +193,12 @@ pub fn train_cascade(
             let objective = problem.objective()?;
             let evaluator = RayonEvaluator::global();
             let bb = BlackBox::new(&objective, &evaluator);
-            let cem = Cem::new(c.clone())?;
             let out = executor(Cem::new(c.clone())?, seed, checkpoint, metrics).run(&bb)?;
             Ok(TrainedCascade {
                 factory: problem.factory.clone(),
                 // Through the gates' f32 weights, so that the parameters are
                 // those of the deployed (and saved) cascade.
-                params: params::join(&problem.factory.gates(cem.solution(&out.state))?),
+                params: params::join(&problem.factory.gates(out.trainer.solution(&out.state))?),
                 trainer: "cem".into(),
                 last_metrics: out.last_metrics,
                 iters: out.iters,
@@ -219,18 +218,17 @@ pub fn train_cascade(
     }
 }
 
+/// An executor for `t` keeping the checkpoint (every iteration) and the
+/// metrics curve the caller names, if any.
 pub(crate) fn executor<T: Trainer>(
     t: T,
     seed: u64,
     checkpoint: Option<&Path>,
     metrics: Option<&Path>,
 ) -> Executor<T> {
-    let mut e = Executor::new(t, seed);
-    if let Some(c) = checkpoint {
-        e = e.checkpoint(c, 1);
-    }
-    if let Some(m) = metrics {
-        e = e.observe(JsonlObserver::new(m));
-    }
-    e
+    Executor::new(t, seed).record(RunRecord {
+        checkpoint: checkpoint.map(|c| (c.to_path_buf(), 1)),
+        metrics: metrics.map(Path::to_path_buf),
+        ..RunRecord::default()
+    })
 }

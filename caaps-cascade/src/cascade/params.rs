@@ -6,7 +6,7 @@
 //! reads it back; this module is the one place that knows it.
 
 use caaps_core::Mlp;
-use caaps_pg::grad;
+use caaps_nn::grad;
 
 use crate::error::Result;
 

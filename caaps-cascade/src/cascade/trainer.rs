@@ -8,8 +8,9 @@ use std::sync::Arc;
 
 use caaps_core::rng::{Rng, derive_seed, rng};
 use caaps_core::{Agent, Metrics, Mlp, RolloutObjective, SelectorTask, Trainer};
+use caaps_nn::{Adam, AdamConfig, grad};
+use caaps_pg::ReinforceConfig;
 use caaps_pg::reinforce::{BaselineState, SelectorEpisode, advantages};
-use caaps_pg::{Adam, AdamConfig, ReinforceConfig, grad};
 use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -17,10 +18,9 @@ use serde::{Deserialize, Serialize};
 use super::agent::{Cascade, CascadeFactory, GateMode, GateRecord, sigmoid};
 use super::params;
 use crate::config::CascadeConfig;
-use crate::error::Result;
+use crate::error::{CascadeError, Result};
 
-const STREAM_ENV: u64 = 0xCA5E;
-const STREAM_AGENT: u64 = 0xCA5A;
+use caaps_core::streams::{CASCADE_AGENT as STREAM_AGENT, CASCADE_ENV as STREAM_ENV};
 
 /// What the cascade trainers work on: the task (environment, candidates,
 /// costs, reward weighting, rollouts) and the cascade's shape.
@@ -74,7 +74,7 @@ pub fn run_cascade_episode(
     cascade: &mut Cascade,
     seed: u64,
 ) -> Result<CascadeEpisode> {
-    let mut env = (task.maker)();
+    let mut env = (task.maker)()?;
     let mut r = rng(derive_seed(seed, STREAM_AGENT, 0));
     let sel = task.factory.template.net();
     let od = sel.obs_dim();
@@ -186,6 +186,7 @@ impl Trainer for CascadeReinforce {
     }
     type Problem = CascadeTask;
     type State = CascadeReinforceState;
+    type Error = CascadeError;
 
     fn name(&self) -> &'static str {
         "cascade-reinforce"
@@ -201,7 +202,7 @@ impl Trainer for CascadeReinforce {
         self.cfg.iterations
     }
 
-    fn init(&mut self, p: &CascadeTask, rng: &mut Rng) -> caaps_core::Result<Self::State> {
+    fn init(&mut self, p: &CascadeTask, rng: &mut Rng) -> Result<Self::State> {
         let mut gates: Vec<Mlp> = p.factory.gate_templates.to_vec();
         for g in &mut gates {
             g.init_orthogonal(self.cfg.init_gain as f32, rng);
@@ -210,7 +211,7 @@ impl Trainer for CascadeReinforce {
         Ok(CascadeReinforceState {
             gates,
             adam: Adam::new(n),
-            baseline: BaselineState::new(self.cfg.baseline, &self.cfg, &p.task, rng),
+            baseline: BaselineState::new(self.cfg.baseline, &self.cfg, &p.task, rng)?,
             iters: 0,
             episodes: 0,
             steps: 0,
@@ -222,7 +223,7 @@ impl Trainer for CascadeReinforce {
         p: &CascadeTask,
         state: &mut Self::State,
         rng: &mut Rng,
-    ) -> caaps_core::Result<Metrics> {
+    ) -> Result<Metrics> {
         let cfg = &self.cfg;
         let factory = p.factory.clone().with_mode(self.mode());
         let seeds: Vec<u64> = (0..cfg.episodes_per_iter).map(|_| rng.random()).collect();
@@ -249,11 +250,23 @@ impl Trainer for CascadeReinforce {
         state.adam.step(&adam_cfg, cfg.learning_rate, &mut flat, &g);
         params::write_f32(&mut state.gates, &flat);
         let vloss = state.baseline.learn(&decisions, cfg);
-        if !norm.is_finite() || state.gates.iter().any(|g| g.find_non_finite().is_some()) {
-            return Err(caaps_core::CoreError::Trainer(format!(
-                "cascade REINFORCE diverged at iteration {}: non-finite gate gradient or weights",
-                state.iters
-            )));
+        let bad = if norm.is_finite() {
+            state.gates.iter().enumerate().find_map(|(k, g)| {
+                g.first_non_finite()
+                    .map(|(at, v)| (format!("gate {k} {at}"), v))
+            })
+        } else {
+            Some(("gate_grad_norm".to_string(), norm))
+        };
+        if let Some((metric, value)) = bad {
+            return Err(caaps_core::CoreError::Diverged {
+                trainer: "cascade-reinforce".into(),
+                iter: state.iters,
+                metric,
+                value,
+                checkpoint: None,
+            }
+            .into());
         }
         state.iters += 1;
         state.episodes += eps.len() as u64;
