@@ -15,7 +15,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use caaps::experiment::{ExperimentConfig, Study};
+use caaps::experiment::{ExperimentConfig, ExperimentError, Study, StudyEvent, StudyObserver};
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
@@ -86,7 +86,136 @@ struct StudyArgs {
 /// file.
 const DEFAULT_CONFIG: &str = include_str!("../examples/configs/pendulum.toml");
 
-fn study(args: &StudyArgs) -> Result<Study> {
+/// Prints a study's events, one line each (stdout; the folder's lock taken
+/// over and torn files set aside on stderr), and draws the trainers'
+/// progress bars unless `--quiet`.
+struct Printer {
+    progress: bool,
+}
+
+impl StudyObserver for Printer {
+    fn event(&mut self, event: &StudyEvent<'_>) {
+        use StudyEvent as E;
+        match event {
+            E::LockTakenOver { lock, holder } => eprintln!(
+                "[lock] {}: the run that held it ({holder}) is gone; taking it over",
+                lock.display()
+            ),
+            E::SetAside {
+                file,
+                reason,
+                moved_to,
+            } => eprintln!(
+                "caaps: {} is corrupt ({reason}); moved to {}, its stage is redone",
+                file.display(),
+                moved_to.display()
+            ),
+            E::SeedStarted { seed, dir } => {
+                println!("[seeds] training seed {seed}: {}", dir.display())
+            }
+            E::PolicyFilesChecked { count } => {
+                println!("[policies] {count} given model files checked")
+            }
+            E::Distilled {
+                name,
+                teacher,
+                states,
+                final_mse,
+            } => println!(
+                "[policies] {name}: DAgger from {teacher} ({states} states, final MSE {final_mse:.5})"
+            ),
+            E::FineTuned { name, frames, kept } => println!(
+                "[policies] {name} fine-tuned by PPO for {frames} frames{}",
+                kept.map_or(String::new(), |(update, ret)| format!(
+                    " (kept update {update}, evaluation return {ret:.1})"
+                ))
+            ),
+            E::PoliciesDone {
+                trained,
+                reused,
+                seconds,
+                dir,
+            } => println!(
+                "[policies] {trained} trained, {reused} already there ({seconds:.1} s) in {}",
+                dir.display()
+            ),
+            E::SelectorReused { kind, w, path } => println!(
+                "{} already trained: {}",
+                selector_label(kind, *w),
+                path.display()
+            ),
+            E::SelectorTrained {
+                kind,
+                w,
+                trainer,
+                seconds,
+                path,
+            } => println!(
+                "{} trained with {trainer} in {seconds:.1} s: {}",
+                selector_label(kind, *w),
+                path.display()
+            ),
+            E::EvaluationReused { path } => {
+                println!("[evaluate] already done: {}", path.display())
+            }
+            E::SinglePolicyEvaluated(b) => println!(
+                "[evaluate] {:<18} test return {:9.2} ± {:7.2} (validation {:9.2})  {:6} FLOPs/step  {:7.1} ns/step",
+                b.name,
+                b.report.task_return.mean,
+                b.report.task_return.ci95,
+                b.validation.task_return.mean,
+                b.flops,
+                b.ns_per_step
+            ),
+            E::MetaPolicyEvaluated { eval: c, budget } => {
+                let label = if *budget { "budget" } else { "w" };
+                println!(
+                    "[evaluate] CAAPS {label}={:<6} test return {:9.2} ± {:7.2} (validation {:9.2})  {:8.1} FLOPs/step (+{:.0} selector)  {:7.1} ns/step  usage {:?}",
+                    c.w,
+                    c.report.task_return.mean,
+                    c.report.task_return.ci95,
+                    c.validation.task_return.mean,
+                    c.report.policy_flops_per_step,
+                    c.report.selector_flops_per_step,
+                    c.ns_per_step,
+                    c.report
+                        .usage
+                        .iter()
+                        .map(|u| (u * 1000.0).round() / 1000.0)
+                        .collect::<Vec<_>>()
+                );
+            }
+            E::EvaluationDone { seconds, path } => {
+                println!("[evaluate] done in {seconds:.1} s: {}", path.display())
+            }
+            E::ReportWritten { path } => println!("[report] {}", path.display()),
+            E::StudyFinished {
+                name,
+                seconds,
+                report,
+            } => println!("study {name} done in {seconds:.1} s: {}", report.display()),
+            _ => {}
+        }
+    }
+
+    fn progress_bars(&self) -> bool {
+        self.progress
+    }
+}
+
+/// How a selector's lines start: `[selector w=2]`, `[cascade w=2]`,
+/// `[budget selector]`.
+fn selector_label(kind: &str, w: f64) -> String {
+    match kind {
+        "cascade" => format!("[cascade w={w}]"),
+        "budget" => "[budget selector]".into(),
+        _ => format!("[selector w={w}]"),
+    }
+}
+
+/// The study of `args`, opened (its folder claimed and checked), with the
+/// printer of its events.
+fn study(args: &StudyArgs) -> Result<(Study, Printer)> {
     let mut cfg = match &args.config {
         Some(p) => ExperimentConfig::from_file(p)?,
         None => ExperimentConfig::from_toml(
@@ -98,8 +227,11 @@ fn study(args: &StudyArgs) -> Result<Study> {
         cfg.out_dir = Some(o.clone());
     }
     let mut s = Study::new(cfg, args.force)?;
-    s.progress = !args.quiet;
-    Ok(s)
+    let mut printer = Printer {
+        progress: !args.quiet,
+    };
+    s.open(&mut printer)?;
+    Ok((s, printer))
 }
 
 fn rover(experiment: &str, config: Option<&std::path::Path>, out: &std::path::Path) -> Result<()> {
@@ -211,7 +343,10 @@ fn main() -> std::process::ExitCode {
     let result = install_stop_handlers().and_then(|()| command(Cli::parse()));
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => match caaps::core::stop::requested() {
+        Err(e) => match caaps::core::stop::requested().or_else(|| {
+            e.downcast_ref::<ExperimentError>()
+                .and_then(ExperimentError::interrupted)
+        }) {
             Some(sig) => {
                 eprintln!("caaps: {e:#}");
                 eprintln!(
@@ -232,11 +367,28 @@ fn command(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Envs) => envs(),
         Some(Command::Info { file, json }) => info(&file, json),
-        Some(Command::Run(a)) => study(&a)?.run(),
-        Some(Command::TrainPolicies(a)) => study(&a)?.train_policies().map(|_| ()),
-        Some(Command::TrainSelector(a)) => study(&a)?.train_selectors(),
-        Some(Command::Evaluate(a)) => study(&a)?.evaluate().map(|_| ()),
-        Some(Command::Report(a)) => study(&a)?.report(),
+        Some(Command::Run(a)) => {
+            let (s, mut p) = study(&a)?;
+            Ok(s.run(&mut p)?)
+        }
+        Some(Command::TrainPolicies(a)) => {
+            let (s, mut p) = study(&a)?;
+            s.train_policies(&mut p)?;
+            Ok(())
+        }
+        Some(Command::TrainSelector(a)) => {
+            let (s, mut p) = study(&a)?;
+            Ok(s.train_selectors(&mut p)?)
+        }
+        Some(Command::Evaluate(a)) => {
+            let (s, mut p) = study(&a)?;
+            s.evaluate(&mut p)?;
+            Ok(())
+        }
+        Some(Command::Report(a)) => {
+            let (s, mut p) = study(&a)?;
+            Ok(s.report(&mut p)?)
+        }
         Some(Command::Rover {
             experiment,
             config,
@@ -246,13 +398,13 @@ fn command(cli: Cli) -> Result<()> {
             println!(
                 "caaps: no command given, running the main job (the embedded Pendulum study; `caaps --help` lists the commands)"
             );
-            study(&StudyArgs {
+            let (s, mut p) = study(&StudyArgs {
                 config: None,
                 force: false,
                 out: None,
                 quiet: false,
-            })?
-            .run()
+            })?;
+            Ok(s.run(&mut p)?)
         }
     }
 }

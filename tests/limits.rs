@@ -2,7 +2,7 @@
 //! study folder in use is refused, and a closed stdout ends the command
 //! line quietly.
 
-use caaps::experiment::{ExperimentConfig, Study};
+use caaps::experiment::{ExperimentConfig, Quiet, Study};
 
 fn config(out: &std::path::Path, shapes: &str, trainer: &str) -> String {
     format!(
@@ -34,9 +34,12 @@ timing_steps = 10
 const CEM: &str = "kind = \"cem\"\nsamples = 4\nelites = 2\nepochs = 1";
 
 fn refusal(text: &str) -> String {
-    match ExperimentConfig::from_toml(text, "limits.toml").and_then(|c| Study::new(c, false)) {
+    let opened = ExperimentConfig::from_toml(text, "limits.toml")
+        .and_then(|c| Study::new(c, false))
+        .and_then(|mut s| s.open(&mut Quiet).map(|()| s));
+    match opened {
         Ok(_) => panic!("accepted:\n{text}"),
-        Err(e) => format!("{e:#}"),
+        Err(e) => format!("{:#}", anyhow::Error::from(e)),
     }
 }
 
@@ -93,7 +96,8 @@ fn a_folder_in_use_is_refused() {
     // A stale lock (its process is gone) is taken over, and released.
     std::fs::write(dir.path().join(".lock"), "4294967294\n").unwrap();
     let cfg = ExperimentConfig::from_toml(&config(dir.path(), "[[]]", CEM), "l.toml").unwrap();
-    let s = Study::new(cfg, false).unwrap();
+    let mut s = Study::new(cfg, false).unwrap();
+    s.open(&mut Quiet).unwrap();
     assert!(dir.path().join(".lock").exists());
     drop(s);
     assert!(!dir.path().join(".lock").exists());

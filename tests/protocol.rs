@@ -7,7 +7,7 @@
 use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex};
 
-use caaps::experiment::{ExperimentConfig, Study};
+use caaps::experiment::{ExperimentConfig, ExperimentError, Quiet, Study};
 use caaps_core::{Env, EnvRegistry, Result as CoreResult, Space, Step};
 
 fn tiny(out: &std::path::Path, extra_policies: &str, top: &str) -> String {
@@ -104,6 +104,18 @@ fn taken(seeds: &Arc<Mutex<Vec<u64>>>) -> BTreeSet<u64> {
         .collect()
 }
 
+/// A study of `cfg`, opened.
+fn open(cfg: ExperimentConfig) -> Study {
+    let mut s = Study::new(cfg, false).unwrap();
+    s.open(&mut Quiet).unwrap();
+    s
+}
+
+/// An error with its causes, `: `-separated.
+fn chain(e: ExperimentError) -> String {
+    format!("{:#}", anyhow::Error::from(e))
+}
+
 fn report(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
 }
@@ -115,13 +127,13 @@ fn training_validation_and_test_episodes_are_disjoint() {
     let seeds = Arc::new(Mutex::new(Vec::new()));
     let mut s = Study::new(cfg, false).unwrap();
     s.registry = recording_registry(seeds.clone());
-    s.progress = false;
+    s.open(&mut Quiet).unwrap();
     // PPO (its periodic evaluations included), DAgger and CEM.
-    s.train_policies().unwrap();
-    s.train_selectors().unwrap();
+    s.train_policies(&mut Quiet).unwrap();
+    s.train_selectors(&mut Quiet).unwrap();
     let training = taken(&seeds);
     assert!(training.len() > 20, "{} training resets", training.len());
-    s.evaluate().unwrap();
+    s.evaluate(&mut Quiet).unwrap();
     let evaluation = taken(&seeds);
     let validation: BTreeSet<u64> = (100..105).collect();
     let test: BTreeSet<u64> = (200..206).collect();
@@ -134,7 +146,7 @@ fn training_validation_and_test_episodes_are_disjoint() {
     );
     assert!(training.is_disjoint(&test), "training used a test seed");
     let report = {
-        s.report().unwrap();
+        s.report(&mut Quiet).unwrap();
         report(dir.path())
     };
     assert_eq!(report["protocol"]["validation_seed"], 100);
@@ -146,9 +158,8 @@ fn training_validation_and_test_episodes_are_disjoint() {
 fn the_report_has_the_protocol_fields() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = ExperimentConfig::from_toml(&tiny(dir.path(), DISTILL, ""), "t.toml").unwrap();
-    let mut s = Study::new(cfg, false).unwrap();
-    s.progress = false;
-    s.run().unwrap();
+    let s = open(cfg);
+    s.run(&mut Quiet).unwrap();
     let r = report(dir.path());
     // Candidates first (the PPO teacher and the distilled linear student),
     // then the distilled baseline that is not a candidate.
@@ -221,9 +232,8 @@ fn several_training_seeds_give_per_seed_folders_and_an_aggregate() {
     let dir = tempfile::tempdir().unwrap();
     let text = tiny(dir.path(), "", "seeds = [3, 4]");
     let cfg = ExperimentConfig::from_toml(&text, "t.toml").unwrap();
-    let mut s = Study::new(cfg.clone(), false).unwrap();
-    s.progress = false;
-    s.run().unwrap();
+    let s = open(cfg.clone());
+    s.run(&mut Quiet).unwrap();
     for k in [3, 4] {
         let sub = dir.path().join(format!("seed{k}"));
         assert!(sub.join("report.json").exists() && sub.join("config.toml").exists());
@@ -258,9 +268,8 @@ fn several_training_seeds_give_per_seed_folders_and_an_aggregate() {
     assert_eq!(r["headline"]["chosen_on"], "validation");
     // Resumed: nothing is retrained and the report is the same file.
     let before = std::fs::read_to_string(dir.path().join("report.json")).unwrap();
-    let mut again = Study::new(cfg, false).unwrap();
-    again.progress = false;
-    again.run().unwrap();
+    let again = open(cfg);
+    again.run(&mut Quiet).unwrap();
     assert_eq!(
         before,
         std::fs::read_to_string(dir.path().join("report.json")).unwrap()
@@ -271,12 +280,7 @@ fn several_training_seeds_give_per_seed_folders_and_an_aggregate() {
 fn protocol_errors_name_the_key() {
     let dir = tempfile::tempdir().unwrap();
     let base = tiny(dir.path(), "", "");
-    let err = |text: &str| {
-        format!(
-            "{:#}",
-            ExperimentConfig::from_toml(text, "t.toml").unwrap_err()
-        )
-    };
+    let err = |text: &str| chain(ExperimentConfig::from_toml(text, "t.toml").unwrap_err());
     let e = err(&base.replace("test_seed = 200", "test_seed = 103"));
     assert!(
         e.contains("evaluation.test_seed") && e.contains("overlap"),

@@ -1,7 +1,19 @@
 //! The experiment command end to end on a tiny budget: stages, resume,
 //! report files, and config errors that name the key and line.
 
-use caaps::experiment::{ExperimentConfig, Study};
+use caaps::experiment::{ExperimentConfig, ExperimentError, Quiet, Study, StudyEvent};
+
+/// A study of `cfg`, opened (its folder claimed, checked and recorded).
+fn open(cfg: ExperimentConfig, force: bool) -> Result<Study, ExperimentError> {
+    let mut s = Study::new(cfg, force)?;
+    s.open(&mut Quiet)?;
+    Ok(s)
+}
+
+/// An error with its causes, `: `-separated.
+fn chain(e: ExperimentError) -> String {
+    format!("{:#}", anyhow::Error::from(e))
+}
 
 fn tiny(out: &std::path::Path, trainer: &str) -> String {
     format!(
@@ -36,9 +48,8 @@ const CEM: &str = "kind = \"cem\"\nsamples = 16\nelites = 4\nepochs = 2";
 fn a_tiny_study_runs_resumes_and_reports() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = ExperimentConfig::from_toml(&tiny(dir.path(), CEM), "tiny.toml").unwrap();
-    let mut s = Study::new(cfg.clone(), false).unwrap();
-    s.progress = false;
-    s.run().unwrap();
+    let s = open(cfg.clone(), false).unwrap();
+    s.run(&mut Quiet).unwrap();
     for f in [
         "report.md",
         "report.json",
@@ -87,9 +98,26 @@ fn a_tiny_study_runs_resumes_and_reports() {
         .unwrap()
         .modified()
         .unwrap();
-    let mut s2 = Study::new(cfg, false).unwrap();
-    s2.progress = false;
-    s2.run().unwrap();
+    let s2 = open(cfg, false).unwrap();
+    let mut reused = Vec::new();
+    s2.run(&mut |e: &StudyEvent<'_>| match e {
+        StudyEvent::SelectorReused { w, .. } => reused.push(format!("selector w={w}")),
+        StudyEvent::EvaluationReused { .. } => reused.push("evaluation".into()),
+        StudyEvent::PoliciesDone {
+            trained, reused: r, ..
+        } => reused.push(format!("policies {trained} trained, {r} reused")),
+        _ => {}
+    })
+    .unwrap();
+    assert_eq!(
+        reused,
+        [
+            "policies 0 trained, 2 reused",
+            "selector w=0",
+            "selector w=2",
+            "evaluation"
+        ]
+    );
     let sel2 = std::fs::metadata(dir.path().join("selectors/w2/selector.safetensors"))
         .unwrap()
         .modified()
@@ -107,32 +135,59 @@ fn a_tiny_study_runs_resumes_and_reports() {
     let recorded = std::fs::read_to_string(dir.path().join("config.toml")).unwrap();
     let other_cem = tiny(dir.path(), CEM).replace("epochs = 2", "epochs = 3");
     let cfg3 = ExperimentConfig::from_toml(&other_cem, "tiny.toml").unwrap();
-    let e = format!("{:#}", Study::new(cfg3.clone(), false).err().unwrap());
+    let e = chain(open(cfg3.clone(), false).err().unwrap());
     assert!(
         e.contains("selector.safetensors") && e.contains("trainer"),
         "{e}"
     );
     let other_ppo = tiny(dir.path(), CEM).replace("updates = 2", "updates = 3");
     let cfg4 = ExperimentConfig::from_toml(&other_ppo, "tiny.toml").unwrap();
-    let e = format!("{:#}", Study::new(cfg4.clone(), false).err().unwrap());
+    let e = chain(open(cfg4.clone(), false).err().unwrap());
     assert!(e.contains("updates: 2 -> 3"), "{e}");
     assert_eq!(
         recorded,
         std::fs::read_to_string(dir.path().join("config.toml")).unwrap()
     );
-    // The stages refuse too, for a study built without the check.
+    // The stages refuse too, for a study opened without the check.
     let s3 = Study {
         force: false,
-        ..Study::new(cfg3, true).unwrap()
+        ..open(cfg3, true).unwrap()
     };
-    let e = format!("{:#}", s3.train_selectors().unwrap_err());
+    let e = chain(s3.train_selectors(&mut Quiet).unwrap_err());
     assert!(e.contains("trainer"), "{e}");
     let s4 = Study {
         force: false,
-        ..Study::new(cfg4, true).unwrap()
+        ..open(cfg4, true).unwrap()
     };
-    let e = format!("{:#}", s4.train_policies().unwrap_err());
+    let e = chain(s4.train_policies(&mut Quiet).unwrap_err());
     assert!(e.contains("updates: 2 -> 3"), "{e}");
+}
+
+#[test]
+fn a_new_study_writes_nothing_until_it_is_opened() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("study");
+    let cfg = ExperimentConfig::from_toml(&tiny(&out, CEM), "tiny.toml").unwrap();
+    let mut s = Study::new(cfg, false).unwrap();
+    assert!(!out.exists(), "Study::new wrote the folder");
+    // A stage refuses to run before the folder is claimed.
+    let e = chain(s.train_policies(&mut Quiet).unwrap_err());
+    assert!(e.contains("not open"), "{e}");
+    assert!(!out.exists());
+    // Opening claims the folder, sweeps it and records the config.
+    std::fs::create_dir_all(out.join("policies")).unwrap();
+    std::fs::write(out.join("policies/x.safetensors"), "torn").unwrap();
+    let mut aside = Vec::new();
+    s.open(&mut |e: &StudyEvent<'_>| {
+        if let StudyEvent::SetAside { moved_to, .. } = e {
+            aside.push(moved_to.to_path_buf());
+        }
+    })
+    .unwrap();
+    assert_eq!(aside, [out.join("policies/x.safetensors.corrupt")]);
+    assert!(out.join(".lock").exists() && out.join("config.toml").exists());
+    drop(s);
+    assert!(!out.join(".lock").exists());
 }
 
 #[test]
@@ -148,10 +203,7 @@ fn config_errors_name_the_key_and_line() {
     assert!(e.contains("roll_outs") && e.contains("line"), "{e}");
 
     let text = tiny(dir.path(), "kind = \"cem\"\nsamples = 4\nelites = 8");
-    let e = format!(
-        "{:#}",
-        ExperimentConfig::from_toml(&text, "x.toml").unwrap_err()
-    );
+    let e = chain(ExperimentConfig::from_toml(&text, "x.toml").unwrap_err());
     assert!(e.contains("elites"), "{e}");
 
     let text = tiny(dir.path(), "kind = \"annealing\"");
@@ -161,15 +213,12 @@ fn config_errors_name_the_key_and_line() {
     assert!(e.contains("annealing"), "{e}");
 
     let text = tiny(dir.path(), CEM).replace("w = [0.0, 2.0]", "w = []");
-    let e = format!(
-        "{:#}",
-        ExperimentConfig::from_toml(&text, "x.toml").unwrap_err()
-    );
+    let e = chain(ExperimentConfig::from_toml(&text, "x.toml").unwrap_err());
     assert!(e.contains("objective.w"), "{e}");
 
     let text = tiny(dir.path(), CEM).replace("Pendulum-v1", "Pendulum-v9");
     let cfg = ExperimentConfig::from_toml(&text, "x.toml").unwrap();
-    let e = format!("{:#}", Study::new(cfg, false).err().unwrap());
+    let e = chain(Study::new(cfg, false).err().unwrap());
     assert!(e.contains("Pendulum-v9"), "{e}");
 }
 
@@ -188,9 +237,8 @@ fn cascade_and_budget_variants_run_through_the_same_command() {
         let dir = tempfile::tempdir().unwrap();
         let text = tiny(dir.path(), CEM).replace("[trainer]", &format!("{variant}[trainer]"));
         let cfg = ExperimentConfig::from_toml(&text, "tiny.toml").unwrap();
-        let mut s = Study::new(cfg, false).unwrap();
-        s.progress = false;
-        s.run().unwrap();
+        let s = open(cfg, false).unwrap();
+        s.run(&mut Quiet).unwrap();
         let report: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
                 .unwrap();
@@ -211,21 +259,20 @@ fn cascade_and_budget_variants_run_through_the_same_command() {
         // the selectors are reused when only what the evaluation reads
         // changes, refused when what they were trained with does
         let eval_only = text.replace("curve_points = 3", "curve_points = 5");
-        let s = Study::new(
+        let s = open(
             ExperimentConfig::from_toml(&eval_only, "t.toml").unwrap(),
             false,
         )
         .unwrap();
-        s.train_selectors().unwrap();
+        s.train_selectors(&mut Quiet).unwrap();
         let trained_otherwise = text.replace("epochs = 2", "epochs = 3");
-        let e = format!(
-            "{:#}",
-            Study::new(
+        let e = chain(
+            open(
                 ExperimentConfig::from_toml(&trained_otherwise, "t.toml").unwrap(),
                 false,
             )
             .err()
-            .unwrap()
+            .unwrap(),
         );
         assert!(e.contains("differing: trainer"), "{variant}: {e}");
     }
@@ -233,10 +280,7 @@ fn cascade_and_budget_variants_run_through_the_same_command() {
     let dir = tempfile::tempdir().unwrap();
     let text = tiny(dir.path(), "kind = \"reinforce\"")
         .replace("[trainer]", "[selector]\nkind = \"budget\"\n[trainer]");
-    let e = format!(
-        "{:#}",
-        ExperimentConfig::from_toml(&text, "x.toml").unwrap_err()
-    );
+    let e = chain(ExperimentConfig::from_toml(&text, "x.toml").unwrap_err());
     assert!(e.contains("cem"), "{e}");
 }
 
@@ -250,12 +294,11 @@ fn reinforce_and_hybrid_train_selectors_through_the_same_command() {
         let text = tiny(dir.path(), trainer);
         let cfg = match ExperimentConfig::from_toml(&text, "tiny.toml") {
             Ok(c) => c,
-            Err(e) => panic!("{trainer}: {e:#}"),
+            Err(e) => panic!("{trainer}: {}", chain(e)),
         };
-        let mut s = Study::new(cfg, false).unwrap();
-        s.progress = false;
-        s.train_policies().unwrap();
-        s.train_selectors().unwrap();
+        let s = open(cfg, false).unwrap();
+        s.train_policies(&mut Quiet).unwrap();
+        s.train_selectors(&mut Quiet).unwrap();
         assert!(
             dir.path()
                 .join("selectors/w2/selector.safetensors")
@@ -274,7 +317,7 @@ fn every_shipped_config_parses() {
             let p = f.unwrap().path();
             if p.extension().is_some_and(|e| e == "toml") {
                 if let Err(e) = ExperimentConfig::from_file(&p) {
-                    panic!("{}: {e:#}", p.display());
+                    panic!("{}: {}", p.display(), chain(e));
                 }
                 n += 1;
             }
@@ -290,10 +333,7 @@ fn a_distillation_teacher_must_be_one_of_the_shapes() {
         "[trainer]",
         "[policies.distill]\nteacher = [32]\nstudents = [[]]\n[trainer]",
     );
-    let e = format!(
-        "{:#}",
-        ExperimentConfig::from_toml(&text, "tiny.toml").unwrap_err()
-    );
+    let e = chain(ExperimentConfig::from_toml(&text, "tiny.toml").unwrap_err());
     assert!(e.contains("policies.distill.teacher"), "{e}");
     // keep per student needs one value per student
     let text = tiny(dir.path(), CEM).replace(
@@ -301,9 +341,9 @@ fn a_distillation_teacher_must_be_one_of_the_shapes() {
         "[policies.distill]\nstudents = [[]]\nstudent_keep = [0.3, 1.0]\n[trainer]",
     );
     let e = ExperimentConfig::from_toml(&text, "tiny.toml")
-        .and_then(|c| Study::new(c, false))
+        .and_then(|c| open(c, false))
         .err()
-        .map(|e| format!("{e:#}"))
+        .map(chain)
         .unwrap_or_default();
     assert!(e.contains("student_keep"), "{e}");
 }
@@ -320,28 +360,26 @@ fn a_distilled_student_with_another_recipe_is_refused() {
         )
     };
     let cfg = ExperimentConfig::from_toml(&distil(1), "tiny.toml").unwrap();
-    let mut s = Study::new(cfg.clone(), false).unwrap();
-    s.progress = false;
-    s.train_policies().unwrap();
+    let s = open(cfg.clone(), false).unwrap();
+    s.train_policies(&mut Quiet).unwrap();
     let student = dir.path().join("policies/policy_linear.safetensors");
     let bytes = std::fs::read(&student).unwrap();
     // The same recipe reuses the file.
-    let mut again = Study::new(cfg, false).unwrap();
-    again.progress = false;
-    again.train_policies().unwrap();
+    let again = open(cfg, false).unwrap();
+    again.train_policies(&mut Quiet).unwrap();
     assert_eq!(bytes, std::fs::read(&student).unwrap());
     // Another recipe is refused up front and by the stage, naming the field.
     let other = ExperimentConfig::from_toml(&distil(2), "tiny.toml").unwrap();
-    let e = format!("{:#}", Study::new(other.clone(), false).err().unwrap());
+    let e = chain(open(other.clone(), false).err().unwrap());
     assert!(
         e.contains("policy_linear") && e.contains("distill rounds: 1 -> 2"),
         "{e}"
     );
     let s2 = Study {
         force: false,
-        ..Study::new(other, true).unwrap()
+        ..open(other, true).unwrap()
     };
-    let e = format!("{:#}", s2.train_policies().unwrap_err());
+    let e = chain(s2.train_policies(&mut Quiet).unwrap_err());
     assert!(e.contains("distill rounds: 1 -> 2"), "{e}");
 }
 
@@ -359,9 +397,8 @@ fn a_distilled_student_can_be_finetuned_and_resumes() {
         )
     };
     let cfg = ExperimentConfig::from_toml(&text(3), "tiny.toml").unwrap();
-    let mut s = Study::new(cfg.clone(), false).unwrap();
-    s.progress = false;
-    s.train_policies().unwrap();
+    let s = open(cfg.clone(), false).unwrap();
+    s.train_policies(&mut Quiet).unwrap();
     let p = dir.path().join("policies");
     let (tuned, meta) =
         caaps_core::model::load_policy(&p.join("policy_linear.safetensors")).unwrap();
@@ -377,16 +414,15 @@ fn a_distilled_student_can_be_finetuned_and_resumes() {
     let bytes = std::fs::read(p.join("policy_linear.safetensors")).unwrap();
     assert!(p.join("policy_linear.finetune.ckpt.json").exists());
     std::fs::remove_file(p.join("policy_linear.safetensors")).unwrap();
-    let mut again = Study::new(cfg, false).unwrap();
-    again.progress = false;
-    again.train_policies().unwrap();
+    let again = open(cfg, false).unwrap();
+    again.train_policies(&mut Quiet).unwrap();
     assert_eq!(
         bytes,
         std::fs::read(p.join("policy_linear.safetensors")).unwrap()
     );
     // Another fine-tuning is refused, naming it.
     let other = ExperimentConfig::from_toml(&text(4), "tiny.toml").unwrap();
-    let e = format!("{:#}", Study::new(other, false).err().unwrap());
+    let e = chain(open(other, false).err().unwrap());
     assert!(
         e.contains("policy_linear") && e.contains("distill finetune"),
         "{e}"
@@ -397,9 +433,9 @@ fn a_distilled_student_can_be_finetuned_and_resumes() {
         "[policies.distill.finetune]\nstudents = [[64]]\n",
     );
     let e = ExperimentConfig::from_toml(&bad, "tiny.toml")
-        .and_then(|c| Study::new(c, false))
+        .and_then(|c| open(c, false))
         .err()
-        .map(|e| format!("{e:#}"))
+        .map(chain)
         .unwrap_or_default();
     assert!(e.contains("finetune.students"), "{e}");
 }

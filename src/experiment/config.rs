@@ -7,12 +7,26 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
 use caaps_cem::CemConfig;
 use caaps_core::CostModel;
 use caaps_pg::{HybridConfig, PpoConfig, ReinforceConfig};
+
+use super::error::{ExperimentError, Result};
+
+/// Returns an [`ExperimentError::Config`] with the formatted message (it
+/// names the key).
+macro_rules! refuse {
+    ($($arg:tt)*) => {
+        return Err(ExperimentError::Config(format!($($arg)*)))
+    };
+}
+
+/// A crate's rejection of the config section `key`.
+fn at_key<E: Into<ExperimentError>>(key: &'static str) -> impl FnOnce(E) -> ExperimentError {
+    move |e| e.into().at_key(key)
+}
 
 /// The widest hidden layer a config may ask for.
 pub const MAX_WIDTH: u64 = 65_536;
@@ -299,25 +313,25 @@ impl EvaluationConfig {
     /// that the headline is chosen on validation episodes.
     pub fn validate(&self) -> Result<()> {
         if self.episodes.is_some() {
-            bail!(
+            refuse!(
                 "`evaluation.episodes` is replaced by `validation_episodes` (the episodes choices are made on) and `test_episodes` (the episodes reported)"
             );
         }
         if self.seed.is_some() {
-            bail!("`evaluation.seed` is replaced by `validation_seed` and `test_seed`");
+            refuse!("`evaluation.seed` is replaced by `validation_seed` and `test_seed`");
         }
         for (key, n) in [
             ("validation_episodes", self.validation_episodes),
             ("test_episodes", self.test_episodes),
         ] {
             if n < 2 {
-                bail!("`evaluation.{key}` must be at least 2 (for a confidence interval)");
+                refuse!("`evaluation.{key}` must be at least 2 (for a confidence interval)");
             }
         }
         let range = |key: &str, start: u64, n: usize| -> Result<(u64, u64)> {
             match start.checked_add(n as u64) {
                 Some(end) => Ok((start, end)),
-                None => bail!("`evaluation.{key}`: {start} + {n} episodes overflows a u64 seed"),
+                None => refuse!("`evaluation.{key}`: {start} + {n} episodes overflows a u64 seed"),
             }
         };
         let v = range(
@@ -327,7 +341,7 @@ impl EvaluationConfig {
         )?;
         let t = range("test_seed", self.test_seed, self.test_episodes)?;
         if v.0 < t.1 && t.0 < v.1 {
-            bail!(
+            refuse!(
                 "`evaluation.test_seed`: the test seeds {}..{} overlap the validation seeds {}..{}; choices made on validation episodes must be reported on other episodes",
                 t.0,
                 t.1,
@@ -336,7 +350,7 @@ impl EvaluationConfig {
             );
         }
         if self.headline_on != "validation" {
-            bail!(
+            refuse!(
                 "`evaluation.headline_on`: {:?} is refused; the headline is chosen on \"validation\" episodes and reported on the test episodes (choosing it on the reported episodes overstates it)",
                 self.headline_on
             );
@@ -349,9 +363,14 @@ impl ExperimentConfig {
     /// Parses a TOML config; errors name the key and line.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
         let cfg: ExperimentConfig =
-            toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
-        cfg.validate()
-            .with_context(|| format!("{origin}: invalid configuration"))?;
+            toml::from_str(text).map_err(|error| ExperimentError::Toml {
+                origin: origin.to_string(),
+                error,
+            })?;
+        cfg.validate().map_err(|e| ExperimentError::InvalidConfig {
+            origin: origin.to_string(),
+            source: Box::new(e),
+        })?;
         Ok(cfg)
     }
 
@@ -359,7 +378,7 @@ impl ExperimentConfig {
     /// against its folder.
     pub fn from_file(path: &Path) -> Result<Self> {
         let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            std::fs::read_to_string(path).map_err(|e| ExperimentError::io("reading", path, e))?;
         let mut cfg = Self::from_toml(&text, &path.display().to_string())?;
         let base = path.parent().unwrap_or(Path::new("."));
         for f in &mut cfg.policies.files {
@@ -373,35 +392,35 @@ impl ExperimentConfig {
     /// Checks what serde cannot: values and their combinations.
     pub fn validate(&self) -> Result<()> {
         if self.name.trim().is_empty() {
-            bail!("`name` is empty");
+            refuse!("`name` is empty");
         }
         self.check_sizes()?;
         let p = &self.policies;
         match (p.files.is_empty(), &p.trainer) {
-            (true, None) => bail!("`policies`: give either `files` or a `trainer`"),
-            (false, Some(_)) => bail!("`policies`: give `files` or a `trainer`, not both"),
-            (true, Some(_)) if p.shapes.is_empty() => bail!("`policies.shapes` is empty"),
+            (true, None) => refuse!("`policies`: give either `files` or a `trainer`"),
+            (false, Some(_)) => refuse!("`policies`: give `files` or a `trainer`, not both"),
+            (true, Some(_)) if p.shapes.is_empty() => refuse!("`policies.shapes` is empty"),
             _ => {}
         }
         if let Some(PolicyTrainerConfig::Ppo(c)) = &p.trainer {
-            c.validate().context("`policies.trainer`")?;
+            c.validate().map_err(at_key("policies.trainer"))?;
         }
         if let Some(d) = &p.distill {
             if p.trainer.is_none() {
-                bail!(
+                refuse!(
                     "`policies.distill` needs `policies.trainer` (the teacher, by default the largest shape, is trained, the students distilled)"
                 );
             }
             if let Some(f) = &d.finetune {
                 f.ppo
                     .validate()
-                    .context("`policies.distill.finetune.ppo`")?;
+                    .map_err(at_key("policies.distill.finetune.ppo"))?;
             }
-            d.validate().context("`policies.distill`")?;
+            d.validate().map_err(at_key("policies.distill"))?;
             if let Some(t) = &d.teacher
                 && !p.shapes.contains(t)
             {
-                bail!(
+                refuse!(
                     "`policies.distill.teacher`: {t:?} is not one of `policies.shapes` {:?}",
                     p.shapes
                 );
@@ -409,36 +428,36 @@ impl ExperimentConfig {
         }
         match &self.trainer {
             SelectorTrainerConfig::Cem(c) => {
-                c.clone().check().context("`trainer`")?;
+                c.clone().check().map_err(at_key("trainer"))?;
             }
-            SelectorTrainerConfig::Reinforce(c) => c.validate().context("`trainer`")?,
-            SelectorTrainerConfig::Hybrid(c) => c.validate().context("`trainer`")?,
+            SelectorTrainerConfig::Reinforce(c) => c.validate().map_err(at_key("trainer"))?,
+            SelectorTrainerConfig::Hybrid(c) => c.validate().map_err(at_key("trainer"))?,
         }
         let o = &self.objective;
         if o.w.is_empty() {
-            bail!("`objective.w` is empty: give at least one cost weight");
+            refuse!("`objective.w` is empty: give at least one cost weight");
         }
         if let Some(w) = o.w.iter().find(|w| !w.is_finite() || **w < 0.0) {
-            bail!("`objective.w`: {w} is not a finite non-negative weight");
+            refuse!("`objective.w`: {w} is not a finite non-negative weight");
         }
         if !(o.gamma > 0.0 && o.gamma <= 1.0) {
-            bail!("`objective.gamma`: {} is not in (0, 1]", o.gamma);
+            refuse!("`objective.gamma`: {} is not in (0, 1]", o.gamma);
         }
         if o.rollouts_per_sample == 0 {
-            bail!("`objective.rollouts_per_sample` must be at least 1");
+            refuse!("`objective.rollouts_per_sample` must be at least 1");
         }
         if !o.switch_penalty.is_finite() || o.switch_penalty < 0.0 {
-            bail!("`objective.switch_penalty` must be finite and non-negative");
+            refuse!("`objective.switch_penalty` must be finite and non-negative");
         }
         self.evaluation.validate()?;
         if self.seeds.len() == 1 {
-            bail!(
+            refuse!(
                 "`seeds`: one training seed gives no across-seed interval; give at least two, or `seed = {}` for a single run",
                 self.seeds[0]
             );
         }
         if !self.seeds.is_empty() && self.seed != 0 {
-            bail!("give `seed` (one run) or `seeds` (one run per seed), not both");
+            refuse!("give `seed` (one run) or `seeds` (one run per seed), not both");
         }
         if let Some(s) = self
             .seeds
@@ -446,17 +465,17 @@ impl ExperimentConfig {
             .enumerate()
             .find_map(|(i, s)| self.seeds[..i].contains(s).then_some(s))
         {
-            bail!("`seeds`: {s} is given twice");
+            refuse!("`seeds`: {s} is given twice");
         }
         if !p.baselines.is_empty() {
             if p.distill.is_none() {
-                bail!(
+                refuse!(
                     "`policies.baselines` are distilled from the teacher: they need `policies.distill`"
                 );
             }
             for h in &p.baselines {
                 if h.contains(&0) {
-                    bail!("`policies.baselines`: {h:?} has a zero width");
+                    refuse!("`policies.baselines`: {h:?} has a zero width");
                 }
             }
             if let Some(h) = p
@@ -465,30 +484,32 @@ impl ExperimentConfig {
                 .enumerate()
                 .find_map(|(i, h)| p.baselines[..i].contains(h).then_some(h))
             {
-                bail!("`policies.baselines`: {h:?} is given twice");
+                refuse!("`policies.baselines`: {h:?} is given twice");
             }
         }
         match &self.selector {
             SelectorConfig::Mlp { hidden, min_dwell } => {
                 if *min_dwell == 0 {
-                    bail!("`selector.min_dwell` must be at least 1");
+                    refuse!("`selector.min_dwell` must be at least 1");
                 }
                 if let Some(h) = hidden
                     && h.contains(&0)
                 {
-                    bail!("`selector.hidden` has a zero width");
+                    refuse!("`selector.hidden` has a zero width");
                 }
             }
             SelectorConfig::Cascade(c) => {
-                c.validate().context("`selector`")?;
+                c.validate().map_err(at_key("selector"))?;
                 if matches!(self.trainer, SelectorTrainerConfig::Hybrid(_)) {
-                    bail!("`trainer`: a cascade is trained by `cem` or `reinforce`, not `hybrid`");
+                    refuse!(
+                        "`trainer`: a cascade is trained by `cem` or `reinforce`, not `hybrid`"
+                    );
                 }
             }
             SelectorConfig::Budget(c) => {
-                c.validate().context("`selector`")?;
+                c.validate().map_err(at_key("selector"))?;
                 if !matches!(self.trainer, SelectorTrainerConfig::Cem(_)) {
-                    bail!("`trainer`: a budget-conditioned selector is trained by `cem`");
+                    refuse!("`trainer`: a budget-conditioned selector is trained by `cem`");
                 }
             }
         }
@@ -502,7 +523,9 @@ impl ExperimentConfig {
     /// the buffers will take is estimated once the environment's sizes are
     /// known: `Study::new`.)
     pub fn check_sizes(&self) -> Result<()> {
-        let v = serde_json::to_value(self).context("serialising the config")?;
+        let v = serde_json::to_value(self).map_err(|e| ExperimentError::Serialise {
+            source: Box::new(e),
+        })?;
         check_sizes_in(&v, "")
     }
 
@@ -546,7 +569,7 @@ fn check_sizes_in(v: &serde_json::Value, path: &str) -> Result<()> {
                 if let Some(n) = n.as_u64()
                     && n > MAX_COUNT
                 {
-                    bail!("`{key}` = {n} is above the limit of {MAX_COUNT}");
+                    refuse!("`{key}` = {n} is above the limit of {MAX_COUNT}");
                 }
             }
             Value::Object(_) => check_sizes_in(x, &key)?,
@@ -563,7 +586,7 @@ fn check_widths(v: &serde_json::Value, key: &str) -> Result<()> {
     };
     if list.iter().all(|x| x.is_number()) {
         if list.len() > MAX_DEPTH {
-            bail!(
+            refuse!(
                 "`{key}`: {} hidden layers is above the limit of {MAX_DEPTH}",
                 list.len()
             );
@@ -573,7 +596,7 @@ fn check_widths(v: &serde_json::Value, key: &str) -> Result<()> {
             .filter_map(|x| x.as_u64())
             .find(|w| *w > MAX_WIDTH)
         {
-            bail!("`{key}`: a width of {w} is above the limit of {MAX_WIDTH}");
+            refuse!("`{key}`: a width of {w} is above the limit of {MAX_WIDTH}");
         }
         return Ok(());
     }

@@ -8,7 +8,9 @@
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use super::error::{ExperimentError, Result};
+use super::study::layout;
+use super::study::observer::{StudyEvent, StudyObserver};
 
 /// An exclusive claim on a folder, released when dropped.
 #[derive(Debug)]
@@ -21,14 +23,15 @@ pub struct FolderLock {
 }
 
 impl FolderLock {
-    /// Claims `dir` (which must exist).
+    /// Claims `dir` (which must exist). A lock left by a process that is
+    /// gone is taken over, telling `obs` ([`StudyEvent::LockTakenOver`]).
     ///
     /// # Errors
     ///
     /// When another live process holds the folder (naming its pid and the
     /// lock file), or the lock file cannot be written.
-    pub fn acquire(dir: &Path) -> Result<Self> {
-        let path = dir.join(".lock");
+    pub fn acquire(dir: &Path, obs: &mut dyn StudyObserver) -> Result<Self> {
+        let path = layout::Layout::new(dir).lock();
         let me = std::process::id();
         for _ in 0..8 {
             match std::fs::OpenOptions::new()
@@ -37,40 +40,39 @@ impl FolderLock {
                 .open(&path)
             {
                 Ok(mut f) => {
-                    writeln!(f, "{me}").with_context(|| format!("writing {}", path.display()))?;
+                    writeln!(f, "{me}").map_err(|e| ExperimentError::io("writing", &path, e))?;
                     return Ok(FolderLock { path, owned: true });
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                     let text = std::fs::read_to_string(&path).unwrap_or_default();
                     match text.trim().parse::<u32>() {
                         Ok(pid) if pid == me => return Ok(FolderLock { path, owned: false }),
-                        Ok(pid) if alive(pid) => bail!(
-                            "{} is in use by another run (pid {pid}, {}); wait for it to end, or remove the lock file if that process is not a caaps run",
-                            dir.display(),
-                            path.display()
-                        ),
+                        Ok(pid) if alive(pid) => {
+                            return Err(ExperimentError::InUse {
+                                dir: dir.to_path_buf(),
+                                lock: path,
+                                pid,
+                            });
+                        }
                         _ => {
-                            eprintln!(
-                                "[lock] {}: the run that held it ({}) is gone; taking it over",
-                                path.display(),
-                                if text.trim().is_empty() {
+                            obs.event(&StudyEvent::LockTakenOver {
+                                lock: &path,
+                                holder: if text.trim().is_empty() {
                                     "no pid"
                                 } else {
                                     text.trim()
-                                }
-                            );
+                                },
+                            });
                             // Another run may take it over at the same time:
                             // whoever creates the file next wins.
                             let _ = std::fs::remove_file(&path);
                         }
                     }
                 }
-                Err(e) => {
-                    return Err(e).with_context(|| format!("creating {}", path.display()));
-                }
+                Err(e) => return Err(ExperimentError::io("creating", &path, e)),
             }
         }
-        bail!("{}: could not take the lock (contended)", path.display())
+        Err(ExperimentError::LockContended { lock: path })
     }
 
     /// The lock file.
@@ -100,6 +102,7 @@ fn alive(pid: u32) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::experiment::study::observer::Quiet;
 
     #[test]
     fn a_live_owner_is_refused_and_a_dead_one_taken_over() {
@@ -107,23 +110,32 @@ mod tests {
         let lock = dir.path().join(".lock");
         // pid 1 is always alive.
         std::fs::write(&lock, "1\n").unwrap();
-        let e = format!("{:#}", FolderLock::acquire(dir.path()).unwrap_err());
+        let e = FolderLock::acquire(dir.path(), &mut Quiet)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("pid 1") && e.contains(".lock"), "{e}");
         // A pid above any pid_max is a dead process.
         std::fs::write(&lock, "4294967294\n").unwrap();
-        let l = FolderLock::acquire(dir.path()).unwrap();
+        let mut taken = Vec::new();
+        let mut log = |e: &StudyEvent<'_>| {
+            if let StudyEvent::LockTakenOver { holder, .. } = e {
+                taken.push(holder.to_string());
+            }
+        };
+        let l = FolderLock::acquire(dir.path(), &mut log).unwrap();
+        assert_eq!(taken, ["4294967294"]);
         assert_eq!(
             std::fs::read_to_string(&lock).unwrap().trim(),
             std::process::id().to_string()
         );
         // The same process may claim it again; the first claim releases it.
-        let again = FolderLock::acquire(dir.path()).unwrap();
+        let again = FolderLock::acquire(dir.path(), &mut Quiet).unwrap();
         drop(again);
         assert!(lock.exists());
         drop(l);
         assert!(!lock.exists());
         // An empty or garbled lock file (a torn write) is stale too.
         std::fs::write(&lock, "").unwrap();
-        assert!(FolderLock::acquire(dir.path()).is_ok());
+        assert!(FolderLock::acquire(dir.path(), &mut Quiet).is_ok());
     }
 }

@@ -16,14 +16,36 @@
 //! Each stage's results live in the output folder and a stage whose
 //! results exist is skipped, so a killed run resumes (the trainers
 //! themselves checkpoint inside a stage).
+//!
+//! ```no_run
+//! use caaps::experiment::{ExperimentConfig, Quiet, Study};
+//!
+//! # fn main() -> Result<(), caaps::experiment::ExperimentError> {
+//! let cfg = ExperimentConfig::from_file("examples/configs/pendulum.toml".as_ref())?;
+//! let mut study = Study::new(cfg, false)?; // checks, writes nothing
+//! study.open(&mut Quiet)?; // the folder's lock, torn files, config.toml
+//! study.run(&mut Quiet)?; // every stage not done yet
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! The library prints nothing: what a study does is told to the
+//! [`StudyObserver`] its caller passes, and errors are
+//! [`ExperimentError`]s.
 
 pub mod config;
+pub mod error;
 pub mod lock;
-pub mod pipeline;
 pub mod plots;
 pub mod protocol;
 pub mod report;
 pub mod similarity;
+pub mod study;
+
+/// The former name of [`study`].
+pub use study as pipeline;
 
 pub use config::ExperimentConfig;
-pub use pipeline::{Evaluation, Study};
+pub use error::ExperimentError;
+pub use study::{BaselineEval, CaapsEval, Evaluation, Protocol, Trajectory};
+pub use study::{Quiet, Stage, Study, StudyEvent, StudyObserver};

@@ -9,11 +9,12 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::pipeline::Evaluation;
+use super::error::{ExperimentError, Result};
+use super::study::Evaluation;
+use super::study::layout::Layout;
 
 /// Least-squares fit `y = a + b ln x`; `None` with fewer than two distinct x.
 pub fn log_linear_fit(points: &[(f64, f64)]) -> Option<(f64, f64)> {
@@ -312,20 +313,21 @@ fn draw_trajectory<DB: DrawingBackend>(
 /// `pick` is the headline meta-policy, `front` the single policies on the
 /// Pareto front (indices into `e.baselines`, cheapest first).
 pub fn write_plots(out: &Path, e: &Evaluation, pick: Option<usize>, front: &[usize]) -> Result<()> {
-    let dir = out.join("plots");
-    std::fs::create_dir_all(&dir)?;
+    let l = Layout::new(out);
+    let dir = l.plots_dir();
+    std::fs::create_dir_all(&dir).map_err(|e| ExperimentError::io("creating", &dir, e))?;
     let size = (900, 620);
-    svg(&dir.join("return_vs_flops.svg"), size, |root| {
+    svg(&l.plot("return_vs_flops", "svg"), size, |root| {
         draw_flops(root, e, pick, front)
     })?;
-    png(&dir.join("return_vs_flops.png"), size, |root| {
+    png(&l.plot("return_vs_flops", "png"), size, |root| {
         draw_flops(root, e, pick, front)
     })?;
     let size = (1000, 640);
-    svg(&dir.join("trajectory.svg"), size, |root| {
+    svg(&l.plot("trajectory", "svg"), size, |root| {
         draw_trajectory(root, e)
     })?;
-    png(&dir.join("trajectory.png"), size, |root| {
+    png(&l.plot("trajectory", "png"), size, |root| {
         draw_trajectory(root, e)
     })?;
     Ok(())
@@ -340,7 +342,10 @@ fn svg(
     let mut text = String::new();
     {
         let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
-        draw(&root).map_err(|m| anyhow!("{}: {m}", p.display()))?;
+        draw(&root).map_err(|message| ExperimentError::Plot {
+            path: p.to_path_buf(),
+            message,
+        })?;
     }
     caaps_core::write_atomic(p, text.as_bytes())?;
     Ok(())
@@ -357,9 +362,12 @@ fn png(
     let tmp = p.with_extension("tmp.png");
     {
         let root = BitMapBackend::new(&tmp, size).into_drawing_area();
-        draw(&root).map_err(|m| anyhow!("{}: {m}", p.display()))?;
+        draw(&root).map_err(|message| ExperimentError::Plot {
+            path: p.to_path_buf(),
+            message,
+        })?;
     }
-    std::fs::rename(&tmp, p).with_context(|| format!("writing {}", p.display()))?;
+    std::fs::rename(&tmp, p).map_err(|e| ExperimentError::io("writing", p, e))?;
     Ok(())
 }
 

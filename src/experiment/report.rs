@@ -11,17 +11,18 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use anyhow::{Context, Result};
 use serde::Serialize;
 
 use caaps_core::stats::{Difference, bootstrap_ci, iqm, paired};
 use caaps_core::{EvalReport, derive_seed};
 
 use super::config::ExperimentConfig;
-use super::pipeline::{Evaluation, Protocol};
+use super::error::{ExperimentError, Result};
 use super::protocol::{
     Candidate, Interval, Pareto, best_single, best_tradeoff, front, pareto_verdict,
 };
+use super::study::layout::{Layout, REPORT_JSON, REPORT_MD};
+use super::study::{CaapsEval, Evaluation, Protocol};
 
 /// Bootstrap resamples of the across-seed intervals.
 pub const BOOTSTRAP_RESAMPLES: usize = 10_000;
@@ -69,7 +70,7 @@ impl Decisions {
                 .collect::<Vec<_>>(),
         );
         // Meta minus every single policy, on validation or test episodes.
-        let vs = |c: &super::pipeline::CaapsEval, validation: bool| {
+        let vs = |c: &CaapsEval, validation: bool| {
             let m = if validation { &c.validation } else { &c.report };
             singles
                 .iter()
@@ -373,10 +374,10 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
     let d = Decisions::of(e);
     let json = json_report(cfg, e, &d);
     caaps_core::write_atomic(
-        &out.join("report.json"),
+        &Layout::new(out).report_json(),
         serde_json::to_string_pretty(&json)?.as_bytes(),
     )
-    .context("writing report.json")?;
+    .map_err(|e| ExperimentError::from(e).on_file("writing", REPORT_JSON))?;
 
     let p = &e.protocol;
     let (val, test) = episode_ranges(p);
@@ -568,7 +569,8 @@ pub fn write_report(out: &Path, cfg: &ExperimentConfig, e: &Evaluation) -> Resul
         "The first test episode of the headline meta-policy w = {}: which candidate acted at each step, over the state trajectory.",
         e.trajectory.w
     )?;
-    caaps_core::write_atomic(&out.join("report.md"), md.as_bytes()).context("writing report.md")?;
+    caaps_core::write_atomic(&Layout::new(out).report_md(), md.as_bytes())
+        .map_err(|e| ExperimentError::from(e).on_file("writing", REPORT_MD))?;
     Ok(())
 }
 
@@ -668,12 +670,10 @@ struct JsonSeedsReport<'a> {
 /// bootstraps over seeds of the per-seed test means (per-seed paired
 /// differences for the comparisons).
 pub fn write_seeds_report(out: &Path, cfg: &ExperimentConfig, evals: &[Evaluation]) -> Result<()> {
-    let first = evals.first().context("no training seed evaluated")?;
+    let first = evals.first().ok_or(ExperimentError::NoSeedEvaluated)?;
     for e in evals {
         if e.baselines.len() != first.baselines.len() || e.caaps.len() != first.caaps.len() {
-            anyhow::bail!(
-                "the per-seed evaluations differ in their single policies or meta-policies; rerun `caaps evaluate`"
-            );
+            return Err(ExperimentError::SeedsDiffer);
         }
     }
     let n_s = first.baselines.len();
@@ -915,7 +915,8 @@ pub fn write_seeds_report(out: &Path, cfg: &ExperimentConfig, evals: &[Evaluatio
         }
         None => writeln!(md, "No meta-policy.")?,
     }
-    caaps_core::write_atomic(&out.join("report.md"), md.as_bytes()).context("writing report.md")?;
+    caaps_core::write_atomic(&Layout::new(out).report_md(), md.as_bytes())
+        .map_err(|e| ExperimentError::from(e).on_file("writing", REPORT_MD))?;
 
     let h_agg = headline_i.map(headline);
     let json = JsonSeedsReport {
@@ -939,9 +940,9 @@ pub fn write_seeds_report(out: &Path, cfg: &ExperimentConfig, evals: &[Evaluatio
         },
     };
     caaps_core::write_atomic(
-        &out.join("report.json"),
+        &Layout::new(out).report_json(),
         serde_json::to_string_pretty(&json)?.as_bytes(),
     )
-    .context("writing report.json")?;
+    .map_err(|e| ExperimentError::from(e).on_file("writing", REPORT_JSON))?;
     Ok(())
 }

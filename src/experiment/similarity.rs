@@ -10,9 +10,9 @@
 //! are safe to swap there; a selector over dissimilar candidates must
 //! avoid switching in the middle of a manoeuvre.
 
-use anyhow::Result;
 use serde::{Deserialize, Serialize};
 
+use super::error::Result;
 use caaps_core::{EnvMaker, Policy, PolicySet, RolloutSpec, SinglePolicyAgent, Space, run_episode};
 
 /// The disagreement matrix of a candidate set.
