@@ -269,7 +269,13 @@ fn envs() -> Result<()> {
         "id", "limit", "observation space"
     );
     for spec in reg.specs() {
-        let env = (spec.make)();
+        let env = match (spec.make)() {
+            Ok(env) => env,
+            Err(e) => {
+                println!("{:<26} cannot be built here: {e}", spec.id);
+                continue;
+            }
+        };
         let limit = env
             .max_episode_steps()
             .map(|l| l.to_string())

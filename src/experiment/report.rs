@@ -26,9 +26,9 @@ use super::study::{CaapsEval, Evaluation, Protocol};
 
 /// Bootstrap resamples of the across-seed intervals.
 pub const BOOTSTRAP_RESAMPLES: usize = 10_000;
-/// Seed stream of the across-seed bootstrap (fixed: the report of the same
-/// evaluations is the same file).
-const STREAM_BOOTSTRAP: u64 = 0xB007;
+// Seed stream of the across-seed bootstrap (fixed: the report of the same
+// evaluations is the same file).
+use caaps_core::streams::REPORT_BOOTSTRAP as STREAM_BOOTSTRAP;
 
 fn returns(r: &EvalReport) -> Vec<f64> {
     r.episodes.iter().map(|e| e.task_return).collect()

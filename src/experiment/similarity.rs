@@ -35,14 +35,14 @@ pub fn similarity(
     spec: &RolloutSpec,
 ) -> Result<Similarity> {
     let k = set.len();
-    let env0 = maker();
+    let env0 = maker()?;
     let space = env0.action_space().clone();
     let mut m = vec![vec![0.0; k]; k];
     let mut counts = vec![0; k];
     let ad = set.action_dim();
     let (mut ai, mut aj) = (vec![0.0; ad], vec![0.0; ad]);
     for i in 0..k {
-        let mut env = maker();
+        let mut env = maker()?;
         let mut agent = SinglePolicyAgent::new(set.get_arc(i), i, 1.0);
         let mut states = Vec::new();
         for s in seeds {

@@ -415,7 +415,7 @@ impl Study {
             .headline
             .unwrap_or(0);
         let mut agent = makers[pick]()?;
-        let mut env = maker();
+        let mut env = maker()?;
         run_episode(
             env.as_mut(),
             agent.as_mut(),

@@ -6,7 +6,7 @@
 //!   config.toml                            the config the folder's files were trained with
 //!   policies/
 //!     <stem>.safetensors                   a candidate: PPO-trained, distilled or fine-tuned
-//!                                          (`<stem>`: caaps_pg::ppo::shape_stem, `policy_64x64`)
+//!                                          (`<stem>`: caaps_pg::shape_stem, `policy_64x64`)
 //!     <stem>.ckpt.json, <stem>.jsonl       its PPO run's checkpoint and curve (caaps-pg)
 //!     <stem>.distilled.safetensors         a fine-tuned student's DAgger result
 //!     <stem>.finetune.ckpt.json, .jsonl    its PPO fine-tuning's checkpoint and curve
@@ -97,7 +97,7 @@ impl<'a> Layout<'a> {
     /// widths `shape`.
     pub fn candidate(&self, shape: &[usize]) -> PathBuf {
         self.policies_dir()
-            .join(format!("{}{MODEL_EXT}", caaps_pg::ppo::shape_stem(shape)))
+            .join(format!("{}{MODEL_EXT}", caaps_pg::shape_stem(shape)))
     }
 
     /// `policies/<stem>.baseline.safetensors`, the distilled baseline of
@@ -105,7 +105,7 @@ impl<'a> Layout<'a> {
     pub fn baseline(&self, shape: &[usize]) -> PathBuf {
         self.policies_dir().join(format!(
             "{}.baseline{MODEL_EXT}",
-            caaps_pg::ppo::shape_stem(shape)
+            caaps_pg::shape_stem(shape)
         ))
     }
 

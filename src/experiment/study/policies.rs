@@ -86,7 +86,7 @@ impl Study {
                             progress,
                         )?;
                         let (teacher, _) = load_policy(&teacher_file)?;
-                        let teacher_name = caaps_pg::ppo::shape_name(&shapes[big]);
+                        let teacher_name = caaps_pg::shape_name(&shapes[big]);
                         let trained: Vec<Vec<usize>> = shapes
                             .iter()
                             .enumerate()
@@ -114,7 +114,7 @@ impl Study {
                                 recipe: d.for_student(h),
                                 shape: h,
                                 seed: self.student_seed(i),
-                                name: caaps_pg::ppo::shape_name(h),
+                                name: caaps_pg::shape_name(h),
                                 file: &files[i],
                             };
                             self.make_student(&student, &teacher_name, &teacher, obs)?;
@@ -182,7 +182,7 @@ impl Study {
 
     /// The name of a distilled baseline in tables.
     pub(super) fn baseline_name(h: &[usize]) -> String {
-        format!("{} distilled", caaps_pg::ppo::shape_name(h))
+        format!("{} distilled", caaps_pg::shape_name(h))
     }
 
     /// Distils `student` by its recipe from `teacher` (named
@@ -295,7 +295,7 @@ impl Study {
             let name = meta
                 .name
                 .clone()
-                .unwrap_or_else(|| caaps_pg::ppo::shape_name(m.hidden()));
+                .unwrap_or_else(|| caaps_pg::shape_name(m.hidden()));
             members.push((name, m));
         }
         Ok(Arc::new(PolicySet::new(members)?))

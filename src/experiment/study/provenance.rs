@@ -26,14 +26,14 @@ use super::{Study, layout};
 use crate::experiment::config::PolicyTrainerConfig;
 use crate::experiment::error::{ExperimentError, Result};
 
-/// Seed stream of the selectors (index: the position of `w`).
-pub(super) const STREAM_SELECTOR: u64 = 0x5E1E;
-/// Seed stream of the distilled students (index: the shape's position).
-const STREAM_DISTILL: u64 = 0xD1D1;
-/// Seed stream of a student's PPO fine-tuning (from the student's seed).
-pub(super) const STREAM_FINETUNE: u64 = 0xF17E;
-/// Seed stream of the distilled baselines (index: the baseline's position).
-const STREAM_BASELINE: u64 = 0xBA5E;
+// Seed streams (core's registry): the selectors (index: the position of
+// `w`), the distilled students (the shape's position), a student's PPO
+// fine-tuning (from the student's seed), the distilled baselines (the
+// baseline's position).
+pub(super) use caaps_core::streams::{
+    STUDY_BASELINE as STREAM_BASELINE, STUDY_DISTILL as STREAM_DISTILL,
+    STUDY_FINETUNE as STREAM_FINETUNE, STUDY_SELECTOR as STREAM_SELECTOR,
+};
 
 impl Study {
     /// Clears the study folder of what a killed writer or another program
@@ -120,7 +120,7 @@ impl Study {
         }
         if let Some(PolicyTrainerConfig::Ppo(ppo)) = &self.cfg.policies.trainer {
             for h in &self.cfg.policies.shapes {
-                caaps_pg::ppo::check_policy_file(
+                caaps_pg::check_policy_file(
                     ppo,
                     &self.cfg.env,
                     h,
@@ -196,7 +196,7 @@ impl Study {
         caaps_pg::check_distilled_with(
             f,
             &d.for_student(&shapes[i]),
-            &caaps_pg::ppo::shape_name(&shapes[big]),
+            &caaps_pg::shape_name(&shapes[big]),
             self.student_seed(i),
         )?;
         Ok(())
@@ -215,7 +215,7 @@ impl Study {
             caaps_pg::check_distilled_with(
                 f,
                 &Self::baseline_recipe(d, &self.cfg.policies.baselines[j]),
-                &caaps_pg::ppo::shape_name(&self.cfg.policies.shapes[big]),
+                &caaps_pg::shape_name(&self.cfg.policies.shapes[big]),
                 self.baseline_seed(j),
             )?;
         }

@@ -15,8 +15,8 @@ use std::time::Instant;
 use caaps_cem::Cem;
 use caaps_core::model::{load_selector, save_selector};
 use caaps_core::{
-    BlackBox, Executor, JsonlObserver, MlpSelector, PolicySet, ProgressObserver, RayonEvaluator,
-    RolloutSpec, SelectMode, SelectorTask, derive_seed,
+    BlackBox, Executor, MlpSelector, PolicySet, Progress, RayonEvaluator, RolloutSpec, RunRecord,
+    SelectMode, SelectorTask, derive_seed,
 };
 
 use super::Study;
@@ -194,39 +194,39 @@ impl Study {
         progress: bool,
     ) -> Result<Vec<f64>> {
         let label = format!("{} w={w}", self.cfg.trainer.kind());
-        let ck = Layout::checkpoint(dir);
-        let metrics = Layout::metrics(dir);
+        // The checkpoint (every iteration, REINFORCE's every 10) and the
+        // curve in the selector's folder.
+        let record = |every| {
+            RunRecord::new(&label)
+                .checkpoint(Layout::checkpoint(dir), every)
+                .metrics(Layout::metrics(dir))
+                .progress(if progress {
+                    Progress::Bar
+                } else {
+                    Progress::Quiet
+                })
+        };
         match &self.cfg.trainer {
             SelectorTrainerConfig::Cem(c) => {
                 let objective = task.objective(SelectMode::Argmax);
                 let evaluator = RayonEvaluator::global();
                 let problem = BlackBox::new(&objective, &evaluator);
-                let mut exec = Executor::new(Cem::new(c.clone())?, seed)
-                    .checkpoint(&ck, 1)
-                    .observe(JsonlObserver::new(&metrics));
-                if progress {
-                    exec = exec.observe(ProgressObserver::new(&label));
-                }
-                let out = exec.run(&problem)?;
-                Ok(Cem::new(c.clone())?.solution(&out.state).to_vec())
+                let out = Executor::new(Cem::new(c.clone())?, seed)
+                    .record(record(1))
+                    .run(&problem)?;
+                Ok(out.trainer.solution(&out.state).to_vec())
             }
             SelectorTrainerConfig::Reinforce(c) => {
-                let mut exec = Executor::new(caaps_pg::Reinforce::new(c.clone())?, seed)
-                    .checkpoint(&ck, 10)
-                    .observe(JsonlObserver::new(&metrics));
-                if progress {
-                    exec = exec.observe(ProgressObserver::new(&label));
-                }
-                Ok(exec.run(task)?.state.params())
+                let out = Executor::new(caaps_pg::Reinforce::new(c.clone())?, seed)
+                    .record(record(10))
+                    .run(task)?;
+                Ok(out.state.params())
             }
             SelectorTrainerConfig::Hybrid(c) => {
-                let mut exec = Executor::new(caaps_pg::Hybrid::new(c.clone())?, seed)
-                    .checkpoint(&ck, 1)
-                    .observe(JsonlObserver::new(&metrics));
-                if progress {
-                    exec = exec.observe(ProgressObserver::new(&label));
-                }
-                Ok(caaps_pg::Hybrid::solution(&exec.run(task)?.state).to_vec())
+                let out = Executor::new(caaps_pg::Hybrid::new(c.clone())?, seed)
+                    .record(record(1))
+                    .run(task)?;
+                Ok(caaps_pg::Hybrid::solution(&out.state).to_vec())
             }
         }
     }

@@ -17,8 +17,8 @@ use super::Study;
 use crate::experiment::config::SelectorConfig;
 use crate::experiment::error::Result;
 
-/// Seed stream of the timing episodes (from the validation seed).
-const STREAM_TIMING: u64 = 77;
+// Seed stream of the timing episodes (from the validation seed).
+use caaps_core::streams::STUDY_TIMING as STREAM_TIMING;
 
 /// Repeats of a timing; the median is kept.
 const REPEATS: usize = 7;
@@ -34,7 +34,7 @@ pub fn timing_observations(
 ) -> Result<Vec<Vec<f64>>> {
     let largest = set.largest();
     let mut obs: Vec<Vec<f64>> = Vec::new();
-    let mut env = maker();
+    let mut env = maker()?;
     let mut agent = SinglePolicyAgent::new(set.get_arc(largest), largest, 1.0);
     let mut k = 0u64;
     while obs.len() < n {
