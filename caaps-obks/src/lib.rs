@@ -19,7 +19,8 @@
 //! (ENav-style arc-primitive planner over a [`planner::SafetyChecker`]),
 //! [`select`] (the learned checker selector of Fig. 4.3: map features,
 //! labels, training), [`experiments`] (Figures 4.1-4.3 as library entry
-//! points, and [`experiments::run_experiment_from_file`], what
+//! points, one file per experiment, and
+//! [`experiments::run_experiment_from_file`], what
 //! `caaps rover placement|traverse|select [CONFIG] --out DIR` calls),
 //! [`config`] (every choice the thesis leaves open as a documented,
 //! validated field; `docs/THESIS.md#rover-study`;
@@ -75,9 +76,19 @@
 //! machine load or thread count). A core [`caaps_core::MlpSelector`] (16
 //! map features -> 8 tanh -> 2 scores, the thesis' CAAPS selector shape,
 //! with the training set's normaliser) is trained by softmax cross-entropy
-//! with Adam (`caaps_pg::grad`), or by caaps-cem on training accuracy
-//! (`select.trainer = { kind = "cem" }`), and saved as
-//! `selector.safetensors`.
+//! with Adam (`caaps_pg::grad`; the core `Trainer` [`select::SelectorFit`],
+//! one epoch per iteration), or by caaps-cem on training accuracy
+//! (`select.trainer = { kind = "cem" }`), either run by core's `Executor`,
+//! and saved as `selector.safetensors`.
+//!
+//! # Cargo features
+//!
+//! - **`plots`** (default): the experiments draw their figures
+//!   (`fig4_1`, `fig4_2`, `fig4_3`, SVG and PNG) with plotters. Without it
+//!   (`--no-default-features`) plotters is not built and the `write_*`
+//!   functions of [`experiments`] write the markdown tables, JSON results
+//!   and (for `select`) the model file only; everything else, every number
+//!   included, is the same.
 //!
 //! # Running the study
 //!

@@ -34,6 +34,8 @@ fn placement_runs_and_writes_tables_and_plots() {
     }
     let dir = tempfile::tempdir().unwrap();
     let files = write_placement(&r, dir.path()).unwrap();
+    // Table and JSON, and the figure (SVG, PNG) with `plots`.
+    assert_eq!(files.len(), if cfg!(feature = "plots") { 4 } else { 2 });
     for f in &files {
         assert!(std::fs::metadata(f).unwrap().len() > 0, "{f:?}");
     }

@@ -175,7 +175,10 @@ fn select_is_deterministic_across_threads_and_writes_its_outputs() {
 
     let dir = tempfile::tempdir().unwrap();
     let files = write_select(&one, dir.path()).unwrap();
-    assert_eq!(files.len(), 5);
+    // Tables, JSON, model file, and the figure (SVG, PNG) with `plots`.
+    let figures = if cfg!(feature = "plots") { 2 } else { 0 };
+    assert_eq!(files.len(), 3 + figures);
+    assert_eq!(dir.path().join("fig4_3.svg").exists(), figures > 0);
     for f in &files {
         assert!(std::fs::metadata(f).unwrap().len() > 0, "{f:?}");
     }

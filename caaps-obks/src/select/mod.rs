@@ -11,11 +11,17 @@
 //! training set's feature statistics as its input normaliser, so a saved
 //! model file ([`caaps_core::model::save_selector`]) is self-contained.
 //!
-//! Training ([`train_selector`]) is classification: full-batch softmax
-//! cross-entropy with Adam (backpropagation of `caaps_pg::grad`), or
-//! caaps-cem's [`caaps_cem::Cem`] maximising training accuracy through a
+//! Training ([`train_selector`]) is classification, run by core's
+//! [`caaps_core::Executor`] either way: the [`SelectorFit`] trainer
+//! (full-batch softmax cross-entropy with Adam, backpropagation of
+//! `caaps_pg::grad`, one epoch per iteration), or caaps-cem's
+//! [`caaps_cem::Cem`] maximising training accuracy through a
 //! [`caaps_core::FnObjective`] on a [`caaps_core::RayonEvaluator`]. Both are
 //! deterministic in the seed and independent of the thread count.
+//!
+//! Files: this one holds the features, the dataset checks, the normaliser,
+//! prediction and [`train_selector`]; `fit.rs` the [`SelectorFit`] trainer,
+//! its problem [`FitSet`] and its state [`SelectorFitState`].
 //!
 //! ```
 //! use caaps_obks::config::{GradientTrainConfig, SelectTrainer};
@@ -34,8 +40,6 @@ use caaps_cem::Cem;
 use caaps_core::{
     BlackBox, Executor, FnObjective, ForwardBuf, MlpSelector, RayonEvaluator, RunningNorm, Selector,
 };
-use caaps_pg::grad::{self, MlpGrad, Tape};
-use caaps_pg::{Adam, AdamConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{CheckerKind, SelectTrainer};
@@ -43,6 +47,10 @@ use crate::error::{ObksError, Result};
 use crate::planner::CostMap;
 use crate::rover::PlanarPose;
 use crate::terrain::Terrain;
+
+mod fit;
+
+pub use fit::{FitSet, SelectorFit, SelectorFitState};
 
 /// The checkers in selector-output order.
 pub const CHECKERS: [CheckerKind; 2] = [CheckerKind::Ace, CheckerKind::Obks];
@@ -262,6 +270,9 @@ fn plane_fit(pts: &[[f64; 3]]) -> (f64, f64) {
     (c1.hypot(c2).atan().to_degrees(), var.sqrt())
 }
 
+/// Checks a training set of rows `x` and labels `y` for `k` candidates
+/// (as many rows as labels, at least one, all of one width, finite, labels
+/// below `k`); returns the width.
 fn check_dataset(x: &[Vec<f64>], y: &[usize], k: usize) -> Result<usize> {
     if x.is_empty() || x.len() != y.len() {
         return Err(ObksError::InvalidDataset(format!(
@@ -343,7 +354,8 @@ pub fn accuracy(selector: &MlpSelector, x: &[Vec<f64>], y: &[usize]) -> f64 {
     p.iter().zip(y).filter(|(a, b)| a == b).count() as f64 / x.len() as f64
 }
 
-fn thread_count(threads: usize) -> usize {
+/// `threads` workers, 0 meaning one per core.
+pub(crate) fn thread_count(threads: usize) -> usize {
     if threads > 0 {
         threads
     } else {
@@ -355,6 +367,13 @@ fn thread_count(threads: usize) -> usize {
 /// `y` (indices into [`CHECKERS`]): hidden widths `hidden`, trainer
 /// `trainer`, seed `seed`; `threads` workers for the CEM evaluator (0 =
 /// one per core). The result carries `x`'s normaliser.
+///
+/// Either trainer runs through core's [`Executor`] (without checkpoints):
+/// the gradient one as [`SelectorFit`] on a [`FitSet`] of `x`, CEM on a
+/// [`BlackBox`] of training accuracy. A gradient run whose loss turns
+/// non-finite stops there ([`caaps_core::CoreError::Diverged`], as
+/// [`ObksError::Core`]); a trained selector with a non-finite parameter is
+/// an [`ObksError::InvalidDataset`] ("training diverged").
 pub fn train_selector(
     x: &[Vec<f64>],
     y: &[usize],
@@ -369,54 +388,10 @@ pub fn train_selector(
     let mut sel = MlpSelector::with_hidden(d, hidden, k).with_norm(Some(norm.clone()));
     match trainer {
         SelectTrainer::Gradient(g) => {
-            let net = sel.net_mut();
-            net.init_normal(&mut caaps_core::rng::rng(caaps_core::derive_seed(
-                seed, 0x5E1, 0,
-            )));
-            let rows = x.len();
-            let mut xn = vec![0.0f32; rows * d];
-            for (row, out) in x.iter().zip(xn.chunks_exact_mut(d)) {
-                norm.apply(row, out);
-            }
-            let np = net.num_params();
-            let mut params = vec![0.0f32; np];
-            grad::read_params(net, &mut params);
-            // Which flat entries are weights (decayed) rather than biases.
-            let mut is_w = Vec::with_capacity(np);
-            for l in net.layers() {
-                is_w.extend(std::iter::repeat_n(true, l.w.len()));
-                is_w.extend(std::iter::repeat_n(false, l.b.len()));
-            }
-            let mut adam = Adam::new(np);
-            let acfg = AdamConfig {
-                lr: g.lr,
-                ..AdamConfig::default()
-            };
-            let mut tape = Tape::new();
-            let mut gr = MlpGrad::zeros_like(net);
-            let mut flat = vec![0.0f32; np];
-            let mut dout = vec![0.0f32; rows * k];
-            for _ in 0..g.epochs {
-                let out = grad::forward(net, &xn, rows, &mut tape);
-                for ((o, d), &label) in out.chunks_exact(k).zip(dout.chunks_exact_mut(k)).zip(y) {
-                    let m = o.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    let z: f32 = o.iter().map(|v| (v - m).exp()).sum();
-                    for (j, (dj, oj)) in d.iter_mut().zip(o).enumerate() {
-                        let p = (oj - m).exp() / z;
-                        *dj = (p - (j == label) as u8 as f32) / rows as f32;
-                    }
-                }
-                gr.zero();
-                grad::backward(net, &mut tape, &dout, &mut gr);
-                gr.write_flat(&mut flat);
-                for ((f, p), w) in flat.iter_mut().zip(&params).zip(&is_w) {
-                    if *w {
-                        *f += g.weight_decay as f32 * p;
-                    }
-                }
-                adam.step(&acfg, g.lr, &mut params, &flat);
-                grad::write_params(net, &params);
-            }
+            let data = FitSet::new(x, y, k, &norm)?;
+            let fit = SelectorFit::new(g.clone(), &sel, seed);
+            let run = Executor::new(fit, seed).run(&data)?;
+            run.state.apply_to(&mut sel)?;
         }
         SelectTrainer::Cem(c) => {
             let template = sel.clone();
@@ -429,9 +404,9 @@ pub fn train_selector(
             });
             let evaluator = RayonEvaluator::with_threads(thread_count(threads))?;
             let cem = Cem::new(c.clone())?;
-            let answer = Cem::new(c.clone())?;
-            let run = Executor::new(cem, seed).run(&BlackBox::new(&objective, &evaluator))?;
-            sel.set_params_flat(answer.solution(&run.state))?;
+            let run =
+                Executor::new(cem.clone(), seed).run(&BlackBox::new(&objective, &evaluator))?;
+            sel.set_params_flat(cem.solution(&run.state))?;
         }
     }
     if let Some(at) = sel.net().find_non_finite() {

@@ -1,0 +1,234 @@
+//! The random-placement experiment (thesis Fig. 4.1): random poses on
+//! generated maps, each checked by ACE and OBKS; per CFA level the
+//! fraction called safe, the query times, and ACE's false rejections
+//! against OBKS (and its unsound calls, which must be none).
+
+use std::time::Instant;
+
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+
+use super::{MapFeatures, Progress, THESIS_CFAS, check_cfas, map_features, mean, seed_for};
+use crate::ace::Ace;
+use crate::config::{CheckerKind, RoverConfig, TerrainConfig};
+use crate::error::{ObksError, Result};
+use crate::obks::Obks;
+use crate::rover::PlanarPose;
+use crate::terrain::Terrain;
+
+/// Random-placement experiment (Fig. 4.1).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlacementConfig {
+    /// CFA levels.
+    pub cfas: Vec<f64>,
+    /// Maps per CFA.
+    pub maps_per_cfa: usize,
+    /// Random poses per map.
+    pub poses_per_map: usize,
+    /// Run seed (maps and poses derive from it).
+    pub seed: u64,
+    /// Terrain (its `cfa` is overridden per level).
+    pub terrain: TerrainConfig,
+    /// Rover and checkers.
+    pub rover: RoverConfig,
+}
+
+impl Default for PlacementConfig {
+    fn default() -> Self {
+        Self {
+            cfas: THESIS_CFAS.to_vec(),
+            maps_per_cfa: 3,
+            poses_per_map: 100,
+            seed: 1,
+            terrain: TerrainConfig::default(),
+            rover: RoverConfig::default(),
+        }
+    }
+}
+
+/// One (CFA, checker) row of the placement table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlacementRow {
+    /// CFA.
+    pub cfa: f64,
+    /// Checker.
+    pub checker: CheckerKind,
+    /// Poses checked.
+    pub poses: usize,
+    /// Fraction called safe.
+    pub fraction_safe: f64,
+    /// Median query time (us).
+    pub median_query_us: f64,
+    /// Mean query time (us).
+    pub mean_query_us: f64,
+    /// ACE only: fraction of OBKS-safe poses ACE rejected.
+    pub false_rejection_rate: Option<f64>,
+    /// ACE only: poses ACE called safe but OBKS unsafe (must be 0).
+    pub unsound: Option<usize>,
+}
+
+/// One checker's outcome on one map.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlacementOutcome {
+    /// Checker.
+    pub checker: CheckerKind,
+    /// Fraction called safe.
+    pub fraction_safe: f64,
+    /// Median query time (us).
+    pub median_query_us: f64,
+}
+
+/// One map of the placement experiment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlacementMapRecord {
+    /// CFA.
+    pub cfa: f64,
+    /// Map seed.
+    pub seed: u64,
+    /// Features.
+    pub features: MapFeatures,
+    /// Outcomes per checker.
+    pub outcomes: Vec<PlacementOutcome>,
+}
+
+/// Result of [`run_placement`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlacementResult {
+    /// The config that produced it.
+    pub config: PlacementConfig,
+    /// Table rows.
+    pub rows: Vec<PlacementRow>,
+    /// Per-map records.
+    pub maps: Vec<PlacementMapRecord>,
+}
+
+/// Run the random-placement experiment.
+pub fn run_placement(
+    cfg: &PlacementConfig,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<PlacementResult> {
+    check_cfas(&cfg.cfas)?;
+    if cfg.maps_per_cfa == 0 || cfg.poses_per_map == 0 {
+        return Err(ObksError::InvalidExperiment {
+            name: "maps_per_cfa/poses_per_map",
+            value: 0.0,
+        });
+    }
+    let ace = Ace::new(&cfg.rover)?;
+    let obks = Obks::new(&cfg.rover)?;
+    let border = ace.rover().reach() + ace.margin() + 0.6;
+    let total = cfg.cfas.len() * cfg.maps_per_cfa;
+    let mut rows = Vec::new();
+    let mut maps = Vec::new();
+    for (ci, &cfa) in cfg.cfas.iter().enumerate() {
+        let (mut ta, mut to) = (Vec::new(), Vec::new());
+        let (mut safe_a, mut safe_o, mut false_rej, mut unsound, mut n) = (0, 0, 0, 0, 0);
+        for m in 0..cfg.maps_per_cfa {
+            progress(Progress {
+                stage: "placement",
+                done: ci * cfg.maps_per_cfa + m,
+                total,
+            });
+            let seed = seed_for(cfg.seed, ci, m);
+            let tcfg = TerrainConfig {
+                cfa,
+                ..cfg.terrain.clone()
+            };
+            let terrain = Terrain::generate(&tcfg, cfg.rover.geometry.contact_patch_radius, seed)?;
+            let maps_a = ace.prepare(&terrain);
+            let (w, h) = (terrain.raw().width(), terrain.raw().height());
+            if w < 2.0 * border || h < 2.0 * border {
+                return Err(ObksError::MapTooSmall {
+                    width: w,
+                    height: h,
+                    needed: 2.0 * border,
+                });
+            }
+            let mut rng = caaps_core::rng::rng(caaps_core::rng::derive_seed(seed, 99, 0));
+            let (mut ma, mut mo) = (Vec::new(), Vec::new());
+            let (mut sa, mut so) = (0, 0);
+            for _ in 0..cfg.poses_per_map {
+                let pose = PlanarPose::new(
+                    rng.random_range(border..w - border),
+                    rng.random_range(border..h - border),
+                    rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+                );
+                let t0 = Instant::now();
+                let a = ace.check(&terrain, &maps_a, &pose)?.verdict.safe;
+                let t1 = Instant::now();
+                let o = obks.check(&terrain, &pose, None)?.verdict.safe;
+                let t2 = Instant::now();
+                ma.push((t1 - t0).as_secs_f64() * 1e6);
+                mo.push((t2 - t1).as_secs_f64() * 1e6);
+                sa += a as usize;
+                so += o as usize;
+                false_rej += (o && !a) as usize;
+                unsound += (a && !o) as usize;
+            }
+            let k = cfg.poses_per_map as f64;
+            maps.push(PlacementMapRecord {
+                cfa,
+                seed,
+                features: map_features(&terrain, cfg.rover.geometry.contact_patch_radius.max(0.5)),
+                outcomes: vec![
+                    PlacementOutcome {
+                        checker: CheckerKind::Ace,
+                        fraction_safe: sa as f64 / k,
+                        median_query_us: median(&mut ma.clone()),
+                    },
+                    PlacementOutcome {
+                        checker: CheckerKind::Obks,
+                        fraction_safe: so as f64 / k,
+                        median_query_us: median(&mut mo.clone()),
+                    },
+                ],
+            });
+            safe_a += sa;
+            safe_o += so;
+            n += cfg.poses_per_map;
+            ta.extend(ma);
+            to.extend(mo);
+        }
+        rows.push(PlacementRow {
+            cfa,
+            checker: CheckerKind::Ace,
+            poses: n,
+            fraction_safe: safe_a as f64 / n as f64,
+            median_query_us: median(&mut ta.clone()),
+            mean_query_us: mean(&ta),
+            false_rejection_rate: Some(false_rej as f64 / safe_o.max(1) as f64),
+            unsound: Some(unsound),
+        });
+        rows.push(PlacementRow {
+            cfa,
+            checker: CheckerKind::Obks,
+            poses: n,
+            fraction_safe: safe_o as f64 / n as f64,
+            median_query_us: median(&mut to.clone()),
+            mean_query_us: mean(&to),
+            false_rejection_rate: None,
+            unsound: None,
+        });
+    }
+    progress(Progress {
+        stage: "placement",
+        done: total,
+        total,
+    });
+    Ok(PlacementResult {
+        config: cfg.clone(),
+        rows,
+        maps,
+    })
+}
+
+/// The median of `v` (the upper one of an even count; sorts `v`); NaN
+/// when empty.
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
