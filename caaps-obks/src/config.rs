@@ -730,7 +730,7 @@ impl PlanningCostModel {
 }
 
 /// Full-batch softmax cross-entropy training of the selector with Adam
-/// (`caaps_pg::grad` backpropagation).
+/// (`caaps_nn::grad` backpropagation).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GradientTrainConfig {

@@ -76,7 +76,7 @@
 //! machine load or thread count). A core [`caaps_core::MlpSelector`] (16
 //! map features -> 8 tanh -> 2 scores, the thesis' CAAPS selector shape,
 //! with the training set's normaliser) is trained by softmax cross-entropy
-//! with Adam (`caaps_pg::grad`; the core `Trainer` [`select::SelectorFit`],
+//! with Adam (`caaps_nn::grad`; the core `Trainer` [`select::SelectorFit`],
 //! one epoch per iteration), or by caaps-cem on training accuracy
 //! (`select.trainer = { kind = "cem" }`), either run by core's `Executor`,
 //! and saved as `selector.safetensors`.

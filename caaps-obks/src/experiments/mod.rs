@@ -66,16 +66,19 @@ pub struct Progress<'a> {
 /// The seed of map `map` at CFA level `cfa_index` of a run seeded `seed`
 /// (placement and traverse).
 fn seed_for(seed: u64, cfa_index: usize, map: usize) -> u64 {
-    caaps_core::rng::derive_seed(seed, cfa_index as u64, map as u64)
+    use caaps_core::streams::ROVER_CFA_BASE;
+    caaps_core::rng::derive_seed(seed, ROVER_CFA_BASE + cfa_index as u64, map as u64)
 }
 
 /// The CFA levels of a placement or traverse config: at least one, each in
 /// [0, 0.5].
 fn check_cfas(cfas: &[f64]) -> Result<()> {
-    if cfas.is_empty() {
+    // Each CFA has seed streams of its own (core's registry reserves
+    // `ROVER_MAX_CFAS` of them).
+    if cfas.is_empty() || cfas.len() as u64 > caaps_core::streams::ROVER_MAX_CFAS {
         return Err(ObksError::InvalidExperiment {
             name: "cfas",
-            value: 0.0,
+            value: cfas.len() as f64,
         });
     }
     if let Some(&c) = cfas.iter().find(|c| !(0.0..=0.5).contains(*c)) {

@@ -145,7 +145,11 @@ pub fn run_placement(
                     needed: 2.0 * border,
                 });
             }
-            let mut rng = caaps_core::rng::rng(caaps_core::rng::derive_seed(seed, 99, 0));
+            let mut rng = caaps_core::rng::rng(caaps_core::rng::derive_seed(
+                seed,
+                caaps_core::streams::ROVER_PLACEMENT,
+                0,
+            ));
             let (mut ma, mut mo) = (Vec::new(), Vec::new());
             let (mut sa, mut so) = (0, 0);
             for _ in 0..cfg.poses_per_map {

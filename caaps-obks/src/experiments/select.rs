@@ -21,10 +21,10 @@ use crate::select::{
 };
 use crate::terrain::Terrain;
 
-const STREAM_TRAIN: u64 = 0x7A1;
-const STREAM_TEST: u64 = 0x7E5;
-const STREAM_TRAIN_CFA: u64 = 0xCFA;
-const STREAM_SELECTOR: u64 = 0x5E1;
+use caaps_core::streams::{
+    ROVER_SELECTOR as STREAM_SELECTOR, ROVER_TEST as STREAM_TEST, ROVER_TRAIN as STREAM_TRAIN,
+    ROVER_TRAIN_CFA as STREAM_TRAIN_CFA,
+};
 
 /// Whether a map trained the selector or was held out.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -5,7 +5,7 @@
 //! [`caaps_core::CoreError::Diverged`]).
 //!
 //! One iteration is one full-batch epoch on a [`FitSet`]: forward pass,
-//! softmax cross-entropy gradient, backpropagation (`caaps_pg::grad`), the
+//! softmax cross-entropy gradient, backpropagation (`caaps_nn::grad`), the
 //! weight-decay term added to the weights' gradient (not the biases'), one
 //! Adam step. The [`SelectorFitState`] is the flat parameters and Adam's
 //! moments, so a run resumed from a checkpoint continues exactly.
@@ -30,8 +30,8 @@
 //! ```
 
 use caaps_core::{CoreError, Metrics, Mlp, MlpSelector, RunningNorm, Trainer, rng::Rng};
-use caaps_pg::grad::{self, MlpGrad, Tape};
-use caaps_pg::{Adam, AdamConfig};
+use caaps_nn::grad::{self, MlpGrad, Tape};
+use caaps_nn::{Adam, AdamConfig};
 use serde::{Deserialize, Serialize};
 
 use super::check_dataset;
@@ -39,7 +39,7 @@ use crate::config::GradientTrainConfig;
 use crate::error::{ObksError, Result};
 
 /// The stream of the initial weights: `derive_seed(seed, STREAM_INIT, 0)`.
-const STREAM_INIT: u64 = 0x5E1;
+use caaps_core::streams::ROVER_SELECTOR as STREAM_INIT;
 
 /// A labelled training set for [`SelectorFit`]: the feature rows, already
 /// normalised (`f32`, row-major), and one label per row.
@@ -213,6 +213,7 @@ impl SelectorFit {
 impl Trainer for SelectorFit {
     type Problem = FitSet;
     type State = SelectorFitState;
+    type Error = caaps_core::CoreError;
 
     fn name(&self) -> &'static str {
         "selector-fit"
@@ -341,7 +342,9 @@ mod tests {
         let mut sel = MlpSelector::with_hidden(d, hidden, k).with_norm(Some(norm.clone()));
         let net = sel.net_mut();
         net.init_normal(&mut caaps_core::rng::rng(caaps_core::derive_seed(
-            seed, 0x5E1, 0,
+            seed,
+            STREAM_INIT,
+            0,
         )));
         let rows = x.len();
         let mut xn = vec![0.0f32; rows * d];

@@ -14,7 +14,7 @@
 //! Training ([`train_selector`]) is classification, run by core's
 //! [`caaps_core::Executor`] either way: the [`SelectorFit`] trainer
 //! (full-batch softmax cross-entropy with Adam, backpropagation of
-//! `caaps_pg::grad`, one epoch per iteration), or caaps-cem's
+//! `caaps_nn::grad`, one epoch per iteration), or caaps-cem's
 //! [`caaps_cem::Cem`] maximising training accuracy through a
 //! [`caaps_core::FnObjective`] on a [`caaps_core::RayonEvaluator`]. Both are
 //! deterministic in the seed and independent of the thread count.
@@ -403,10 +403,9 @@ pub fn train_selector(
                 }
             });
             let evaluator = RayonEvaluator::with_threads(thread_count(threads))?;
-            let cem = Cem::new(c.clone())?;
-            let run =
-                Executor::new(cem.clone(), seed).run(&BlackBox::new(&objective, &evaluator))?;
-            sel.set_params_flat(cem.solution(&run.state))?;
+            let run = Executor::new(Cem::new(c.clone())?, seed)
+                .run(&BlackBox::new(&objective, &evaluator))?;
+            sel.set_params_flat(run.trainer.solution(&run.state))?;
         }
     }
     if let Some(at) = sel.net().find_non_finite() {
