@@ -9,3 +9,5 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 eval "$(scripts/setup-mujoco.sh --quiet)"
 export LD_LIBRARY_PATH="${MUJOCO_DYNAMIC_LINK_DIR}${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
 cargo test --workspace --all-features "$@"
+# The rover crate without its optional figure dependency (plotters).
+cargo test -p caaps-obks --no-default-features --lib --tests "$@"
