@@ -19,6 +19,20 @@ use crate::rng::Rng;
 use crate::selector::{SelectMode, Selector};
 
 /// What one step of an agent did and cost.
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::{Agent, Decision, SinglePolicyAgent, rng::rng};
+/// use caaps_core::testing::constant_policy;
+/// let policy = Arc::new(constant_policy(&[4], 1.0)); // 1 -> 4 -> 1: 16 FLOPs
+/// let mut agent = SinglePolicyAgent::new(policy, 2, 0.5);
+/// let mut action = [0.0];
+/// let d = agent.act(&[0.3], &mut action, &mut rng(0));
+/// assert_eq!(d, Decision { candidate: 2, policy_flops: 16, selector_flops: 0, cost: 0.5 });
+/// assert_eq!(action, [1.0]);
+/// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Decision {
     /// The candidate whose action was applied.
@@ -33,6 +47,27 @@ pub struct Decision {
 }
 
 /// Something that acts in an environment and accounts for its compute.
+///
+/// # Examples
+///
+/// An agent of one's own runs through [`crate::run_episode`] and
+/// [`crate::evaluate`] like the built-in ones:
+///
+/// ```
+/// use caaps_core::{Agent, Decision, RolloutSpec, Rng, run_episode};
+/// use caaps_core::testing::SignEnv;
+/// struct Echo; // answers the observation itself, for free
+/// impl Agent for Echo {
+///     fn num_candidates(&self) -> usize { 1 }
+///     fn act(&mut self, obs: &[f64], action: &mut [f64], _: &mut Rng) -> Decision {
+///         action[0] = obs[0];
+///         Decision::default()
+///     }
+/// }
+/// let ep = run_episode(&mut SignEnv::new(), &mut Echo, 0, &RolloutSpec::default(), None)?;
+/// assert_eq!((ep.task_return, ep.length, ep.policy_flops), (20.0, 20, 0.0));
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub trait Agent: Send {
     /// Number of candidates it chooses among (1 for a single policy).
     fn num_candidates(&self) -> usize;
@@ -44,6 +79,22 @@ pub trait Agent: Send {
 }
 
 /// A single policy as an agent (the baselines of the report).
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::{RolloutSpec, SinglePolicyAgent, run_episode};
+/// use caaps_core::testing::{SignEnv, constant_policy};
+/// // Always +1, reported as candidate 1 of a set, at cost 0.5.
+/// let mut agent = SinglePolicyAgent::new(Arc::new(constant_policy(&[], 1.0)), 1, 0.5);
+/// let spec = RolloutSpec { w: 1.0, gamma: 1.0, ..RolloutSpec::default() };
+/// let ep = run_episode(&mut SignEnv::new(), &mut agent, 0, &spec, None)?;
+/// assert_eq!(ep.usage, [0, 20]);
+/// assert!((ep.augmented_return - (ep.task_return - 20.0 * 0.5)).abs() < 1e-12);
+/// assert!(ep.task_return > 0.0 && ep.task_return < 20.0); // right about half the time
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct SinglePolicyAgent<P = Mlp> {
     policy: Arc<P>,
@@ -85,6 +136,25 @@ impl<P: Policy> Agent for SinglePolicyAgent<P> {
 /// With `min_dwell = d > 1` a choice is kept for at least `d` steps and the
 /// selector is not run in between (hysteresis against oscillation; the
 /// skipped selector evaluations are not charged).
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::{MetaPolicy, MlpSelector, PolicySet, RolloutSpec, SelectMode, run_episode};
+/// use caaps_core::testing::{SignEnv, constant_policy};
+/// let (plus, minus) = (constant_policy(&[], 1.0), constant_policy(&[], -1.0));
+/// let set = Arc::new(PolicySet::new(vec![("+1".into(), plus), ("-1".into(), minus)])?);
+/// // Linear scores (x, -x): candidate 0 exactly when x > 0, the right choice.
+/// let mut sel = MlpSelector::with_hidden(1, &[], 2);
+/// sel.set_params_flat(&[1.0, -1.0, 0.0, 0.0])?;
+/// let mut meta = MetaPolicy::new(sel, set, vec![0.5, 1.0].into(), SelectMode::Argmax);
+/// let ep = run_episode(&mut SignEnv::new(), &mut meta, 0, &RolloutSpec::default(), None)?;
+/// assert_eq!(ep.task_return, 20.0);
+/// assert_eq!(ep.usage.iter().sum::<u64>(), 20);
+/// assert_eq!(ep.selector_flops, 20.0 * 4.0); // the selector ran at every step
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct MetaPolicy<S, P = Mlp> {
     selector: S,
@@ -102,6 +172,12 @@ pub struct MetaPolicy<S, P = Mlp> {
 impl<S: Selector, P: Policy> MetaPolicy<S, P> {
     /// A meta-policy. `costs` are the normalised costs `p_i` of the
     /// candidates (see [`crate::CostModel`]).
+    ///
+    /// # Panics
+    ///
+    /// Not here, but [`Agent::act`] panics when the selector picks a
+    /// candidate that `set` or `costs` lacks: give the selector
+    /// `set.len()` candidates and `costs` one entry per candidate.
     pub fn new(selector: S, set: Arc<PolicySet<P>>, costs: Arc<[f64]>, mode: SelectMode) -> Self {
         let k = selector.num_candidates();
         MetaPolicy {
@@ -119,6 +195,21 @@ impl<S: Selector, P: Policy> MetaPolicy<S, P> {
     }
 
     /// Keeps every choice for at least `d` steps (`d <= 1`: no hysteresis).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use std::sync::Arc;
+    /// use caaps_core::{MetaPolicy, MlpSelector, PolicySet, SelectMode, rng::rng};
+    /// use caaps_core::testing::constant_policy;
+    /// let set = Arc::new(PolicySet::new(vec![("only".into(), constant_policy(&[], 1.0))])?);
+    /// let sel = MlpSelector::thesis(1, 1);
+    /// let mut meta = MetaPolicy::new(sel, set, vec![1.0].into(), SelectMode::Argmax).with_min_dwell(3);
+    /// let mut r = rng(0);
+    /// let ran: Vec<bool> = (0..4).map(|_| meta.choose(&[0.5], &mut r).1).collect();
+    /// assert_eq!(ran, [true, false, false, true]); // held for 3 steps, then asked again
+    /// # Ok::<(), caaps_core::CoreError>(())
+    /// ```
     pub fn with_min_dwell(mut self, d: usize) -> Self {
         self.min_dwell = d.max(1);
         self
@@ -134,6 +225,25 @@ impl<S: Selector, P: Policy> MetaPolicy<S, P> {
     }
 
     /// The choice for `obs`, and whether the selector ran.
+    ///
+    /// With [`SelectMode::Softmax`] the choice is drawn from `rng`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use std::sync::Arc;
+    /// use caaps_core::{MetaPolicy, MlpSelector, PolicySet, SelectMode, rng::rng};
+    /// use caaps_core::testing::constant_policy;
+    /// let (plus, minus) = (constant_policy(&[], 1.0), constant_policy(&[], -1.0));
+    /// let set = Arc::new(PolicySet::new(vec![("+1".into(), plus), ("-1".into(), minus)])?);
+    /// // Zero weights: equal scores. Softmax picks either, argmax the first.
+    /// let soft = SelectMode::Softmax { temperature: 1.0 };
+    /// let mut meta = MetaPolicy::new(MlpSelector::thesis(1, 2), set, vec![0.5, 1.0].into(), soft);
+    /// let mut r = rng(0);
+    /// let firsts = (0..1000).filter(|_| meta.choose(&[0.0], &mut r).0 == 0).count();
+    /// assert!((400..600).contains(&firsts), "{firsts}");
+    /// # Ok::<(), caaps_core::CoreError>(())
+    /// ```
     #[inline]
     pub fn choose(&mut self, obs: &[f64], rng: &mut Rng) -> (usize, bool) {
         if let Some(c) = self.current

@@ -21,6 +21,23 @@ use serde::{Deserialize, Serialize};
 use crate::error::{CoreError, Result};
 
 /// A cost model (config: `{ kind = "thesis" }`, `{ kind = "table", values = [...] }`).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::CostModel;
+/// // The thesis' Hopper candidates: linear, [64], [64, 64], [64, 64, 64].
+/// let flops = [90, 2304, 10496, 18688];
+/// let c = CostModel::Thesis.costs(&flops)?;
+/// assert_eq!(c.raw, [5.0, 8.0, 10.0, 10.0]); // ceil(ln F)
+/// assert_eq!(c.p, [0.5, 0.8, 1.0, 1.0]);
+/// assert_eq!(c.warnings.len(), 1); // the two largest collide
+/// assert!(CostModel::Ln.costs(&flops)?.warnings.is_empty());
+/// // As a config gives it.
+/// let table: CostModel = serde_json::from_str(r#"{"kind": "table", "values": [2.0, 8.0]}"#).unwrap();
+/// assert_eq!(table.costs(&[1, 2])?.p, [0.25, 1.0]);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum CostModel {
@@ -39,6 +56,17 @@ pub enum CostModel {
 }
 
 /// The normalised costs of a candidate set, and warnings about them.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{CostModel, Costs};
+/// let c: Costs = CostModel::Linear.costs(&[100, 400])?;
+/// assert_eq!(c.raw, [100.0, 400.0]);
+/// assert_eq!(c.p, [0.25, 1.0]); // the largest candidate costs 1
+/// assert!(c.warnings.is_empty());
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Costs {
     /// `p_i` per candidate, in `[0, 1]`, largest 1.
@@ -61,6 +89,27 @@ impl CostModel {
     }
 
     /// Costs of candidates with the given FLOPs per forward pass.
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Config`] for an empty `flops` (field `policies`), a
+    /// table whose length differs from `flops` or that holds a negative or
+    /// non-finite value (`cost.values`), and costs that are all zero
+    /// (`cost`; with [`CostModel::Thesis`] and [`CostModel::Ln`], candidates
+    /// of 1 FLOP).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{CoreError, CostModel};
+    /// let c = CostModel::Ln.costs(&[10, 100])?;
+    /// assert!((c.p[0] - 0.5).abs() < 1e-12); // ln 10 / ln 100
+    /// let short = CostModel::Table { values: vec![1.0] };
+    /// let e = short.costs(&[10, 100]).unwrap_err();
+    /// assert!(matches!(&e, CoreError::Config { field, .. } if field == "cost.values"), "{e}");
+    /// assert!(CostModel::Thesis.costs(&[]).is_err());
+    /// # Ok::<(), CoreError>(())
+    /// ```
     pub fn costs(&self, flops: &[u64]) -> Result<Costs> {
         if flops.is_empty() {
             return Err(CoreError::config("policies", "the policy set is empty"));

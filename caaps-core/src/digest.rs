@@ -19,6 +19,20 @@ const OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 const PRIME: u64 = 0x0100_0000_01b3;
 
 /// A running 64-bit FNV-1a digest.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::digest::Digest;
+/// // A network shape folded into one seed index, one word per width.
+/// let shape = |h: &[u64]| h.iter().fold(Digest::new(), |d, w| d.word(*w)).finish();
+/// assert_ne!(shape(&[64, 64]), shape(&[64]));
+/// // On a single byte, a word step and a byte step agree.
+/// assert_eq!(Digest::new().word(7), Digest::new().bytes(&[7]));
+/// // An `f32` is widened to eight bytes: the same as its `u64` bits.
+/// assert_eq!(Digest::new().f32s(&[1.5]), Digest::new().u64(1.5f32.to_bits() as u64));
+/// assert_eq!(Digest::default(), Digest::new());
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Digest(u64);
 

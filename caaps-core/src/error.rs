@@ -3,6 +3,21 @@
 use thiserror::Error;
 
 /// Everything that can go wrong in caaps-core.
+///
+/// Every variant's message names what was being checked, so an error
+/// printed at the top of a program says what to fix.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, CoreError, Head, Mlp};
+/// let mut net = Mlp::new(2, &[], 1, Activation::Tanh, Head::Gaussian);
+/// let e = net.set_params_flat(&[0.0; 2]).unwrap_err(); // 2 weights + 1 bias
+/// assert!(matches!(e, CoreError::Dimension { expected: 3, got: 2, .. }));
+/// assert_eq!(e.to_string(), "dimension mismatch for flat parameter vector: expected 3, got 2");
+/// let e = CoreError::config("gamma", "1.5 is not in (0, 1]");
+/// assert_eq!(e.to_string(), "invalid config value for `gamma`: 1.5 is not in (0, 1]");
+/// ```
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum CoreError {
@@ -136,6 +151,14 @@ pub enum CoreError {
 
 impl CoreError {
     /// Shorthand for a [`CoreError::Config`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::CoreError;
+    /// let e = CoreError::config("threads", "must be at least 1");
+    /// assert!(matches!(&e, CoreError::Config { field, .. } if field == "threads"));
+    /// ```
     pub fn config(field: impl Into<String>, reason: impl Into<String>) -> Self {
         CoreError::Config {
             field: field.into(),
@@ -144,6 +167,15 @@ impl CoreError {
     }
 
     /// Wraps another crate's error as [`CoreError::External`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::CoreError;
+    /// let e = CoreError::external(std::fmt::Error);
+    /// // Transparent: the message is the wrapped error's own.
+    /// assert_eq!(e.to_string(), std::fmt::Error.to_string());
+    /// ```
     pub fn external(e: impl std::error::Error + Send + Sync + 'static) -> Self {
         CoreError::External(Box::new(e))
     }
@@ -164,6 +196,15 @@ impl CoreError {
     }
 
     /// Shorthand for a [`CoreError::Io`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use std::io::{Error, ErrorKind};
+    /// use caaps_core::CoreError;
+    /// let e = CoreError::io("runs/report.json", Error::from(ErrorKind::NotFound));
+    /// assert!(e.to_string().starts_with("runs/report.json: "), "{e}");
+    /// ```
     pub fn io(path: impl AsRef<std::path::Path>, source: std::io::Error) -> Self {
         CoreError::Io {
             path: path.as_ref().display().to_string(),
@@ -173,6 +214,20 @@ impl CoreError {
 }
 
 /// Result with [`CoreError`].
+///
+/// # Examples
+///
+/// ```
+/// fn half(n: usize) -> caaps_core::Result<usize> {
+///     if n % 2 == 1 {
+///         return Err(caaps_core::CoreError::config("n", "must be even"));
+///     }
+///     Ok(n / 2)
+/// }
+/// assert_eq!(half(4)?, 2);
+/// assert!(half(3).is_err());
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub type Result<T, E = CoreError> = std::result::Result<T, E>;
 
 /// The error type of a [`crate::Trainer`]: the trainer crate's own type,

@@ -11,6 +11,17 @@
 //! against `f64::tanh` is below 4e-7 (tested).
 
 /// `tanh` of one `f32`, vectorisable when called in a loop.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::math::fast_tanh;
+/// for x in [-5.0f32, -0.3, 1e-6, 0.7, 2.0] {
+///     assert!((fast_tanh(x) as f64 - (x as f64).tanh()).abs() < 4e-7, "{x}");
+/// }
+/// assert_eq!(fast_tanh(100.0), 1.0);
+/// assert!(fast_tanh(-0.0).is_sign_negative()); // odd, down to the zero's sign
+/// ```
 #[inline(always)]
 pub fn fast_tanh(x: f32) -> f32 {
     let a = x.abs().min(9.0);
@@ -49,6 +60,15 @@ pub fn fast_tanh(x: f32) -> f32 {
 }
 
 /// Applies [`fast_tanh`] to every element.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::math::{fast_tanh, tanh_inplace};
+/// let mut x = [-1.0f32, 0.0, 0.5];
+/// tanh_inplace(&mut x);
+/// assert_eq!(x, [fast_tanh(-1.0), 0.0, fast_tanh(0.5)]);
+/// ```
 #[inline]
 pub fn tanh_inplace(x: &mut [f32]) {
     for v in x.iter_mut() {
@@ -62,6 +82,22 @@ pub fn tanh_inplace(x: &mut [f32]) {
 /// Outputs are processed in blocks of 64 (then 32, then 8, then one by one) whose
 /// accumulators are a local array, so that LLVM keeps them in vector
 /// registers for the whole pass over the inputs instead of reloading `y`.
+///
+/// # Panics
+///
+/// With debug assertions on, if `w` is not `x.len() * b.len()` long or
+/// `y` not `b.len()` long; in any build, if `w` or `y` is too short.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::math::dense;
+/// // Two inputs, three outputs: w[i * 3 + o] is the weight of input i on output o.
+/// let w = [1.0, 0.0, 2.0, /* input 1: */ 0.0, 1.0, -1.0];
+/// let mut y = [0.0f32; 3];
+/// dense(&w, &[0.5, 0.5, 0.5], &[3.0, 4.0], &mut y);
+/// assert_eq!(y, [3.5, 4.5, 2.5]); // b + x W
+/// ```
 #[inline]
 pub fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     let out = b.len();
@@ -124,6 +160,15 @@ fn dense_block<const B: usize>(
 }
 
 /// Index of the largest element (the first one on ties). NaN never wins.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::math::argmax;
+/// assert_eq!(argmax(&[1.0, 3.0, 3.0, f32::NAN]), 1);
+/// assert_eq!(argmax(&[f32::NAN, 0.0]), 1);
+/// assert_eq!(argmax(&[]), 0);
+/// ```
 #[inline]
 pub fn argmax(x: &[f32]) -> usize {
     let mut best = 0;
@@ -138,6 +183,17 @@ pub fn argmax(x: &[f32]) -> usize {
 }
 
 /// Softmax probabilities of `logits` into `p` (numerically stable).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::math::softmax;
+/// let mut p = [0.0f32; 3];
+/// softmax(&[1000.0, 1000.0, f32::NEG_INFINITY], &mut p); // no overflow
+/// assert_eq!(p, [0.5, 0.5, 0.0]);
+/// softmax(&[0.0, 2f32.ln()], &mut p[..2]);
+/// assert!((p[0] - 1.0 / 3.0).abs() < 1e-6 && (p[1] - 2.0 / 3.0).abs() < 1e-6);
+/// ```
 pub fn softmax(logits: &[f32], p: &mut [f32]) {
     let m = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     let mut s = 0.0;
@@ -152,6 +208,19 @@ pub fn softmax(logits: &[f32], p: &mut [f32]) {
 
 /// Mean, sample standard deviation and a 95% confidence interval
 /// half-width of a sample.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::Summary;
+/// use caaps_core::stats::t975;
+/// let s = Summary::of(&[1.0, 2.0, 3.0, 4.0]);
+/// assert_eq!((s.n, s.mean, s.min, s.max), (4, 2.5, 1.0, 4.0));
+/// assert!((s.std - (5.0f64 / 3.0).sqrt()).abs() < 1e-12);
+/// assert_eq!(s.ci95, t975(3) * s.std / 2.0); // t quantile x std / sqrt(n)
+/// assert_eq!(Summary::of(&[7.0]).ci95, f64::INFINITY); // one value: no interval
+/// assert!(Summary::of(&[]).mean.is_nan());
+/// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Summary {
     /// Number of values.
@@ -208,6 +277,16 @@ impl Summary {
 /// The 0.975 quantile of Student's t distribution with `df` degrees of
 /// freedom (exact table to 30, then the Cornish-Fisher expansion, within
 /// 1e-4 of the true value).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::stats::t975;
+/// assert_eq!(t975(1), 12.7062);
+/// assert_eq!(t975(9), 2.2622);
+/// assert!((t975(1000) - 1.9623).abs() < 1e-4); // towards the normal's 1.96
+/// assert_eq!(t975(0), f64::INFINITY);
+/// ```
 pub fn t975(df: usize) -> f64 {
     const T: [f64; 30] = [
         12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281, 2.2010,

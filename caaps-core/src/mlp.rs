@@ -23,6 +23,19 @@ use crate::normalizer::RunningNorm;
 use crate::rng::Rng;
 
 /// Hidden-layer activation.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::Activation;
+/// let mut x = [-2.0f32, 0.0, 0.5];
+/// Activation::Relu.apply(&mut x);
+/// assert_eq!(x, [0.0, 0.0, 0.5]);
+/// Activation::Tanh.apply(&mut x);
+/// assert!((x[2] - 0.5f32.tanh()).abs() < 1e-6);
+/// assert_eq!(Activation::default().as_str(), "tanh");
+/// assert_eq!(serde_json::to_string(&Activation::Relu).unwrap(), r#""relu""#);
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Activation {
@@ -53,6 +66,19 @@ impl Activation {
 }
 
 /// How the network output becomes an action.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, ForwardBuf, Head, Mlp};
+/// let mut net = Mlp::new(2, &[], 3, Activation::Tanh, Head::Categorical);
+/// net.layers_mut()[0].b = vec![0.1, 0.7, 0.2]; // the logits, with zero weights
+/// let (mut logits, mut action) = ([0.0f32; 3], [0.0]);
+/// net.act_with(&[0.0, 0.0], &mut ForwardBuf::default(), &mut logits, &mut action);
+/// assert_eq!(action, [1.0]); // the argmax, as a discrete action
+/// assert_eq!(net.action_dim(), 1);
+/// assert_eq!(Head::Categorical.as_str(), "categorical");
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Head {
@@ -78,6 +104,16 @@ impl Head {
 }
 
 /// One dense layer, weights input-major.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::Layer;
+/// let mut l = Layer::zeros(3, 2); // 3 inputs, 2 outputs
+/// assert_eq!(l.num_params(), 3 * 2 + 2);
+/// l.w[1 * 2 + 0] = 0.5; // input 1 -> output 0, stored input-major
+/// assert_eq!(l.weight(0, 1), 0.5); // read as PyTorch's `weight[out, in]`
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Layer {
     /// Input width.
@@ -102,6 +138,11 @@ impl Layer {
     }
 
     /// Weight `(out, in)` in PyTorch's indexing.
+    ///
+    /// # Panics
+    ///
+    /// If `i * fan_out + o` is past the end of `w` (`i >= fan_in`, for
+    /// instance); `o` is not checked against `fan_out`.
     #[inline]
     pub fn weight(&self, o: usize, i: usize) -> f32 {
         self.w[i * self.fan_out + o]
@@ -114,6 +155,20 @@ impl Layer {
 }
 
 /// Scratch buffers for [`Mlp::forward`], sized for one network.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, ForwardBuf, Head, Mlp};
+/// let net = Mlp::new(2, &[16, 16], 1, Activation::Tanh, Head::Linear);
+/// // Sized up front; `ForwardBuf::default()` grows on first use instead.
+/// let mut buf = ForwardBuf::for_mlp(&net);
+/// let mut out = [1.0f32];
+/// for obs in [[0.0, 1.0], [2.0, -3.0]] {
+///     net.forward(&obs, &mut buf, &mut out); // no allocation
+///     assert_eq!(out, [0.0]); // zero weights
+/// }
+/// ```
 #[derive(Clone, Debug, Default)]
 pub struct ForwardBuf {
     input: Vec<f32>,
@@ -154,6 +209,25 @@ impl ForwardBuf {
 /// [`Mlp::from_layers`] does, and that the stored sizes agree with the
 /// layers, so a corrupt or edited checkpoint is an error rather than a
 /// network whose forward pass would index out of bounds.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, ForwardBuf, Head, Mlp, rng::rng};
+/// let mut pi = Mlp::new(3, &[64, 64], 1, Activation::Tanh, Head::Gaussian);
+/// assert_eq!(pi.flops(), 2 * (3 * 64 + 64 * 64 + 64 * 1));
+/// assert_eq!(pi.num_params(), (3 * 64 + 64) + (64 * 64 + 64) + (64 + 1));
+/// pi.init_orthogonal(0.01, &mut rng(0));
+/// let (mut out, mut action) = ([0.0f32], [0.0]);
+/// pi.act_with(&[0.5, -0.5, 1.0], &mut ForwardBuf::for_mlp(&pi), &mut out, &mut action);
+/// assert_eq!(action[0], out[0] as f64); // Gaussian head: the mean is the action
+/// assert!(action[0] != 0.0 && action[0].abs() < 0.1); // output gain 0.01
+/// // The flat parameter view round-trips.
+/// let mut copy = Mlp::new(3, &[64, 64], 1, Activation::Tanh, Head::Gaussian);
+/// copy.set_params_flat(&pi.params_flat())?;
+/// assert_eq!(copy, pi);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "MlpFields")]
 pub struct Mlp {
@@ -231,6 +305,31 @@ impl Mlp {
     }
 
     /// Builds a network from its layers (checking that widths chain).
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Config`] for no layers or a layer without outputs;
+    /// [`CoreError::Dimension`] when a layer's input width is not the
+    /// previous layer's output width, when a layer's `w` or `b` has the
+    /// wrong length, when a Gaussian head's `log_std` is not one entry per
+    /// output, or when `norm` is not as wide as the input.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{Activation, CoreError, Head, Layer, Mlp};
+    /// let layers = vec![Layer::zeros(3, 8), Layer::zeros(8, 2)];
+    /// let net = Mlp::from_layers(layers, Activation::Relu, Head::Linear, vec![], None)?;
+    /// assert_eq!((net.obs_dim(), net.out_dim()), (3, 2));
+    /// assert_eq!(net.hidden(), [8]);
+    /// let broken = vec![Layer::zeros(3, 8), Layer::zeros(4, 2)];
+    /// let e = Mlp::from_layers(broken, Activation::Relu, Head::Linear, vec![], None).unwrap_err();
+    /// assert!(matches!(e, CoreError::Dimension { expected: 8, got: 4, .. }), "{e}");
+    /// // A Gaussian head needs one log std per output.
+    /// let one = vec![Layer::zeros(3, 2)];
+    /// assert!(Mlp::from_layers(one, Activation::Tanh, Head::Gaussian, vec![0.0], None).is_err());
+    /// # Ok::<(), CoreError>(())
+    /// ```
     pub fn from_layers(
         layers: Vec<Layer>,
         activation: Activation,
@@ -309,6 +408,22 @@ impl Mlp {
     /// Initialises weights as PPO implementations do: orthogonal matrices
     /// with gain `sqrt(2)` for hidden layers and `out_gain` for the output
     /// layer (0.01 for a policy head, 1 for a value head), zero biases.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{Activation, Head, Mlp, rng::rng};
+    /// let mut net = Mlp::new(4, &[], 4, Activation::Tanh, Head::Linear);
+    /// net.init_orthogonal(1.0, &mut rng(0));
+    /// let l = &net.layers()[0]; // the output layer, gain 1: W Wᵀ = I
+    /// for a in 0..4 {
+    ///     for b in 0..4 {
+    ///         let dot: f32 = (0..4).map(|i| l.weight(a, i) * l.weight(b, i)).sum();
+    ///         assert!((dot - if a == b { 1.0 } else { 0.0 }).abs() < 1e-5);
+    ///     }
+    /// }
+    /// assert!(l.b.iter().all(|b| *b == 0.0));
+    /// ```
     pub fn init_orthogonal(&mut self, out_gain: f32, rng: &mut Rng) {
         let n = self.layers.len();
         for (k, l) in self.layers.iter_mut().enumerate() {
@@ -325,6 +440,23 @@ impl Mlp {
 
     /// Initialises weights `N(0, 1/fan_in)` and zero biases (the numpy peer's
     /// initialisation).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{Activation, Head, Mlp, rng::rng};
+    /// let net = |seed| {
+    ///     let mut m = Mlp::new(400, &[], 50, Activation::Tanh, Head::Linear);
+    ///     m.init_normal(&mut rng(seed));
+    ///     m
+    /// };
+    /// assert_eq!(net(1), net(1)); // reproducible
+    /// assert_ne!(net(1), net(2));
+    /// let one = net(1);
+    /// let w = &one.layers()[0].w; // 20 000 draws of N(0, 1/400)
+    /// let var = w.iter().map(|x| (x * x) as f64).sum::<f64>() / w.len() as f64;
+    /// assert!((var * 400.0 - 1.0).abs() < 0.05, "{var}");
+    /// ```
     pub fn init_normal(&mut self, rng: &mut Rng) {
         for l in &mut self.layers {
             let s = 1.0 / (l.fan_in as f32).sqrt();
@@ -394,6 +526,23 @@ impl Mlp {
 
     /// Sets the weights and biases from a flat view (see
     /// [`Mlp::params_flat`]).
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Dimension`] if `p` is not [`Mlp::num_params`] long; the
+    /// network is then unchanged.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{Activation, Head, Mlp};
+    /// let mut net = Mlp::new(2, &[], 1, Activation::Tanh, Head::Linear);
+    /// net.set_params_flat(&[1.0, 2.0, 0.5])?; // weights of inputs 0 and 1, then the bias
+    /// assert_eq!((net.layers()[0].weight(0, 1), net.layers()[0].b[0]), (2.0, 0.5));
+    /// assert!(net.set_params_flat(&[1.0, 2.0]).is_err());
+    /// assert_eq!(net.params_flat(), [1.0, 2.0, 0.5]);
+    /// # Ok::<(), caaps_core::CoreError>(())
+    /// ```
     pub fn set_params_flat(&mut self, p: &[f64]) -> Result<()> {
         if p.len() != self.num_params() {
             return Err(CoreError::Dimension {
@@ -421,6 +570,17 @@ impl Mlp {
     /// The first NaN or infinite weight, bias, log std or normaliser
     /// statistic: where (`layers.1.weight`, `log_std`, `obs_norm`) and its
     /// value.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{Activation, Head, Mlp};
+    /// let mut net = Mlp::new(2, &[4], 1, Activation::Tanh, Head::Gaussian);
+    /// assert_eq!(net.first_non_finite(), None);
+    /// net.layers_mut()[1].b[0] = f32::INFINITY;
+    /// assert_eq!(net.first_non_finite(), Some(("layers.1.bias".into(), f64::INFINITY)));
+    /// assert_eq!(net.find_non_finite().as_deref(), Some("layers.1.bias"));
+    /// ```
     pub fn first_non_finite(&self) -> Option<(String, f64)> {
         let bad = |v: &[f32]| v.iter().find(|x| !x.is_finite()).map(|x| *x as f64);
         for (k, l) in self.layers.iter().enumerate() {
@@ -449,6 +609,11 @@ impl Mlp {
 
     /// Forward pass on an already normalised `f32` input; the output lands
     /// in `out` (`out_dim` long).
+    ///
+    /// # Panics
+    ///
+    /// With debug assertions on, if `x` is not `obs_dim` long or `out` not
+    /// `out_dim` long; in any build, if `x` is longer or `out` shorter.
     #[inline]
     pub fn forward_f32(&self, x: &[f32], buf: &mut ForwardBuf, out: &mut [f32]) {
         // Only the hidden buffers: `forward` has taken `buf.input` out while
@@ -474,6 +639,24 @@ impl Mlp {
     }
 
     /// Normalises `obs` (if the network has a normaliser) into `f32`.
+    ///
+    /// # Examples
+    ///
+    /// [`Mlp::forward`] is this followed by [`Mlp::forward_f32`]:
+    ///
+    /// ```
+    /// use caaps_core::{Activation, ForwardBuf, Head, Mlp, RunningNorm, rng::rng};
+    /// let mut net = Mlp::new(2, &[4], 1, Activation::Tanh, Head::Linear);
+    /// net.init_normal(&mut rng(2));
+    /// net.norm = Some(RunningNorm::from_stats(vec![1.0, 0.0], vec![4.0, 1.0], 10.0));
+    /// let mut x = [0.0f32; 2];
+    /// net.prepare_input(&[3.0, 0.5], &mut x);
+    /// assert!((x[0] - 1.0).abs() < 1e-6 && (x[1] - 0.5).abs() < 1e-6); // (3 - 1) / 2
+    /// let (mut a, mut b, mut buf) = ([0.0f32], [0.0f32], ForwardBuf::default());
+    /// net.forward_f32(&x, &mut buf, &mut a);
+    /// net.forward(&[3.0, 0.5], &mut buf, &mut b);
+    /// assert_eq!(a, b);
+    /// ```
     #[inline]
     pub fn prepare_input(&self, obs: &[f64], input: &mut [f32]) {
         match &self.norm {
@@ -487,6 +670,14 @@ impl Mlp {
     }
 
     /// Full forward pass from a raw observation: normalisation, layers.
+    ///
+    /// `obs` must be [`Mlp::obs_dim`] long (a shorter one is not detected).
+    /// See [`ForwardBuf`] for an example.
+    ///
+    /// # Panics
+    ///
+    /// With debug assertions on, if `out` is not `out_dim` long; in any
+    /// build, if it is shorter.
     #[inline]
     pub fn forward(&self, obs: &[f64], buf: &mut ForwardBuf, out: &mut [f32]) {
         buf.ensure(self);
@@ -499,6 +690,13 @@ impl Mlp {
     /// The deterministic action for `obs` (Gaussian mean, argmax of the
     /// logits, or raw outputs), written to `action` as `f64`. `out` is a
     /// scratch of `out_dim` floats.
+    ///
+    /// See [`Mlp`] and [`Head`] for examples.
+    ///
+    /// # Panics
+    ///
+    /// As [`Mlp::forward`] for `out`; and for a categorical head, if
+    /// `action` is empty.
     #[inline]
     pub fn act_with(&self, obs: &[f64], buf: &mut ForwardBuf, out: &mut [f32], action: &mut [f64]) {
         self.forward(obs, buf, out);

@@ -67,6 +67,20 @@ use crate::policy_set::PolicySet;
 use crate::selector::MlpSelector;
 
 /// What a model file holds.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, Head, Mlp, ModelKind, ModelMeta};
+/// use caaps_core::model::{load_mlp, save_mlp};
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("scores.safetensors");
+/// let net = Mlp::new(3, &[8], 2, Activation::Tanh, Head::Linear);
+/// save_mlp(&path, &net, ModelKind::Selector, &ModelMeta::default())?;
+/// assert_eq!(load_mlp(&path)?.1, ModelKind::Selector);
+/// assert_eq!(serde_json::to_string(&ModelKind::Policy).unwrap(), r#""policy""#);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ModelKind {
@@ -77,6 +91,21 @@ pub enum ModelKind {
 }
 
 /// The descriptive metadata of a model file.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::ModelMeta;
+/// use caaps_core::model::{load_policy, save_policy};
+/// use caaps_core::testing::constant_policy;
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("plus.safetensors");
+/// let mut meta = ModelMeta { env_id: Some("Sign-v0".into()), name: Some("+1".into()), ..ModelMeta::default() };
+/// meta.extra.insert("seed".into(), "7".into()); // any other string survives as is
+/// save_policy(&path, &constant_policy(&[], 1.0), &meta)?;
+/// assert_eq!(load_policy(&path)?.1, meta);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ModelMeta {
     /// The environment it was trained on.
@@ -90,6 +119,23 @@ pub struct ModelMeta {
 }
 
 /// A summary of a model file (for `caaps info`).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{MlpSelector, ModelMeta};
+/// use caaps_core::model::{inspect, save_selector};
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("selector.safetensors");
+/// let meta = ModelMeta { env_id: Some("Pendulum-v1".into()), ..ModelMeta::default() };
+/// save_selector(&path, &MlpSelector::thesis(3, 2), &meta)?;
+/// let info = inspect(&path)?;
+/// assert_eq!((info.num_params, info.flops), (3 * 8 + 8 + 8 * 2 + 2, 2 * (3 * 8 + 8 * 2)));
+/// assert_eq!(info.meta.env_id.as_deref(), Some("Pendulum-v1"));
+/// let json = serde_json::to_value(&info).unwrap(); // what `caaps info` prints
+/// assert_eq!((json["kind"].as_str(), json["head"].as_str()), (Some("selector"), Some("linear")));
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ModelInfo {
     /// Policy or selector.
@@ -129,6 +175,29 @@ fn f64_bytes(v: &[f64]) -> Vec<u8> {
 }
 
 /// Writes `mlp` as a model file of kind `kind`.
+///
+/// The parent folder is created if needed, and the file is written
+/// atomically ([`crate::write_atomic`]). Equal models give equal bytes.
+///
+/// # Errors
+///
+/// [`CoreError::Io`] if the folder cannot be created or the file not
+/// written; [`CoreError::Model`] if the tensors cannot be serialised.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, Head, Mlp, ModelKind, ModelMeta, rng::rng};
+/// use caaps_core::model::{load_mlp, save_mlp};
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("policies/pi.safetensors"); // the folder is created
+/// let mut net = Mlp::new(3, &[16], 1, Activation::Tanh, Head::Gaussian);
+/// net.init_normal(&mut rng(1));
+/// let meta = ModelMeta { env_id: Some("Pendulum-v1".into()), ..ModelMeta::default() };
+/// save_mlp(&path, &net, ModelKind::Policy, &meta)?;
+/// assert_eq!(load_mlp(&path)?, (net, ModelKind::Policy, meta));
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub fn save_mlp(path: &Path, mlp: &Mlp, kind: ModelKind, meta: &ModelMeta) -> Result<()> {
     let mut md: HashMap<String, String> = meta.extra.clone().into_iter().collect();
     md.insert("format".into(), "caaps-mlp".into());
@@ -328,6 +397,24 @@ fn meta_usize(path: &Path, md: &HashMap<String, String>, key: &str) -> Result<us
 }
 
 /// Reads a model file: the network, what it is, and its metadata.
+///
+/// # Errors
+///
+/// [`CoreError::Io`] if the file cannot be read; [`CoreError::Model`],
+/// naming the file, for anything [`parse_mlp`] refuses.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::CoreError;
+/// use caaps_core::model::load_mlp;
+/// let dir = tempfile::tempdir().unwrap();
+/// let e = load_mlp(&dir.path().join("missing.safetensors")).unwrap_err();
+/// assert!(matches!(e, CoreError::Io { .. }), "{e}");
+/// std::fs::write(dir.path().join("notes.txt"), "not a model").unwrap();
+/// let e = load_mlp(&dir.path().join("notes.txt")).unwrap_err();
+/// assert!(matches!(e, CoreError::Model { .. }) && e.to_string().contains("notes.txt"), "{e}");
+/// ```
 pub fn load_mlp(path: &Path) -> Result<(Mlp, ModelKind, ModelMeta)> {
     let bytes = std::fs::read(path).map_err(|e| CoreError::io(path, e))?;
     parse_mlp(&bytes, &path.display().to_string())
@@ -337,6 +424,30 @@ pub fn load_mlp(path: &Path) -> Result<(Mlp, ModelKind, ModelMeta)> {
 /// is read): the network, what it is, and its metadata. `what` names the
 /// bytes in errors (a path, or `"<memory>"`). Every malformed input is an
 /// error ([`CoreError::Model`]) naming what is wrong, never a panic.
+///
+/// # Errors
+///
+/// [`CoreError::Model`] for bytes that are not a safetensors file
+/// (truncated, corrupt), metadata that is missing or not of this format
+/// and version, tensors that are missing, of the wrong shape or dtype, or
+/// hold NaN or infinite values, a negative variance, and shapes that do
+/// not make a network ([`Mlp::from_layers`]).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, CoreError, Head, Mlp, ModelKind, ModelMeta};
+/// use caaps_core::model::{parse_mlp, save_mlp};
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("pi.safetensors");
+/// let net = Mlp::new(2, &[4], 1, Activation::Tanh, Head::Gaussian);
+/// save_mlp(&path, &net, ModelKind::Policy, &ModelMeta::default())?;
+/// let bytes = std::fs::read(&path).unwrap();
+/// assert_eq!(parse_mlp(&bytes, "<memory>")?.0, net);
+/// let e = parse_mlp(&bytes[..bytes.len() - 4], "<memory>").unwrap_err(); // torn
+/// assert!(matches!(&e, CoreError::Model { path, .. } if path == "<memory>"), "{e}");
+/// # Ok::<(), CoreError>(())
+/// ```
 pub fn parse_mlp(bytes: &[u8], what: &str) -> Result<(Mlp, ModelKind, ModelMeta)> {
     let path = Path::new(what);
     let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| {
@@ -484,6 +595,26 @@ pub fn parse_mlp(bytes: &[u8], what: &str) -> Result<(Mlp, ModelKind, ModelMeta)
 }
 
 /// Reads a policy file (refusing a selector file).
+///
+/// # Errors
+///
+/// Those of [`load_mlp`]; [`CoreError::Model`] for a selector file or a
+/// network with a linear head.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{MlpSelector, ModelMeta};
+/// use caaps_core::model::{load_policy, save_policy, save_selector};
+/// use caaps_core::testing::constant_policy;
+/// let dir = tempfile::tempdir().unwrap();
+/// let (pi, sel) = (dir.path().join("pi.safetensors"), dir.path().join("sel.safetensors"));
+/// save_policy(&pi, &constant_policy(&[8], 1.0), &ModelMeta::default())?;
+/// assert_eq!(load_policy(&pi)?.0.hidden(), [8]);
+/// save_selector(&sel, &MlpSelector::thesis(1, 2), &ModelMeta::default())?;
+/// assert!(load_policy(&sel).is_err()); // a selector file
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub fn load_policy(path: &Path) -> Result<(Mlp, ModelMeta)> {
     let (m, kind, meta) = load_mlp(path)?;
     if kind != ModelKind::Policy {
@@ -497,6 +628,28 @@ pub fn load_policy(path: &Path) -> Result<(Mlp, ModelMeta)> {
 
 /// Reads candidate policy files into a [`PolicySet`], in order, each named
 /// by its `name` metadata (or its file stem).
+///
+/// # Errors
+///
+/// Those of [`load_policy`] for the first file that fails, and those of
+/// [`PolicySet::new`] (no paths, or policies of different sizes).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::ModelMeta;
+/// use caaps_core::model::{load_policy_set, save_policy};
+/// use caaps_core::testing::constant_policy;
+/// let dir = tempfile::tempdir().unwrap();
+/// let (a, b) = (dir.path().join("small.safetensors"), dir.path().join("big.safetensors"));
+/// save_policy(&a, &constant_policy(&[], 1.0), &ModelMeta::default())?;
+/// let named = ModelMeta { name: Some("[64,64]".into()), ..ModelMeta::default() };
+/// save_policy(&b, &constant_policy(&[64, 64], 1.0), &named)?;
+/// let set = load_policy_set(&[&a, &b])?;
+/// assert_eq!(set.names(), ["small", "[64,64]"]); // the stem, or the `name`
+/// assert_eq!(set.largest(), 1);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub fn load_policy_set<P: AsRef<Path>>(paths: &[P]) -> Result<PolicySet> {
     let members = paths
         .iter()
@@ -514,12 +667,52 @@ pub fn load_policy_set<P: AsRef<Path>>(paths: &[P]) -> Result<PolicySet> {
     PolicySet::new(members)
 }
 
-/// Writes a policy file.
+/// Writes a policy file ([`save_mlp`] with [`ModelKind::Policy`]).
+///
+/// # Errors
+///
+/// As [`save_mlp`].
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, Head, Mlp, ModelMeta, rng::rng};
+/// use caaps_core::model::{load_policy, save_policy};
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("cartpole_64.safetensors");
+/// let mut pi = Mlp::new(4, &[64], 2, Activation::Tanh, Head::Categorical); // two actions
+/// pi.init_orthogonal(0.01, &mut rng(0));
+/// save_policy(&path, &pi, &ModelMeta::default())?;
+/// assert_eq!(load_policy(&path)?.0, pi);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub fn save_policy(path: &Path, mlp: &Mlp, meta: &ModelMeta) -> Result<()> {
     save_mlp(path, mlp, ModelKind::Policy, meta)
 }
 
 /// Reads a selector file.
+///
+/// # Errors
+///
+/// Those of [`load_mlp`]; [`CoreError::Model`] for a policy file or a
+/// network whose head is not linear.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{MlpSelector, ModelMeta, Selector};
+/// use caaps_core::model::{load_selector, save_selector};
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("selector.safetensors");
+/// let mut sel = MlpSelector::thesis(3, 2);
+/// sel.set_params_flat(&vec![0.25; sel.num_params()])?;
+/// let meta = ModelMeta { candidates: Some(vec!["small".into(), "big".into()]), ..ModelMeta::default() };
+/// save_selector(&path, &sel, &meta)?;
+/// let (back, back_meta) = load_selector(&path)?;
+/// assert_eq!((back.num_candidates(), back.params_flat()), (2, sel.params_flat()));
+/// assert_eq!(back_meta.candidates, meta.candidates);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub fn load_selector(path: &Path) -> Result<(MlpSelector, ModelMeta)> {
     let (m, kind, meta) = load_mlp(path)?;
     if kind != ModelKind::Selector {
@@ -531,12 +724,49 @@ pub fn load_selector(path: &Path) -> Result<(MlpSelector, ModelMeta)> {
     ))
 }
 
-/// Writes a selector file.
+/// Writes a selector file ([`save_mlp`] with [`ModelKind::Selector`]).
+///
+/// # Errors
+///
+/// As [`save_mlp`].
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{MlpSelector, ModelKind, ModelMeta};
+/// use caaps_core::model::{inspect, load_policy, save_selector};
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("selector.safetensors");
+/// save_selector(&path, &MlpSelector::thesis(4, 3), &ModelMeta::default())?;
+/// assert_eq!(inspect(&path)?.kind, ModelKind::Selector);
+/// assert!(load_policy(&path).is_err()); // the kind is recorded and checked
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub fn save_selector(path: &Path, sel: &MlpSelector, meta: &ModelMeta) -> Result<()> {
     save_mlp(path, sel.net(), ModelKind::Selector, meta)
 }
 
 /// Summarises a model file.
+///
+/// # Errors
+///
+/// As [`load_mlp`].
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{ModelKind, ModelMeta};
+/// use caaps_core::model::{inspect, save_policy};
+/// use caaps_core::testing::constant_policy;
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("pi.safetensors");
+/// save_policy(&path, &constant_policy(&[64, 64], 0.0), &ModelMeta::default())?;
+/// let info = inspect(&path)?;
+/// assert_eq!((info.kind, info.obs_dim, info.hidden.as_slice()), (ModelKind::Policy, 1, &[64, 64][..]));
+/// assert_eq!((info.head.as_str(), info.normalizer), ("gaussian", false));
+/// assert_eq!(info.flops, 2 * (64 + 64 * 64 + 64));
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub fn inspect(path: &Path) -> Result<ModelInfo> {
     let (m, kind, meta) = load_mlp(path)?;
     Ok(ModelInfo {

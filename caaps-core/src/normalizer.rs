@@ -10,6 +10,22 @@ use serde::{Deserialize, Serialize};
 /// the same length, that `clip` is a non-negative number and `eps` a finite
 /// non-negative one, and computes the coefficients [`RunningNorm::apply`]
 /// uses.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::RunningNorm;
+/// let mut norm = RunningNorm::new(2);
+/// norm.update(&[1.0, 10.0, 3.0, 30.0]); // two observations, row by row
+/// assert!((norm.mean[0] - 2.0).abs() < 1e-3 && (norm.mean[1] - 20.0).abs() < 1e-2);
+/// let mut out = [0.0f32; 2];
+/// norm.apply(&[2.0, 1e9], &mut out);
+/// assert!(out[0].abs() < 1e-3); // the mean maps to 0
+/// assert_eq!(out[1], 10.0); // clipped to `clip`
+/// // A checkpoint's statistics are checked on the way in.
+/// let torn = r#"{"mean": [0.0], "var": [], "count": 1.0, "clip": 10.0, "eps": 1e-8}"#;
+/// assert!(serde_json::from_str::<RunningNorm>(torn).is_err());
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "NormFields")]
 pub struct RunningNorm {
@@ -114,6 +130,20 @@ impl RunningNorm {
 
     /// Recomputes the `f32` coefficients used by [`RunningNorm::apply`];
     /// call after changing the public fields by hand.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::RunningNorm;
+    /// let mut n = RunningNorm::from_stats(vec![1.0], vec![4.0], 100.0);
+    /// let mut out = [0.0f32];
+    /// n.apply(&[5.0], &mut out);
+    /// assert!((out[0] - 2.0).abs() < 1e-6); // (5 - 1) / sqrt(4)
+    /// n.clip = 1.0;
+    /// n.refresh(); // without it, `apply` keeps the old clip
+    /// n.apply(&[5.0], &mut out);
+    /// assert_eq!(out[0], 1.0);
+    /// ```
     pub fn refresh(&mut self) {
         self.cache = Some(NormCache {
             mean: self.mean.iter().map(|m| *m as f32).collect(),
@@ -127,6 +157,21 @@ impl RunningNorm {
     }
 
     /// Merges a batch of observations (rows of `batch`, each `dim` long).
+    ///
+    /// # Examples
+    ///
+    /// Two batches give the statistics of their union:
+    ///
+    /// ```
+    /// use caaps_core::RunningNorm;
+    /// let (mut parts, mut whole) = (RunningNorm::new(1), RunningNorm::new(1));
+    /// parts.update(&[1.0, 2.0]);
+    /// parts.update(&[3.0, 4.0, 5.0]);
+    /// whole.update(&[1.0, 2.0, 3.0, 4.0, 5.0]);
+    /// assert!((parts.mean[0] - whole.mean[0]).abs() < 1e-9 && (whole.mean[0] - 3.0).abs() < 1e-3);
+    /// assert!((parts.var[0] - whole.var[0]).abs() < 1e-9 && (whole.var[0] - 2.0).abs() < 1e-3);
+    /// assert_eq!(whole.count, 5.0 + 1e-4); // the prior count of baselines
+    /// ```
     pub fn update(&mut self, batch: &[f64]) {
         let d = self.dim();
         if d == 0 || batch.is_empty() {

@@ -26,15 +26,52 @@ use crate::selector::{MlpSelector, SelectMode};
 use crate::streams::OBJECTIVE_ROLLOUT as STREAM_ROLLOUT;
 
 /// A fitness function over flat parameter vectors (maximised).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Evaluator, Objective, Result, SerialEvaluator};
+/// /// `-|x - target|²`, at its best (0) at the target.
+/// struct Target(Vec<f64>);
+/// impl Objective for Target {
+///     fn dim(&self) -> usize { self.0.len() }
+///     fn fitness(&self, x: &[f64], _seed: u64) -> Result<f64> {
+///         Ok(-x.iter().zip(&self.0).map(|(a, b)| (a - b).powi(2)).sum::<f64>())
+///     }
+/// }
+/// let target = Target(vec![1.0, 2.0]);
+/// let pop = vec![vec![1.0, 2.0], vec![0.0, 0.0]];
+/// assert_eq!(SerialEvaluator.evaluate(&target, &pop, &[0, 1])?, [0.0, -5.0]);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub trait Objective: Sync {
     /// Length of the parameter vector.
     fn dim(&self) -> usize;
     /// Fitness of `params`; `seed` fixes every random draw of the
     /// evaluation (episode initial states, stochastic choices).
+    ///
+    /// # Errors
+    ///
+    /// The implementation's; errors of another crate travel as
+    /// [`CoreError::External`].
     fn fitness(&self, params: &[f64], seed: u64) -> Result<f64>;
 }
 
 /// An objective from a closure, for test functions and users' own problems.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{FnObjective, Objective};
+/// // The negated sphere function, plus noise drawn from the seed.
+/// let noisy = FnObjective::new(3, |x: &[f64], seed| {
+///     -x.iter().map(|v| v * v).sum::<f64>() + (seed % 2) as f64 * 1e-3
+/// });
+/// assert_eq!(noisy.dim(), 3);
+/// assert_eq!(noisy.fitness(&[1.0, 2.0, 0.0], 0)?, -5.0);
+/// assert_eq!(noisy.fitness(&[0.0; 3], 1)?, 1e-3);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub struct FnObjective<F> {
     dim: usize,
     f: F,
@@ -63,8 +100,31 @@ where
 }
 
 /// Scores a population.
+///
+/// # Examples
+///
+/// Trainers take a `&dyn Evaluator`, so the backend is the caller's
+/// choice and does not change the numbers:
+///
+/// ```
+/// use caaps_core::{Evaluator, FnObjective, RayonEvaluator, SerialEvaluator};
+/// let f = FnObjective::new(1, |x: &[f64], seed| x[0] * seed as f64);
+/// let pop: Vec<Vec<f64>> = (0..16).map(|i| vec![i as f64]).collect();
+/// let seeds: Vec<u64> = (0..16).collect();
+/// let backends: [&dyn Evaluator; 2] = [&SerialEvaluator, &RayonEvaluator::global()];
+/// let [serial, rayon] = backends.map(|e| e.evaluate(&f, &pop, &seeds).unwrap());
+/// assert_eq!(serial, rayon); // population order, whatever the threads
+/// assert_eq!(serial[3], 9.0);
+/// ```
 pub trait Evaluator: Send + Sync {
     /// Fitness of every member, in order; `seeds[i]` is member `i`'s seed.
+    ///
+    /// # Errors
+    ///
+    /// The built-in evaluators return [`CoreError::Dimension`] when
+    /// `seeds` is not as long as `population` or a member is not
+    /// `objective.dim()` long, and the first error of
+    /// [`Objective::fitness`].
     fn evaluate(
         &self,
         objective: &dyn Objective,
@@ -76,6 +136,20 @@ pub trait Evaluator: Send + Sync {
 }
 
 /// One member after the other on the calling thread.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{CoreError, Evaluator, FnObjective, SerialEvaluator};
+/// let f = FnObjective::new(2, |x: &[f64], _| x[0] + x[1]);
+/// assert_eq!(SerialEvaluator.evaluate(&f, &[vec![1.0, 2.0]], &[0])?, [3.0]);
+/// assert_eq!(SerialEvaluator.workers(), 1);
+/// // Every member needs a seed and `dim` parameters.
+/// let e = SerialEvaluator.evaluate(&f, &[vec![1.0, 2.0]], &[]).unwrap_err();
+/// assert!(matches!(e, CoreError::Dimension { expected: 1, got: 0, .. }), "{e}");
+/// assert!(SerialEvaluator.evaluate(&f, &[vec![1.0]], &[0]).is_err());
+/// # Ok::<(), CoreError>(())
+/// ```
 #[derive(Clone, Copy, Debug, Default)]
 pub struct SerialEvaluator;
 
@@ -99,6 +173,18 @@ impl Evaluator for SerialEvaluator {
 }
 
 /// Members in parallel on a rayon pool.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Evaluator, FnObjective, RayonEvaluator};
+/// let f = FnObjective::new(1, |x: &[f64], seed| x[0] + seed as f64);
+/// let two = RayonEvaluator::with_threads(2)?;
+/// assert_eq!(two.workers(), 2);
+/// let pop = vec![vec![0.5], vec![1.5], vec![2.5]];
+/// assert_eq!(two.evaluate(&f, &pop, &[10, 20, 30])?, [10.5, 21.5, 32.5]);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct RayonEvaluator {
     pool: Option<Arc<rayon::ThreadPool>>,
@@ -112,6 +198,20 @@ impl RayonEvaluator {
     }
 
     /// Uses a pool of its own with `threads` threads.
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Config`] (field `threads`) for 0 threads, or when
+    /// rayon cannot build the pool.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{Evaluator, RayonEvaluator};
+    /// assert_eq!(RayonEvaluator::with_threads(1)?.workers(), 1);
+    /// assert!(RayonEvaluator::with_threads(0).is_err());
+    /// # Ok::<(), caaps_core::CoreError>(())
+    /// ```
     pub fn with_threads(threads: usize) -> Result<Self> {
         if threads == 0 {
             return Err(CoreError::config("threads", "must be at least 1"));
@@ -180,15 +280,63 @@ fn check_pop(objective: &dyn Objective, population: &[Vec<f64>], seeds: &[u64]) 
 }
 
 /// Builds an agent from a flat parameter vector.
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::{Agent, AgentFactory, Objective, Result, RolloutObjective, RolloutSpec, SinglePolicyAgent};
+/// use caaps_core::testing::{constant_policy, sign_registry};
+/// /// One parameter: the constant answer of a single policy.
+/// struct Constant;
+/// impl AgentFactory for Constant {
+///     fn num_params(&self) -> usize { 1 }
+///     fn build(&self, p: &[f64]) -> Result<Box<dyn Agent>> {
+///         let policy = Arc::new(constant_policy(&[], p[0] as f32));
+///         Ok(Box::new(SinglePolicyAgent::new(policy, 0, 0.0)))
+///     }
+/// }
+/// let maker = sign_registry().maker("Sign-v0")?;
+/// let obj = RolloutObjective::new(maker, Arc::new(Constant), RolloutSpec::default(), 4)?;
+/// assert_eq!(obj.dim(), 1);
+/// assert_eq!(obj.fitness(&[0.0], 1)?, 0.0); // an answer of 0 is never rewarded
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub trait AgentFactory: Send + Sync {
     /// Length of the parameter vector.
     fn num_params(&self) -> usize;
     /// The agent with parameters `params`.
+    ///
+    /// # Errors
+    ///
+    /// The implementation's, typically [`CoreError::Dimension`] for a
+    /// `params` that is not [`AgentFactory::num_params`] long.
     fn build(&self, params: &[f64]) -> Result<Box<dyn Agent>>;
 }
 
 /// Makes [`MetaPolicy`]s with an [`MlpSelector`] of a fixed shape over a
 /// fixed policy set: the CAAPS selector's parameterisation.
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::{AgentFactory, MlpSelector, PolicySet, SelectMode, SelectorFactory, rng::rng};
+/// use caaps_core::testing::constant_policy;
+/// let (plus, minus) = (constant_policy(&[], 1.0), constant_policy(&[], -1.0));
+/// let factory = SelectorFactory {
+///     template: MlpSelector::with_hidden(1, &[], 2), // linear scores
+///     set: Arc::new(PolicySet::new(vec![("+1".into(), plus), ("-1".into(), minus)])?),
+///     costs: vec![0.5, 1.0].into(),
+///     mode: SelectMode::Argmax,
+///     min_dwell: 1,
+/// };
+/// assert_eq!(factory.num_params(), 2 + 2);
+/// let mut meta = factory.meta_policy(&[1.0, -1.0, 0.0, 0.0])?; // scores (x, -x)
+/// assert_eq!(meta.choose(&[-0.3], &mut rng(0)), (1, true)); // x < 0: the -1 policy
+/// assert!(factory.build(&[1.0]).is_err()); // the wrong number of parameters
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct SelectorFactory {
     /// The selector shape (its weights are replaced by the parameters).
@@ -205,6 +353,11 @@ pub struct SelectorFactory {
 
 impl SelectorFactory {
     /// The selector with parameters `params`.
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Dimension`] if `params` is not as long as the
+    /// template's parameters.
     pub fn selector(&self, params: &[f64]) -> Result<MlpSelector> {
         let mut s = self.template.clone();
         s.set_params_flat(params)?;
@@ -212,6 +365,10 @@ impl SelectorFactory {
     }
 
     /// The meta-policy with parameters `params`, as a concrete type.
+    ///
+    /// # Errors
+    ///
+    /// As [`SelectorFactory::selector`].
     pub fn meta_policy(&self, params: &[f64]) -> Result<MetaPolicy<MlpSelector>> {
         Ok(MetaPolicy::new(
             self.selector(params)?,
@@ -234,6 +391,19 @@ impl AgentFactory for SelectorFactory {
 
 /// The problem of a black-box trainer: an objective and the evaluator
 /// that scores populations on it.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{BlackBox, FnObjective, SerialEvaluator};
+/// let sphere = FnObjective::new(2, |x: &[f64], _| -(x[0] * x[0] + x[1] * x[1]));
+/// let problem = BlackBox::new(&sphere, &SerialEvaluator);
+/// // What a black-box trainer does with it each generation:
+/// let pop = vec![vec![0.0, 0.0], vec![1.0, 1.0]];
+/// let fit = problem.evaluator.evaluate(problem.objective, &pop, &[0, 1])?;
+/// assert_eq!(fit, [0.0, -2.0]);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Copy)]
 pub struct BlackBox<'a> {
     /// What is maximised.
@@ -257,6 +427,25 @@ impl<'a> BlackBox<'a> {
 ///
 /// Black-box trainers use [`SelectorTask::objective`]; gradient trainers
 /// use the parts directly.
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::{CostModel, Objective, PolicySet, RolloutSpec, SelectMode, SelectorTask};
+/// use caaps_core::testing::{constant_policy, sign_registry};
+/// let (plus, minus) = (constant_policy(&[], 1.0), constant_policy(&[], -1.0));
+/// let set = Arc::new(PolicySet::new(vec![("+1".into(), plus), ("-1".into(), minus)])?);
+/// let (reg, spec, cost) = (sign_registry(), RolloutSpec::default(), CostModel::Thesis);
+/// let task = SelectorTask::new(&reg, "Sign-v0", set.clone(), &cost, spec, 3, None)?;
+/// assert_eq!(task.num_params(), 1 * 8 + 8 + 8 * 2 + 2); // the thesis selector, 4K = 8 hidden
+/// // A linear selector scoring (x, -x) is right at every step: with w = 0
+/// // the fitness is the discounted count of 20 rewarded steps.
+/// let linear = SelectorTask::new(&reg, "Sign-v0", set, &cost, spec, 3, Some(&[]))?;
+/// let fit = linear.objective(SelectMode::Argmax).fitness(&[1.0, -1.0, 0.0, 0.0], 0)?;
+/// assert!((fit - (1.0 - 0.99f64.powi(20)) / 0.01).abs() < 1e-9, "{fit}");
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone)]
 pub struct SelectorTask {
     /// Environment id (for reports).
@@ -276,6 +465,32 @@ impl SelectorTask {
     /// or `hidden`) over `set` on environment `env_id`, costs from `cost`.
     /// The selector's input is normalised with the largest candidate's
     /// observation statistics when it has them.
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Config`] for an invalid `spec` or `rollouts` of 0;
+    /// [`CoreError::UnknownEnv`] or [`CoreError::UnavailableEnv`] for an
+    /// `env_id` the registry cannot make, and the constructor's own error;
+    /// [`CoreError::Dimension`] when the candidates' observation or action
+    /// size does not fit the environment; and the errors of
+    /// [`CostModel::costs`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use std::sync::Arc;
+    /// use caaps_core::{Activation, CoreError, CostModel, Head, Mlp, PolicySet, RolloutSpec, SelectorTask};
+    /// use caaps_core::testing::sign_registry;
+    /// // Candidates for a 3-dimensional observation; Sign-v0 has 1.
+    /// let three = Mlp::new(3, &[], 1, Activation::Tanh, Head::Gaussian);
+    /// let set = Arc::new(PolicySet::new(vec![("three".into(), three)])?);
+    /// let (reg, spec, cost) = (sign_registry(), RolloutSpec::default(), CostModel::Linear);
+    /// let e = SelectorTask::new(&reg, "Sign-v0", set.clone(), &cost, spec, 1, None).err().unwrap();
+    /// assert!(matches!(e, CoreError::Dimension { expected: 1, got: 3, .. }), "{e}");
+    /// let e = SelectorTask::new(&reg, "Sign-v9", set, &cost, spec, 1, None).err().unwrap();
+    /// assert!(matches!(e, CoreError::UnknownEnv { .. }), "{e}");
+    /// # Ok::<(), CoreError>(())
+    /// ```
     pub fn new(
         registry: &EnvRegistry,
         env_id: &str,
@@ -350,6 +565,35 @@ impl SelectorTask {
 
 /// Fitness = mean discounted augmented return of the agent over
 /// `rollouts` episodes (thesis Eq. 3.14-3.16).
+///
+/// Episode `j` of the evaluation with seed `s` resets with
+/// `derive_seed(s, OBJECTIVE_ROLLOUT, j)`
+/// ([`crate::streams::OBJECTIVE_ROLLOUT`]), so the same seed gives the
+/// same fitness.
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::{MlpSelector, Objective, PolicySet, RolloutObjective, RolloutSpec, SelectMode, SelectorFactory};
+/// use caaps_core::testing::{constant_policy, sign_registry};
+/// let (plus, minus) = (constant_policy(&[], 1.0), constant_policy(&[], -1.0));
+/// let factory = SelectorFactory {
+///     template: MlpSelector::with_hidden(1, &[], 2),
+///     set: Arc::new(PolicySet::new(vec![("+1".into(), plus), ("-1".into(), minus)])?),
+///     costs: vec![0.5, 1.0].into(),
+///     mode: SelectMode::Argmax,
+///     min_dwell: 1,
+/// };
+/// let spec = RolloutSpec { w: 1.0, gamma: 1.0, ..RolloutSpec::default() };
+/// let obj = RolloutObjective::new(sign_registry().maker("Sign-v0")?, Arc::new(factory), spec, 4)?;
+/// // Always the +1 candidate (a bias of 1 on its score), at cost 0.5 per step.
+/// let always_plus = [0.0, 0.0, 1.0, 0.0];
+/// let fit = obj.fitness(&always_plus, 3)?;
+/// assert_eq!(fit, obj.fitness(&always_plus, 3)?); // same seed, same episodes
+/// assert!((-10.0..10.0).contains(&fit)); // a mean task return in (0, 20), less 20 x 0.5
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone)]
 pub struct RolloutObjective {
     maker: EnvMaker,
@@ -361,6 +605,26 @@ pub struct RolloutObjective {
 impl RolloutObjective {
     /// The objective of agents made by `factory` in environments made by
     /// `maker`.
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Config`] for an invalid `spec` or `rollouts` of 0.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use std::sync::Arc;
+    /// use caaps_core::{CostModel, PolicySet, RolloutObjective, RolloutSpec, SelectorTask};
+    /// use caaps_core::testing::{constant_policy, sign_registry};
+    /// let set = Arc::new(PolicySet::new(vec![("+1".into(), constant_policy(&[], 1.0))])?);
+    /// let (reg, spec) = (sign_registry(), RolloutSpec::default());
+    /// let task = SelectorTask::new(&reg, "Sign-v0", set, &CostModel::Linear, spec, 1, None)?;
+    /// let factory = Arc::new(task.factory.clone());
+    /// assert!(RolloutObjective::new(task.maker.clone(), factory.clone(), spec, 0).is_err());
+    /// let obj = RolloutObjective::new(task.maker.clone(), factory, spec, 5)?;
+    /// assert_eq!(obj.rollouts(), 5);
+    /// # Ok::<(), caaps_core::CoreError>(())
+    /// ```
     pub fn new(
         maker: EnvMaker,
         factory: Arc<dyn AgentFactory>,

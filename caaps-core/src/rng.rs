@@ -9,9 +9,29 @@
 use rand::SeedableRng;
 
 /// The generator used throughout caaps.
+///
+/// # Examples
+///
+/// ```
+/// use rand::SeedableRng;
+/// use caaps_core::Rng;
+/// // `rng(seed)` is `Rng::seed_from_u64(seed)`.
+/// assert_eq!(Rng::seed_from_u64(5), caaps_core::rng::rng(5));
+/// ```
 pub type Rng = rand_chacha::ChaCha8Rng;
 
 /// A generator seeded with `seed`.
+///
+/// # Examples
+///
+/// ```
+/// use rand::RngExt;
+/// use caaps_core::rng::rng;
+/// let (mut a, mut b) = (rng(7), rng(7));
+/// let x: f64 = a.random();
+/// assert_eq!(x, b.random::<f64>()); // same seed, same stream
+/// assert_ne!(x, rng(8).random::<f64>());
+/// ```
 pub fn rng(seed: u64) -> Rng {
     Rng::seed_from_u64(seed)
 }
@@ -26,6 +46,19 @@ fn mix(mut z: u64) -> u64 {
 
 /// A seed for item `index` of stream `stream` of a run seeded with `seed`.
 /// Distinct `(stream, index)` pairs give independent-looking seeds.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{derive_seed, streams};
+/// let member = |i| derive_seed(42, streams::CEM_EVAL, i);
+/// assert_eq!(member(3), member(3)); // a pure function: any thread, any order
+/// assert_ne!(member(3), member(4));
+/// assert_ne!(member(3), derive_seed(43, streams::CEM_EVAL, 3));
+/// assert_ne!(member(3), derive_seed(42, streams::PPO_EVAL, 3));
+/// // Part of every recorded result: the value never changes.
+/// assert_eq!(member(0), 0x6f06_e305_008d_c3c5);
+/// ```
 pub fn derive_seed(seed: u64, stream: u64, index: u64) -> u64 {
     mix(mix(mix(seed) ^ stream.wrapping_mul(0xD6E8_FEB8_6659_FD93)) ^ index)
 }

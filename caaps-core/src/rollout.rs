@@ -20,6 +20,20 @@ use crate::rng::{derive_seed, rng};
 use crate::streams::ROLLOUT_AGENT as STREAM_AGENT;
 
 /// How an episode is scored.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::RolloutSpec;
+/// let spec = RolloutSpec { w: 2.0, switch_penalty: 0.1, ..RolloutSpec::default() };
+/// assert_eq!(spec.gamma, 0.99);
+/// // r - w p - s: a reward of 1 at cost 0.25, after a switch.
+/// assert!((spec.augmented_reward(1.0, 0.25, true) - 0.4).abs() < 1e-12);
+/// // From a config: missing fields take their defaults, unknown ones are refused.
+/// let s: RolloutSpec = serde_json::from_str(r#"{"w": 0.5}"#).unwrap();
+/// assert_eq!(s, RolloutSpec { w: 0.5, ..RolloutSpec::default() });
+/// assert!(serde_json::from_str::<RolloutSpec>(r#"{"weight": 0.5}"#).is_err());
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RolloutSpec {
@@ -52,6 +66,22 @@ impl RolloutSpec {
     }
 
     /// Checks the values.
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Config`] naming the field: `w` or `switch_penalty`
+    /// negative or not finite, `gamma` outside `(0, 1]`, `max_steps` of 0.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{CoreError, RolloutSpec};
+    /// assert!(RolloutSpec::default().validate().is_ok());
+    /// let far_sighted = RolloutSpec { gamma: 1.5, ..RolloutSpec::default() };
+    /// let e = far_sighted.validate().unwrap_err();
+    /// assert!(matches!(&e, CoreError::Config { field, .. } if field == "gamma"), "{e}");
+    /// assert!(RolloutSpec { w: -1.0, ..RolloutSpec::default() }.validate().is_err());
+    /// ```
     pub fn validate(&self) -> Result<()> {
         if !self.w.is_finite() || self.w < 0.0 {
             return Err(CoreError::config(
@@ -82,6 +112,20 @@ impl RolloutSpec {
 }
 
 /// What one episode gave.
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::{RolloutSpec, SinglePolicyAgent, run_episode};
+/// use caaps_core::testing::{SignEnv, constant_policy};
+/// let mut agent = SinglePolicyAgent::new(Arc::new(constant_policy(&[4], -1.0)), 0, 1.0);
+/// let ep = run_episode(&mut SignEnv::new(), &mut agent, 5, &RolloutSpec::default(), None)?;
+/// assert_eq!((ep.length, ep.terminated), (20, false)); // cut by the time limit
+/// assert_eq!(ep.policy_flops, 20.0 * 16.0);
+/// assert_eq!((ep.usage.as_slice(), ep.switches), (&[20][..], 0));
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeStats {
     /// Sum of rewards.
@@ -104,6 +148,22 @@ pub struct EpisodeStats {
 }
 
 /// One step of a recorded episode (for plots of which candidate acted).
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::{RolloutSpec, SinglePolicyAgent, StepRecord, run_episode};
+/// use caaps_core::testing::{SignEnv, constant_policy};
+/// let mut agent = SinglePolicyAgent::new(Arc::new(constant_policy(&[], 1.0)), 0, 1.0);
+/// let mut steps: Vec<StepRecord> = Vec::new();
+/// let ep = run_episode(&mut SignEnv::new(), &mut agent, 0, &RolloutSpec::default(), Some(&mut steps))?;
+/// assert_eq!(steps.len(), ep.length);
+/// assert_eq!(steps.iter().map(|s| s.reward).sum::<f64>(), ep.task_return);
+/// // The sign task rewards +1 exactly where the observation is positive.
+/// assert!(steps.iter().all(|s| s.action == [1.0] && (s.reward == 1.0) == (s.obs[0] > 0.0)));
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StepRecord {
     /// The observation the agent acted on.
@@ -119,6 +179,38 @@ pub struct StepRecord {
 /// Runs one episode of `agent` in `env`, reset with `seed`.
 ///
 /// If `record` is given, every step is appended to it.
+///
+/// The result depends only on `seed` (the environment's reset and the
+/// agent's own draws, [`crate::streams::ROLLOUT_AGENT`]). `spec` is not
+/// validated here ([`evaluate`] does it).
+///
+/// # Errors
+///
+/// Whatever [`Env::step`] returns: an action of the wrong length or
+/// with NaN, a non-finite observation or reward.
+///
+/// # Panics
+///
+/// If the environment changes the length of its observation within the
+/// episode.
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::{CoreError, RolloutSpec, SinglePolicyAgent, run_episode};
+/// use caaps_core::testing::{SignEnv, constant_policy};
+/// let agent = |a: f32| SinglePolicyAgent::new(Arc::new(constant_policy(&[], a)), 0, 1.0);
+/// let spec = RolloutSpec { w: 0.5, gamma: 1.0, ..RolloutSpec::default() };
+/// let mut env = SignEnv::new();
+/// let ep = run_episode(&mut env, &mut agent(1.0), 7, &spec, None)?;
+/// assert_eq!(ep, run_episode(&mut env, &mut agent(1.0), 7, &spec, None)?); // same seed
+/// assert!((ep.augmented_return - (ep.task_return - 0.5 * 20.0)).abs() < 1e-12);
+/// // A NaN action is refused by the environment, and the episode with it.
+/// let e = run_episode(&mut env, &mut agent(f32::NAN), 7, &spec, None).unwrap_err();
+/// assert!(matches!(e, CoreError::NonFinite { .. }), "{e}");
+/// # Ok::<(), CoreError>(())
+/// ```
 pub fn run_episode(
     env: &mut dyn Env,
     agent: &mut dyn Agent,
@@ -178,6 +270,25 @@ pub fn run_episode(
 }
 
 /// Aggregate statistics of many episodes.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{EpisodeStats, EvalReport};
+/// let ep = |ret: f64, usage: Vec<u64>| EpisodeStats {
+///     task_return: ret,
+///     length: 10,
+///     policy_flops: 10.0 * 100.0,
+///     selector_flops: 10.0 * 8.0,
+///     usage,
+///     ..EpisodeStats::default()
+/// };
+/// let report = EvalReport::from_episodes(vec![ep(1.0, vec![10, 0]), ep(3.0, vec![5, 5])]);
+/// assert_eq!(report.task_return.mean, 2.0);
+/// assert_eq!(report.usage, [0.75, 0.25]); // fractions of all 20 steps
+/// assert_eq!(report.flops_per_step(), 108.0);
+/// assert_eq!(report.episodes.len(), 2);
+/// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EvalReport {
     /// Task return over episodes.
@@ -234,6 +345,31 @@ impl EvalReport {
 /// Evaluates the agents made by `make_agent` on one episode per seed, in
 /// parallel over episodes (rayon's current pool). Results are in seed order
 /// and do not depend on the number of threads.
+///
+/// # Errors
+///
+/// [`CoreError::Config`] for an invalid `spec` (before any episode runs);
+/// the errors of `maker`, of `make_agent` and of the episodes
+/// ([`run_episode`]); and [`CoreError::Interrupted`] when a stop is
+/// requested ([`crate::stop`]) before an episode starts.
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::{Agent, RolloutSpec, SinglePolicyAgent, evaluate};
+/// use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// let maker = sign_registry().maker(SignEnv::ID)?;
+/// let policy = Arc::new(constant_policy(&[], 1.0));
+/// let agent = || Ok(Box::new(SinglePolicyAgent::new(policy.clone(), 0, 1.0)) as Box<dyn Agent>);
+/// let seeds: Vec<u64> = (0..8).collect();
+/// let report = evaluate(&maker, agent, &seeds, &RolloutSpec::default())?;
+/// assert_eq!((report.episodes.len(), report.length.mean), (8, 20.0));
+/// assert_eq!((report.usage.as_slice(), report.policy_flops_per_step), (&[1.0][..], 2.0));
+/// let bad = RolloutSpec { gamma: 0.0, ..RolloutSpec::default() };
+/// assert!(evaluate(&maker, agent, &seeds, &bad).is_err());
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub fn evaluate<F>(
     maker: &EnvMaker,
     make_agent: F,

@@ -13,6 +13,17 @@ use crate::mlp::{Activation, ForwardBuf, Head, Mlp};
 use crate::normalizer::RunningNorm;
 
 /// How scores become a choice.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::SelectMode;
+/// assert_eq!(SelectMode::default(), SelectMode::Argmax);
+/// // As a config gives it; unknown fields are refused.
+/// let m: SelectMode = serde_json::from_str(r#"{"kind": "softmax", "temperature": 0.5}"#).unwrap();
+/// assert_eq!(m, SelectMode::Softmax { temperature: 0.5 });
+/// assert!(serde_json::from_str::<SelectMode>(r#"{"kind": "softmax", "temp": 0.5}"#).is_err());
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SelectMode {
@@ -27,6 +38,32 @@ pub enum SelectMode {
 }
 
 /// Scores `K` candidates from an observation.
+///
+/// # Examples
+///
+/// A hand-written selector, the right one for
+/// [`SignEnv`](crate::testing::SignEnv), scores every step of an episode:
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::{ForwardBuf, MetaPolicy, PolicySet, RolloutSpec, SelectMode, Selector, run_episode};
+/// use caaps_core::testing::{SignEnv, constant_policy};
+/// struct BySign; // candidate 0 (+1) exactly when x > 0
+/// impl Selector for BySign {
+///     fn obs_dim(&self) -> usize { 1 }
+///     fn num_candidates(&self) -> usize { 2 }
+///     fn flops(&self) -> u64 { 1 }
+///     fn scores(&self, obs: &[f64], _: &mut ForwardBuf, s: &mut [f32]) {
+///         s.copy_from_slice(&[obs[0] as f32, -obs[0] as f32]);
+///     }
+/// }
+/// let (plus, minus) = (constant_policy(&[], 1.0), constant_policy(&[], -1.0));
+/// let set = Arc::new(PolicySet::new(vec![("+1".into(), plus), ("-1".into(), minus)])?);
+/// let mut meta = MetaPolicy::new(BySign, set, vec![0.0, 0.0].into(), SelectMode::Argmax);
+/// let ep = run_episode(&mut SignEnv::new(), &mut meta, 0, &RolloutSpec::default(), None)?;
+/// assert_eq!(ep.task_return, 20.0); // every step rewarded
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub trait Selector: Send + Sync {
     /// Observation length it expects.
     fn obs_dim(&self) -> usize;
@@ -48,6 +85,23 @@ pub trait Selector: Send + Sync {
 }
 
 /// The thesis selector: a one-hidden-layer tanh MLP.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{ForwardBuf, MlpSelector, Selector};
+/// let mut sel = MlpSelector::thesis(3, 2); // 3 -> 8 tanh -> 2 scores
+/// assert_eq!(sel.net().hidden(), [8]);
+/// assert_eq!(sel.flops(), 2 * (3 * 8 + 8 * 2));
+/// // The output biases are the last two parameters: favour candidate 1.
+/// let mut p = sel.params_flat();
+/// *p.last_mut().unwrap() = 1.0;
+/// sel.set_params_flat(&p)?;
+/// let mut scores = [0.0f32; 2];
+/// sel.scores(&[0.1, 0.2, 0.3], &mut ForwardBuf::default(), &mut scores);
+/// assert_eq!(scores, [0.0, 1.0]); // zero weights elsewhere
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MlpSelector {
     net: Mlp,
@@ -68,6 +122,21 @@ impl MlpSelector {
     }
 
     /// Wraps a network whose output width is the number of candidates.
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Config`] if the network's head is not [`Head::Linear`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{Activation, Head, Mlp, MlpSelector, Selector};
+    /// let scores = Mlp::new(4, &[12], 3, Activation::Tanh, Head::Linear);
+    /// assert_eq!(MlpSelector::from_mlp(scores)?.num_candidates(), 3);
+    /// let policy = Mlp::new(4, &[12], 3, Activation::Tanh, Head::Gaussian);
+    /// assert!(MlpSelector::from_mlp(policy).is_err());
+    /// # Ok::<(), caaps_core::CoreError>(())
+    /// ```
     pub fn from_mlp(net: Mlp) -> Result<Self> {
         if net.head() != Head::Linear {
             return Err(CoreError::config(
@@ -102,6 +171,23 @@ impl MlpSelector {
         self.net.params_flat()
     }
     /// Sets the flat parameters.
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Dimension`] if `p` is not [`MlpSelector::num_params`]
+    /// long.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::MlpSelector;
+    /// let mut sel = MlpSelector::with_hidden(2, &[], 3); // linear scores
+    /// assert_eq!(sel.num_params(), 2 * 3 + 3);
+    /// sel.set_params_flat(&[0.5; 9])?;
+    /// assert_eq!(sel.params_flat(), [0.5; 9]);
+    /// assert!(sel.set_params_flat(&[0.5; 8]).is_err());
+    /// # Ok::<(), caaps_core::CoreError>(())
+    /// ```
     pub fn set_params_flat(&mut self, p: &[f64]) -> Result<()> {
         self.net.set_params_flat(p)
     }

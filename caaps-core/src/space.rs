@@ -9,6 +9,21 @@ use crate::error::CoreError;
 /// Actions of a [`Space::Discrete`] space travel through the `&[f64]` action
 /// slices of [`crate::Env::step`] as a single element holding the index
 /// (`0.0`, `1.0`, ...), so every environment has the same signature.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::Space;
+/// let torque = Space::uniform_box(1, -2.0, 2.0);
+/// assert_eq!(torque.flat_dim(), 1);
+/// assert_eq!(torque.to_string(), "Box(1, low=[-2.0000], high=[2.0000])");
+/// // A discrete action travels as one `f64` holding the index; a policy
+/// // for it has one logit per choice.
+/// let push = Space::Discrete { n: 3 };
+/// assert!(push.is_discrete());
+/// assert_eq!((push.flat_dim(), push.policy_output_dim()), (1, 3));
+/// assert_eq!(serde_json::to_string(&push).unwrap(), r#"{"kind":"discrete","n":3}"#);
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Space {
@@ -61,6 +76,18 @@ impl Space {
 
     /// Clips `x` into the space in place (Gymnasium's `np.clip` to the
     /// action bounds; for a discrete space, rounds and clamps the index).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::Space;
+    /// let mut a = [3.0, -0.5];
+    /// Space::uniform_box(2, -2.0, 2.0).clip(&mut a);
+    /// assert_eq!(a, [2.0, -0.5]);
+    /// let mut k = [7.2];
+    /// Space::Discrete { n: 3 }.clip(&mut k);
+    /// assert_eq!(k, [2.0]); // the last index
+    /// ```
     pub fn clip(&self, x: &mut [f64]) {
         match self {
             Space::Box { low, high } => {
@@ -79,6 +106,27 @@ impl Space {
     /// Checks that `x` is an element of the space (right length, finite,
     /// within bounds for a discrete space). Box bounds are not checked:
     /// environments clip actions as Gymnasium does.
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Dimension`] if `x` is not [`Space::flat_dim`] long,
+    /// [`CoreError::NonFinite`] if an entry is NaN or infinite, and
+    /// [`CoreError::InvalidAction`] if a discrete action is not an index
+    /// `0..n`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{CoreError, Space};
+    /// let d = Space::Discrete { n: 2 };
+    /// assert!(d.check_action(&[1.0]).is_ok());
+    /// assert!(matches!(d.check_action(&[2.0]), Err(CoreError::InvalidAction(_))));
+    /// assert!(matches!(d.check_action(&[0.5]), Err(CoreError::InvalidAction(_))));
+    /// let b = Space::uniform_box(2, -1.0, 1.0);
+    /// assert!(b.check_action(&[5.0, 0.0]).is_ok()); // out of bounds: clipped later
+    /// assert!(matches!(b.check_action(&[0.0]), Err(CoreError::Dimension { expected: 2, got: 1, .. })));
+    /// assert!(matches!(b.check_action(&[f64::NAN, 0.0]), Err(CoreError::NonFinite { .. })));
+    /// ```
     pub fn check_action(&self, x: &[f64]) -> Result<(), CoreError> {
         if x.len() != self.flat_dim() {
             return Err(CoreError::Dimension {

@@ -24,6 +24,17 @@ pub use crate::math::{Summary, t975};
 use crate::rng::rng;
 
 /// The mean and 95% interval of a difference.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::stats::Difference;
+/// let d = Difference { mean: 0.5, ci95: 0.2 };
+/// assert_eq!((d.lo(), d.hi()), (0.3, 0.7));
+/// assert_eq!(d.sign(), 1); // clearly above zero
+/// assert_eq!(Difference { mean: 0.1, ci95: 0.2 }.sign(), 0); // holds zero
+/// assert_eq!(Difference { mean: -0.5, ci95: 0.2 }.sign(), -1);
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Difference {
     /// Mean difference.
@@ -62,6 +73,20 @@ impl Difference {
 /// Pairing removes the episode-to-episode variation both agents share (the
 /// initial state), so two agents whose intervals overlap can still differ
 /// clearly.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::Summary;
+/// use caaps_core::stats::paired;
+/// // Episodes differ a lot; the second agent is better by about 0.5 on each.
+/// let a = [10.0, -50.0, 30.0, 0.0, 22.0];
+/// let b = [10.6, -49.6, 30.5, 0.4, 22.6];
+/// let d = paired(&a, &b).unwrap();
+/// assert!((d.mean - 0.5).abs() < 1e-12 && d.sign() == 1);
+/// assert!(Summary::of(&a).ci95 > 10.0); // unpaired intervals would overlap
+/// assert!(paired(&a, &b[..4]).is_none());
+/// ```
 pub fn paired(a: &[f64], b: &[f64]) -> Option<Difference> {
     if a.len() != b.len() || a.len() < 2 {
         return None;
@@ -78,6 +103,19 @@ pub fn paired(a: &[f64], b: &[f64]) -> Option<Difference> {
 /// 0.95): `resamples` resamples with replacement drawn from a generator
 /// seeded with `seed`, so the interval is reproducible. An empty input
 /// gives `(NaN, NaN)`; a single value gives it as both ends.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::stats::bootstrap_ci;
+/// let seeds = [3.0, 1.0, 4.0, 1.0, 5.0, 9.0, 2.0, 6.0]; // one mean per training seed
+/// let (lo, hi) = bootstrap_ci(&seeds, 0.95, 5000, 1);
+/// assert!(lo < 3.875 && 3.875 < hi); // brackets the mean
+/// assert_eq!((lo, hi), bootstrap_ci(&seeds, 0.95, 5000, 1)); // reproducible
+/// let (lo50, hi50) = bootstrap_ci(&seeds, 0.5, 5000, 1);
+/// assert!(lo < lo50 && hi50 < hi); // a lower level, a narrower interval
+/// assert_eq!(bootstrap_ci(&[2.0], 0.95, 100, 0), (2.0, 2.0));
+/// ```
 pub fn bootstrap_ci(xs: &[f64], level: f64, resamples: usize, seed: u64) -> (f64, f64) {
     let n = xs.len();
     if n == 0 {
@@ -93,7 +131,18 @@ pub fn bootstrap_ci(xs: &[f64], level: f64, resamples: usize, seed: u64) -> (f64
 }
 
 /// The `q` quantile of sorted values, linear between order statistics
-/// (numpy's default).
+/// (numpy's default). NaN for an empty input; `q` is clamped to `[0, 1]`.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::stats::quantile;
+/// let v = [0.0, 10.0, 20.0];
+/// assert_eq!(quantile(&v, 0.5), 10.0);
+/// assert_eq!(quantile(&v, 0.25), 5.0); // between the first two
+/// assert_eq!(quantile(&v, 2.0), 20.0);
+/// assert!(quantile(&[], 0.5).is_nan());
+/// ```
 pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
@@ -107,6 +156,18 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
 /// values at the 25% and 75% boundaries weighted by the part of them
 /// inside (`scipy.stats.trim_mean(x, 0.25)` for `n` a multiple of 4, the
 /// exact fractional version otherwise). NaN for an empty input.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::stats::iqm;
+/// assert_eq!(iqm(&[1.0, 2.0, 3.0, 4.0]), 2.5); // the mean of 2 and 3
+/// // Outliers do not move it.
+/// assert_eq!(iqm(&[-1e9, 2.0, 3.0, 1e9]), 2.5);
+/// // n = 5 keeps [1.25, 3.75): 3/4 of the 2nd value, the 3rd, 3/4 of the 4th.
+/// assert_eq!(iqm(&[10.0, 1.0, 2.0, 3.0, -10.0]), (0.75 * 1.0 + 2.0 + 0.75 * 3.0) / 2.5);
+/// assert!(iqm(&[]).is_nan());
+/// ```
 pub fn iqm(xs: &[f64]) -> f64 {
     let n = xs.len();
     if n == 0 {

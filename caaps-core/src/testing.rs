@@ -16,6 +16,22 @@ use crate::rng::{Rng, rng};
 use crate::space::Space;
 
 /// The sign task (see the module docs).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::Env;
+/// use caaps_core::testing::SignEnv;
+/// let mut env = SignEnv::new();
+/// assert_eq!((env.id(), env.max_episode_steps()), (SignEnv::ID, Some(SignEnv::STEPS)));
+/// let x = env.reset(Some(4))[0];
+/// assert!((-1.0..1.0).contains(&x));
+/// assert_eq!(SignEnv::new().reset(Some(4)), [x]); // the seed fixes the episode
+/// assert_eq!(env.step(&[-x])?.reward, 0.0); // the wrong sign
+/// assert_eq!(env.state(), [env.obs()[0], 1.0]); // (x, t)
+/// assert!(env.set_state(&[0.5]).is_err());
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub struct SignEnv {
     obs_space: Space,
     act_space: Space,
@@ -106,6 +122,16 @@ impl Env for SignEnv {
 }
 
 /// A registry holding [`SignEnv`].
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::testing::{SignEnv, sign_registry};
+/// let reg = sign_registry();
+/// assert_eq!(reg.specs().len(), 1);
+/// assert_eq!(reg.make(SignEnv::ID)?.action_space().flat_dim(), 1);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub fn sign_registry() -> EnvRegistry {
     let mut reg = EnvRegistry::new();
     reg.register(SignEnv::ID, "sign test task", || Box::new(SignEnv::new()));
@@ -114,6 +140,20 @@ pub fn sign_registry() -> EnvRegistry {
 
 /// A one-input, one-output policy of hidden widths `hidden` with zero
 /// weights that always answers `a` (its output bias).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::Policy;
+/// use caaps_core::testing::constant_policy;
+/// let minus = constant_policy(&[4, 4], -1.0);
+/// let mut a = [0.0];
+/// for x in [-0.9, 0.0, 0.7] {
+///     minus.act(&[x], &mut a);
+///     assert_eq!(a, [-1.0]);
+/// }
+/// assert_eq!(minus.flops(), 2 * (4 + 16 + 4)); // the cost of its shape
+/// ```
 pub fn constant_policy(hidden: &[usize], a: f32) -> Mlp {
     let mut m = Mlp::new(1, hidden, 1, Activation::Tanh, Head::Gaussian);
     let last = m.layers_mut().len() - 1;

@@ -28,6 +28,18 @@ use crate::rng::{Rng, derive_seed, rng};
 use crate::streams::{TRAINER_INIT as STREAM_INIT, TRAINER_ITER as STREAM_ITER};
 
 /// Named numbers that an iteration reports (in the order given).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::Metrics;
+/// let mut m = Metrics::new().with("best", 1.5);
+/// m.push("mean", 0.5).push("std", 0.1);
+/// assert_eq!(m.get("mean"), Some(0.5));
+/// assert_eq!(m.get("worst"), None);
+/// let names: Vec<&str> = m.0.iter().map(|(n, _)| n.as_str()).collect();
+/// assert_eq!(names, ["best", "mean", "std"]); // in the order given
+/// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Metrics(pub Vec<(String, f64)>);
 
@@ -53,6 +65,33 @@ impl Metrics {
 }
 
 /// An iterative trainer.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{CoreError, Executor, Metrics, Rng, Termination, Trainer};
+/// /// Gradient descent on f(x) = x², from x = 1.
+/// struct Descent { rate: f64 }
+/// impl Trainer for Descent {
+///     type Problem = ();
+///     type State = f64;
+///     type Error = CoreError;
+///     fn name(&self) -> &'static str { "descent" }
+///     fn max_iters(&self) -> usize { 100 }
+///     fn init(&mut self, _: &(), _: &mut Rng) -> Result<f64, CoreError> { Ok(1.0) }
+///     fn next_iter(&mut self, _: &(), x: &mut f64, _: &mut Rng) -> Result<Metrics, CoreError> {
+///         *x -= self.rate * 2.0 * *x;
+///         Ok(Metrics::new().with("x", *x))
+///     }
+///     fn terminate(&self, x: &f64) -> Option<Termination> {
+///         (x.abs() < 1e-3).then(|| Termination::Converged { reason: "|x| < 1e-3".into() })
+///     }
+/// }
+/// let out = Executor::new(Descent { rate: 0.25 }, 0).run(&())?;
+/// assert_eq!(out.iters, 10); // x halves each time: 2^-10 < 1e-3 < 2^-9
+/// assert_eq!(out.termination.to_string(), "converged: |x| < 1e-3");
+/// # Ok::<(), CoreError>(())
+/// ```
 pub trait Trainer {
     /// What it trains on (an [`crate::Objective`] with an evaluator for
     /// black-box trainers, an environment for policy-gradient ones).
@@ -73,8 +112,18 @@ pub trait Trainer {
     /// The trainer's own iteration budget (CEM's epochs, PPO's updates).
     fn max_iters(&self) -> usize;
     /// The initial state.
+    ///
+    /// # Errors
+    ///
+    /// The trainer's own; [`Executor::run`] returns it unchanged.
     fn init(&mut self, problem: &Self::Problem, rng: &mut Rng) -> Result<Self::State, Self::Error>;
     /// Takes one iteration and reports its metrics.
+    ///
+    /// # Errors
+    ///
+    /// The trainer's own; [`Executor::run`] returns it unchanged (a
+    /// [`CoreError::Diverged`] inside it is completed with the checkpoint
+    /// kept).
     fn next_iter(
         &mut self,
         problem: &Self::Problem,
@@ -98,12 +147,51 @@ pub trait Trainer {
 }
 
 /// Watches a run.
+///
+/// # Examples
+///
+/// ```
+/// use std::{cell::RefCell, rc::Rc};
+/// use caaps_core::{Executor, Observer};
+/// # use caaps_core::{CoreError, Metrics, Rng, Trainer};
+/// # struct Count;
+/// # impl Trainer for Count {
+/// #     type Problem = ();
+/// #     type State = usize;
+/// #     type Error = CoreError;
+/// #     fn name(&self) -> &'static str { "count" }
+/// #     fn max_iters(&self) -> usize { 10 }
+/// #     fn init(&mut self, _: &(), _: &mut Rng) -> Result<usize, CoreError> { Ok(0) }
+/// #     fn next_iter(&mut self, _: &(), n: &mut usize, _: &mut Rng) -> Result<Metrics, CoreError> {
+/// #         *n += 1;
+/// #         Ok(Metrics::new().with("n", *n as f64))
+/// #     }
+/// # }
+/// // `Count` (its code hidden here; see `Trainer` for one in full) counts its
+/// // iterations in its state, reports the count as `n`, and stops after 10.
+/// struct Collect(Rc<RefCell<Vec<f64>>>);
+/// impl Observer for Collect {
+///     fn iteration(&mut self, _iter: usize, m: &Metrics) -> caaps_core::Result<()> {
+///         self.0.borrow_mut().extend(m.get("n"));
+///         Ok(())
+///     }
+/// }
+/// let seen = Rc::new(RefCell::new(Vec::new()));
+/// Executor::new(Count, 0).max_iters(3).observe(Collect(seen.clone())).run(&())?;
+/// assert_eq!(*seen.borrow(), [1.0, 2.0, 3.0]);
+/// # Ok::<(), CoreError>(())
+/// ```
 pub trait Observer {
     /// Called once before the first iteration (`start` > 0 on resume).
     fn start(&mut self, _trainer: &str, _start: usize, _max_iters: usize) -> Result<()> {
         Ok(())
     }
     /// Called after every iteration with its index (0-based) and metrics.
+    ///
+    /// # Errors
+    ///
+    /// The observer's own (a file it cannot write); it stops the run, and
+    /// [`Executor::run`] returns it. The same holds for the other methods.
     fn iteration(&mut self, iter: usize, metrics: &Metrics) -> Result<()>;
     /// Called once at the end, with why the run stopped.
     fn finish(&mut self, _termination: &Termination) -> Result<()> {
@@ -118,6 +206,17 @@ pub trait Observer {
 }
 
 /// Why a run stopped.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::Termination;
+/// assert_eq!(Termination::MaxIters.to_string(), "reached the iteration budget");
+/// let t = Termination::Converged { reason: "spread below 1e-6".into() };
+/// assert_eq!(t.to_string(), "converged: spread below 1e-6");
+/// ```
+///
+/// [`Trainer`] shows a run that ends by converging.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[non_exhaustive]
 pub enum Termination {
@@ -149,6 +248,34 @@ fn set_aside_message(path: &Path, moved_to: &Path, reason: &str) -> String {
 }
 
 /// A progress bar (indicatif) showing the latest metrics.
+///
+/// The bar is drawn on standard error when it is a terminal, and not at
+/// all otherwise.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Executor, ProgressObserver};
+/// # use caaps_core::{CoreError, Metrics, Rng, Trainer};
+/// # struct Count;
+/// # impl Trainer for Count {
+/// #     type Problem = ();
+/// #     type State = usize;
+/// #     type Error = CoreError;
+/// #     fn name(&self) -> &'static str { "count" }
+/// #     fn max_iters(&self) -> usize { 10 }
+/// #     fn init(&mut self, _: &(), _: &mut Rng) -> Result<usize, CoreError> { Ok(0) }
+/// #     fn next_iter(&mut self, _: &(), n: &mut usize, _: &mut Rng) -> Result<Metrics, CoreError> {
+/// #         *n += 1;
+/// #         Ok(Metrics::new().with("n", *n as f64))
+/// #     }
+/// # }
+/// // `Count` (its code hidden here; see `Trainer` for one in full) counts its
+/// // iterations in its state, reports the count as `n`, and stops after 10.
+/// let out = Executor::new(Count, 0).observe(ProgressObserver::new("count")).run(&())?;
+/// assert_eq!(out.iters, 10); // the bar ends at 10/10, showing `n=10.0000`
+/// # Ok::<(), CoreError>(())
+/// ```
 pub struct ProgressObserver {
     bar: Option<indicatif::ProgressBar>,
     label: String,
@@ -205,6 +332,32 @@ impl Observer for ProgressObserver {
 }
 
 /// A log line on standard error every `every` iterations.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Executor, LogObserver};
+/// # use caaps_core::{CoreError, Metrics, Rng, Trainer};
+/// # struct Count;
+/// # impl Trainer for Count {
+/// #     type Problem = ();
+/// #     type State = usize;
+/// #     type Error = CoreError;
+/// #     fn name(&self) -> &'static str { "count" }
+/// #     fn max_iters(&self) -> usize { 10 }
+/// #     fn init(&mut self, _: &(), _: &mut Rng) -> Result<usize, CoreError> { Ok(0) }
+/// #     fn next_iter(&mut self, _: &(), n: &mut usize, _: &mut Rng) -> Result<Metrics, CoreError> {
+/// #         *n += 1;
+/// #         Ok(Metrics::new().with("n", *n as f64))
+/// #     }
+/// # }
+/// // `Count` (its code hidden here; see `Trainer` for one in full) counts its
+/// // iterations in its state, reports the count as `n`, and stops after 10.
+/// // Prints `[count] iter 5 n=5.00000` and `[count] iter 10 n=10.00000`.
+/// let out = Executor::new(Count, 0).observe(LogObserver::new("count", 5)).run(&())?;
+/// assert_eq!(out.state, 10);
+/// # Ok::<(), CoreError>(())
+/// ```
 pub struct LogObserver {
     every: usize,
     label: String,
@@ -242,6 +395,41 @@ impl Observer for LogObserver {
 /// Metrics as JSON lines, one object per iteration:
 /// `{"iter": 0, "best": ..., ...}`. On resume, lines of iterations that
 /// will be redone are dropped, so the file always matches the state.
+///
+/// # Errors
+///
+/// Its [`Observer::start`] returns [`CoreError::Io`] when the folder or
+/// the file cannot be written, and [`Observer::iteration`] when a line
+/// cannot be appended; either stops the run.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Executor, JsonlObserver};
+/// # use caaps_core::{CoreError, Metrics, Rng, Trainer};
+/// # struct Count;
+/// # impl Trainer for Count {
+/// #     type Problem = ();
+/// #     type State = usize;
+/// #     type Error = CoreError;
+/// #     fn name(&self) -> &'static str { "count" }
+/// #     fn max_iters(&self) -> usize { 10 }
+/// #     fn init(&mut self, _: &(), _: &mut Rng) -> Result<usize, CoreError> { Ok(0) }
+/// #     fn next_iter(&mut self, _: &(), n: &mut usize, _: &mut Rng) -> Result<Metrics, CoreError> {
+/// #         *n += 1;
+/// #         Ok(Metrics::new().with("n", *n as f64))
+/// #     }
+/// # }
+/// // `Count` (its code hidden here; see `Trainer` for one in full) counts its
+/// // iterations in its state, reports the count as `n`, and stops after 10.
+/// let dir = tempfile::tempdir().unwrap();
+/// let curve = dir.path().join("metrics.jsonl");
+/// Executor::new(Count, 0).max_iters(3).observe(JsonlObserver::new(&curve)).run(&())?;
+/// let text = std::fs::read_to_string(&curve).unwrap();
+/// assert_eq!(text.lines().next(), Some(r#"{"iter":0,"n":1.0}"#));
+/// assert_eq!(text.lines().count(), 3);
+/// # Ok::<(), CoreError>(())
+/// ```
 pub struct JsonlObserver {
     path: PathBuf,
     file: Option<fs::File>,
@@ -319,6 +507,41 @@ struct CheckpointFile<S> {
 
 /// Reads the state stored in a checkpoint file (for inspection and
 /// tooling). Returns the next iteration index and the state.
+///
+/// # Errors
+///
+/// [`CoreError::Io`] if the file cannot be read; [`CoreError::Checkpoint`]
+/// as [`parse_checkpoint`] (including a state that is not an `S`).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::Executor;
+/// use caaps_core::trainer::read_checkpoint;
+/// # use caaps_core::{CoreError, Metrics, Rng, Trainer};
+/// # struct Count;
+/// # impl Trainer for Count {
+/// #     type Problem = ();
+/// #     type State = usize;
+/// #     type Error = CoreError;
+/// #     fn name(&self) -> &'static str { "count" }
+/// #     fn max_iters(&self) -> usize { 10 }
+/// #     fn init(&mut self, _: &(), _: &mut Rng) -> Result<usize, CoreError> { Ok(0) }
+/// #     fn next_iter(&mut self, _: &(), n: &mut usize, _: &mut Rng) -> Result<Metrics, CoreError> {
+/// #         *n += 1;
+/// #         Ok(Metrics::new().with("n", *n as f64))
+/// #     }
+/// # }
+/// // `Count` (its code hidden here; see `Trainer` for one in full) counts its
+/// // iterations in its state, reports the count as `n`, and stops after 10.
+/// let dir = tempfile::tempdir().unwrap();
+/// let ck = dir.path().join("checkpoint.json");
+/// Executor::new(Count, 0).max_iters(3).checkpoint(&ck, 1).run(&())?;
+/// let (next, state): (usize, usize) = read_checkpoint(&ck)?;
+/// assert_eq!((next, state), (3, 3));
+/// assert!(read_checkpoint::<String>(&ck).is_err()); // a state of another type
+/// # Ok::<(), CoreError>(())
+/// ```
 pub fn read_checkpoint<S: DeserializeOwned>(path: &Path) -> Result<(usize, S)> {
     let f: CheckpointFile<S> = load_checkpoint(path)?;
     Ok((f.next_iter, f.state))
@@ -333,6 +556,26 @@ fn load_checkpoint<S: DeserializeOwned>(path: &Path) -> Result<CheckpointFile<S>
 /// the file is read): the next iteration index and the state. `what` names
 /// the text in errors. Every malformed input is an error
 /// ([`CoreError::Checkpoint`]), never a panic.
+///
+/// # Errors
+///
+/// [`CoreError::Checkpoint`], naming `what`, for text that is not a
+/// checkpoint whose state is an `S`, or a checkpoint of another format.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::CoreError;
+/// use caaps_core::trainer::parse_checkpoint;
+/// let text = r#"{"format":"caaps-checkpoint-1","trainer":"count","fingerprint":"","seed":0,"next_iter":3,"state":3}"#;
+/// assert_eq!(parse_checkpoint::<usize>(text, "<memory>")?, (3, 3));
+/// let torn = parse_checkpoint::<usize>(&text[..40], "<memory>");
+/// assert!(matches!(torn, Err(CoreError::Checkpoint { .. })));
+/// let future = text.replace("checkpoint-1", "checkpoint-2");
+/// let e = parse_checkpoint::<usize>(&future, "<memory>").unwrap_err();
+/// assert!(e.to_string().contains("unknown format"), "{e}");
+/// # Ok::<(), CoreError>(())
+/// ```
 pub fn parse_checkpoint<S: DeserializeOwned>(text: &str, what: &str) -> Result<(usize, S)> {
     let f: CheckpointFile<S> = parse_checkpoint_file(text, what)?;
     Ok((f.next_iter, f.state))
@@ -377,6 +620,25 @@ fn load_or_set_aside<S: DeserializeOwned>(path: &Path) -> Result<Loaded<S>> {
 /// Renames a corrupt `path` to `<path>.corrupt` (replacing an older one)
 /// and returns the new name, so that it is kept for inspection but never
 /// read again.
+///
+/// # Errors
+///
+/// [`CoreError::Io`] if the rename fails (for instance, no file at
+/// `path`).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::trainer::set_aside;
+/// let dir = tempfile::tempdir().unwrap();
+/// let ck = dir.path().join("checkpoint.json");
+/// std::fs::write(&ck, "{ torn").unwrap();
+/// let moved = set_aside(&ck)?;
+/// assert_eq!(moved, dir.path().join("checkpoint.json.corrupt"));
+/// assert!(!ck.exists() && moved.exists());
+/// assert!(set_aside(&ck).is_err()); // nothing left to move
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
 pub fn set_aside(path: &Path) -> Result<PathBuf> {
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(".corrupt");
@@ -390,6 +652,25 @@ const UNREADABLE: &str = "not a readable caaps checkpoint";
 /// Writes `value` as JSON to `path` atomically (a temporary file renamed
 /// over the target), so a run killed while writing leaves the previous
 /// file intact.
+///
+/// # Errors
+///
+/// [`CoreError::Json`] if `value` cannot be serialised (a map whose keys
+/// are not strings or numbers, say), and those of [`write_atomic`].
+///
+/// # Examples
+///
+/// ```
+/// use std::collections::BTreeMap;
+/// use caaps_core::{CoreError, write_json_atomic};
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("summary.json");
+/// write_json_atomic(&path, &serde_json::json!({"w": 0.5}))?;
+/// assert_eq!(std::fs::read_to_string(&path).unwrap(), r#"{"w":0.5}"#);
+/// let pairs: BTreeMap<(u8, u8), u8> = [((1, 2), 3)].into();
+/// assert!(matches!(write_json_atomic(&path, &pairs), Err(CoreError::Json { .. })));
+/// # Ok::<(), CoreError>(())
+/// ```
 pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     let text = serde_json::to_vec(value).map_err(|e| CoreError::Json {
         what: path.display().to_string(),
@@ -401,6 +682,27 @@ pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<()> {
 /// Writes `bytes` to `path` atomically: into `<path>.tmp`, synced, then
 /// renamed over `path`, so a reader (or a resumed run) sees the old file or
 /// the new one, never a torn one. Creates the parent folder.
+///
+/// # Errors
+///
+/// [`CoreError::Io`], naming `path`, if the folder cannot be created or
+/// the temporary file cannot be written (a full disk: the temporary file
+/// is removed and the old file kept) or renamed.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{CoreError, write_atomic};
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("study/report.md"); // the folder is created
+/// write_atomic(&path, b"old")?;
+/// write_atomic(&path, b"new")?;
+/// assert_eq!(std::fs::read(&path).unwrap(), b"new");
+/// assert!(!dir.path().join("study/report.md.tmp").exists()); // renamed into place
+/// let under_a_file = path.join("x.md"); // report.md is not a folder
+/// assert!(matches!(write_atomic(&under_a_file, b"x"), Err(CoreError::Io { .. })));
+/// # Ok::<(), CoreError>(())
+/// ```
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     use std::io::Write as _;
     if let Some(dir) = path.parent()
@@ -439,6 +741,35 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 /// `OptimizationResult`: the trainer itself (so its accessors read the
 /// answer out of the state, e.g. `out.trainer.solution(&out.state)` for
 /// CEM) and the final state.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Executor, Termination};
+/// # use caaps_core::{CoreError, Metrics, Rng, Trainer};
+/// # struct Count;
+/// # impl Trainer for Count {
+/// #     type Problem = ();
+/// #     type State = usize;
+/// #     type Error = CoreError;
+/// #     fn name(&self) -> &'static str { "count" }
+/// #     fn max_iters(&self) -> usize { 10 }
+/// #     fn init(&mut self, _: &(), _: &mut Rng) -> Result<usize, CoreError> { Ok(0) }
+/// #     fn next_iter(&mut self, _: &(), n: &mut usize, _: &mut Rng) -> Result<Metrics, CoreError> {
+/// #         *n += 1;
+/// #         Ok(Metrics::new().with("n", *n as f64))
+/// #     }
+/// # }
+/// // `Count` (its code hidden here; see `Trainer` for one in full) counts its
+/// // iterations in its state, reports the count as `n`, and stops after 10.
+/// let out = Executor::new(Count, 0).max_iters(4).run(&())?;
+/// assert_eq!((out.state, out.iters), (4, 4));
+/// assert_eq!(out.last_metrics.get("n"), Some(4.0));
+/// assert_eq!(out.termination, Termination::MaxIters);
+/// assert_eq!(out.trainer.name(), "count"); // the trainer comes back
+/// assert_eq!(out.set_aside, None);
+/// # Ok::<(), CoreError>(())
+/// ```
 pub struct RunOutput<T: Trainer> {
     /// The trainer, as the run left it.
     pub trainer: T,
@@ -473,6 +804,16 @@ where
 }
 
 /// How a run shows its progress (see [`RunRecord`]).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Progress, RunRecord};
+/// assert_eq!(Progress::default(), Progress::Quiet);
+/// // Log lines every 10 iterations when runs share rayon's pool, else a bar.
+/// let record = RunRecord::new("ppo [64,64]").progress(Progress::Auto { every: 10 });
+/// assert_eq!(record.progress, Progress::Auto { every: 10 });
+/// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Progress {
     /// Nothing is shown.
@@ -547,6 +888,40 @@ impl RunRecord {
 }
 
 /// Runs a [`Trainer`]: the loop, its limit, observers and checkpoints.
+///
+/// # Examples
+///
+/// A run cut short resumes from its checkpoint:
+///
+/// ```
+/// use caaps_core::{Executor, Termination};
+/// # use caaps_core::{CoreError, Metrics, Rng, Trainer};
+/// # struct Count;
+/// # impl Trainer for Count {
+/// #     type Problem = ();
+/// #     type State = usize;
+/// #     type Error = CoreError;
+/// #     fn name(&self) -> &'static str { "count" }
+/// #     fn max_iters(&self) -> usize { 10 }
+/// #     fn init(&mut self, _: &(), _: &mut Rng) -> Result<usize, CoreError> { Ok(0) }
+/// #     fn next_iter(&mut self, _: &(), n: &mut usize, _: &mut Rng) -> Result<Metrics, CoreError> {
+/// #         *n += 1;
+/// #         Ok(Metrics::new().with("n", *n as f64))
+/// #     }
+/// # }
+/// // `Count` (its code hidden here; see `Trainer` for one in full) counts its
+/// // iterations in its state, reports the count as `n`, and stops after 10.
+/// let dir = tempfile::tempdir().unwrap();
+/// let ck = dir.path().join("checkpoint.json");
+/// let first = Executor::new(Count, 7).max_iters(4).checkpoint(&ck, 2).run(&())?;
+/// assert_eq!((first.iters, first.state), (4, 4));
+/// let rest = Executor::new(Count, 7).checkpoint(&ck, 2).run(&())?; // the same command
+/// assert_eq!((rest.iters, rest.state, rest.termination), (10, 10, Termination::MaxIters));
+/// // A run of another seed refuses the checkpoint.
+/// let other = Executor::new(Count, 8).checkpoint(&ck, 2).run(&());
+/// assert!(matches!(other, Err(CoreError::Checkpoint { .. })));
+/// # Ok::<(), CoreError>(())
+/// ```
 pub struct Executor<T: Trainer> {
     trainer: T,
     seed: u64,
@@ -588,6 +963,36 @@ impl<T: Trainer> Executor<T> {
     }
 
     /// Whether to resume from an existing checkpoint (default true).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::Executor;
+    /// # use caaps_core::{CoreError, Metrics, Rng, Trainer};
+    /// # struct Count;
+    /// # impl Trainer for Count {
+    /// #     type Problem = ();
+    /// #     type State = usize;
+    /// #     type Error = CoreError;
+    /// #     fn name(&self) -> &'static str { "count" }
+    /// #     fn max_iters(&self) -> usize { 10 }
+    /// #     fn init(&mut self, _: &(), _: &mut Rng) -> Result<usize, CoreError> { Ok(0) }
+    /// #     fn next_iter(&mut self, _: &(), n: &mut usize, _: &mut Rng) -> Result<Metrics, CoreError> {
+    /// #         *n += 1;
+    /// #         Ok(Metrics::new().with("n", *n as f64))
+    /// #     }
+    /// # }
+    /// // `Count` (its code hidden here; see `Trainer` for one in full) counts its
+    /// // iterations in its state, reports the count as `n`, and stops after 10.
+    /// let dir = tempfile::tempdir().unwrap();
+    /// let ck = dir.path().join("checkpoint.json");
+    /// Executor::new(Count, 0).max_iters(3).checkpoint(&ck, 1).run(&())?;
+    /// let resumed = Executor::new(Count, 0).max_iters(3).checkpoint(&ck, 1).run(&())?;
+    /// assert!(resumed.last_metrics.0.is_empty()); // finished already: no iteration
+    /// let fresh = Executor::new(Count, 0).max_iters(3).checkpoint(&ck, 1).resume(false).run(&())?;
+    /// assert_eq!(fresh.last_metrics.get("n"), Some(3.0)); // all three again
+    /// # Ok::<(), CoreError>(())
+    /// ```
     #[must_use]
     pub fn resume(mut self, yes: bool) -> Self {
         self.resume = yes;
@@ -597,6 +1002,36 @@ impl<T: Trainer> Executor<T> {
     /// Watches `flag` instead of the process-wide [`crate::stop::flag`]:
     /// when it is set (to a signal number), the run writes its checkpoint
     /// before the next iteration and returns [`CoreError::Interrupted`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use std::sync::{Arc, atomic::AtomicUsize};
+    /// use caaps_core::{Executor, trainer::read_checkpoint};
+    /// # use caaps_core::{CoreError, Metrics, Rng, Trainer};
+    /// # struct Count;
+    /// # impl Trainer for Count {
+    /// #     type Problem = ();
+    /// #     type State = usize;
+    /// #     type Error = CoreError;
+    /// #     fn name(&self) -> &'static str { "count" }
+    /// #     fn max_iters(&self) -> usize { 10 }
+    /// #     fn init(&mut self, _: &(), _: &mut Rng) -> Result<usize, CoreError> { Ok(0) }
+    /// #     fn next_iter(&mut self, _: &(), n: &mut usize, _: &mut Rng) -> Result<Metrics, CoreError> {
+    /// #         *n += 1;
+    /// #         Ok(Metrics::new().with("n", *n as f64))
+    /// #     }
+    /// # }
+    /// // `Count` (its code hidden here; see `Trainer` for one in full) counts its
+    /// // iterations in its state, reports the count as `n`, and stops after 10.
+    /// let dir = tempfile::tempdir().unwrap();
+    /// let ck = dir.path().join("checkpoint.json");
+    /// let flag = Arc::new(AtomicUsize::new(2)); // as if SIGINT had arrived
+    /// let e = Executor::new(Count, 0).checkpoint(&ck, 100).stop_flag(flag).run(&()).unwrap_err();
+    /// assert!(matches!(&e, CoreError::Interrupted { signal: 2, checkpoint: Some(_), .. }), "{e}");
+    /// assert_eq!(read_checkpoint::<usize>(&ck)?, (0, 0)); // written on the way out
+    /// # Ok::<(), CoreError>(())
+    /// ```
     #[must_use]
     pub fn stop_flag(mut self, flag: Arc<AtomicUsize>) -> Self {
         self.stop = flag;
@@ -613,6 +1048,38 @@ impl<T: Trainer> Executor<T> {
     /// Keeps the files and shows the progress `record` names: the
     /// checkpoint (resumed from when it exists), the metrics curve, and a
     /// progress bar or log lines.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{Executor, Progress, RunRecord};
+    /// # use caaps_core::{CoreError, Metrics, Rng, Trainer};
+    /// # struct Count;
+    /// # impl Trainer for Count {
+    /// #     type Problem = ();
+    /// #     type State = usize;
+    /// #     type Error = CoreError;
+    /// #     fn name(&self) -> &'static str { "count" }
+    /// #     fn max_iters(&self) -> usize { 10 }
+    /// #     fn init(&mut self, _: &(), _: &mut Rng) -> Result<usize, CoreError> { Ok(0) }
+    /// #     fn next_iter(&mut self, _: &(), n: &mut usize, _: &mut Rng) -> Result<Metrics, CoreError> {
+    /// #         *n += 1;
+    /// #         Ok(Metrics::new().with("n", *n as f64))
+    /// #     }
+    /// # }
+    /// // `Count` (its code hidden here; see `Trainer` for one in full) counts its
+    /// // iterations in its state, reports the count as `n`, and stops after 10.
+    /// let dir = tempfile::tempdir().unwrap();
+    /// let record = RunRecord::new("count")
+    ///     .checkpoint(dir.path().join("checkpoint.json"), 5)
+    ///     .metrics(dir.path().join("metrics.jsonl"))
+    ///     .progress(Progress::Quiet);
+    /// Executor::new(Count, 0).record(record).run(&())?;
+    /// let curve = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
+    /// assert_eq!(curve.lines().count(), 10);
+    /// assert!(dir.path().join("checkpoint.json").exists());
+    /// # Ok::<(), CoreError>(())
+    /// ```
     #[must_use]
     pub fn record(mut self, record: RunRecord) -> Self {
         if let Some((path, every)) = record.checkpoint {
@@ -645,12 +1112,44 @@ impl<T: Trainer> Executor<T> {
     /// trainer with its final state.
     ///
     /// # Errors
+    ///
     /// The trainer's own errors, unchanged; and, as core errors inside
     /// it: a checkpoint of another trainer, configuration or seed
     /// ([`CoreError::Checkpoint`]), a failing observer or file, a stop
     /// request ([`CoreError::Interrupted`], after writing the checkpoint)
     /// and a non-finite metric ([`CoreError::Diverged`], naming the last
     /// good checkpoint, which is kept).
+    ///
+    /// # Examples
+    ///
+    /// [`Executor`] shows a run resumed; here one diverges:
+    ///
+    /// ```
+    /// use caaps_core::{Executor, trainer::read_checkpoint};
+    /// # use caaps_core::{CoreError, Metrics, Rng, Trainer};
+    /// # struct Blowup;
+    /// # impl Trainer for Blowup {
+    /// #     type Problem = ();
+    /// #     type State = usize;
+    /// #     type Error = CoreError;
+    /// #     fn name(&self) -> &'static str { "blowup" }
+    /// #     fn max_iters(&self) -> usize { 10 }
+    /// #     fn init(&mut self, _: &(), _: &mut Rng) -> Result<usize, CoreError> { Ok(0) }
+    /// #     fn next_iter(&mut self, _: &(), n: &mut usize, _: &mut Rng) -> Result<Metrics, CoreError> {
+    /// #         *n += 1;
+    /// #         Ok(Metrics::new().with("loss", if *n == 4 { f64::NAN } else { 1.0 }))
+    /// #     }
+    /// # }
+    /// // `Blowup` (its code hidden here) counts its iterations in its state
+    /// // and reports `loss = NaN` at the fourth (index 3).
+    /// let dir = tempfile::tempdir().unwrap();
+    /// let ck = dir.path().join("checkpoint.json");
+    /// let e = Executor::new(Blowup, 0).checkpoint(&ck, 1).run(&()).unwrap_err();
+    /// assert!(matches!(&e, CoreError::Diverged { iter: 3, metric, .. } if metric == "loss"), "{e}");
+    /// // The bad iteration was not saved: the checkpoint after three stays.
+    /// assert_eq!(read_checkpoint::<usize>(&ck)?, (3, 3));
+    /// # Ok::<(), CoreError>(())
+    /// ```
     pub fn run(mut self, problem: &T::Problem) -> Result<RunOutput<T>, T::Error> {
         let max_iters = self.max_iters.unwrap_or_else(|| self.trainer.max_iters());
         let name = self.trainer.name();
