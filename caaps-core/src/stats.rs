@@ -152,6 +152,45 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
 }
 
+/// The mean of `xs`, summed in order; NaN for an empty input (a table
+/// shows it as `-`).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::stats::mean;
+/// assert_eq!(mean(&[1.0, 2.0, 6.0]), 3.0);
+/// assert!(mean(&[]).is_nan());
+/// ```
+pub fn mean(xs: &[f64]) -> f64 {
+    if xs.is_empty() {
+        f64::NAN
+    } else {
+        xs.iter().sum::<f64>() / xs.len() as f64
+    }
+}
+
+/// The upper median: the value at index `n / 2` of the sorted values (an
+/// observed value, never an interpolation; for an even count the upper of
+/// the two middle ones). Sorts `xs` in place; NaN for an empty input. The
+/// rover study reports query times with it.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::stats::upper_median;
+/// assert_eq!(upper_median(&mut [3.0, 1.0, 2.0]), 2.0);
+/// assert_eq!(upper_median(&mut [4.0, 1.0, 3.0, 2.0]), 3.0);
+/// assert!(upper_median(&mut []).is_nan());
+/// ```
+pub fn upper_median(xs: &mut [f64]) -> f64 {
+    if xs.is_empty() {
+        return f64::NAN;
+    }
+    xs.sort_by(f64::total_cmp);
+    xs[xs.len() / 2]
+}
+
 /// Interquartile mean: the mean of the middle 50% of the values, with the
 /// values at the 25% and 75% boundaries weighted by the part of them
 /// inside (`scipy.stats.trim_mean(x, 0.25)` for `n` a multiple of 4, the

@@ -90,14 +90,7 @@ fn check_cfas(cfas: &[f64]) -> Result<()> {
     Ok(())
 }
 
-/// The mean of `v`; NaN when empty (a table shows it as `-`).
-fn mean(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        f64::NAN
-    } else {
-        v.iter().sum::<f64>() / v.len() as f64
-    }
-}
+use caaps_core::stats::mean;
 
 /// The planner-facing checker of `kind`.
 fn checker_for(kind: CheckerKind, rover: &RoverConfig) -> Result<Box<dyn SafetyChecker>> {

@@ -227,12 +227,4 @@ pub fn run_placement(
     })
 }
 
-/// The median of `v` (the upper one of an even count; sorts `v`); NaN
-/// when empty.
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
+use caaps_core::stats::upper_median as median;
