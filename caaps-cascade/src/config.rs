@@ -19,6 +19,24 @@ use crate::error::{CascadeError, Result};
 /// The cascade (thesis future work 7; Bolukbasi et al. 2017, Guan et al.
 /// 2018): candidates run cheapest first, a gate after each stage decides to
 /// act with it or to escalate.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_cascade::CascadeConfig;
+///
+/// let c = CascadeConfig::default(); // every candidate by FLOPs, [8] gates, charged
+/// assert_eq!(
+///     (c.stages, c.gate_hidden.as_slice(), c.charge_gates, c.min_dwell),
+///     (None, &[8][..], true, 1)
+/// );
+///
+/// // In an experiment file, as the `[selector]` table.
+/// let t: CascadeConfig = toml::from_str("stages = [0, 2]\ngate_hidden = []\nmin_dwell = 3")?;
+/// assert_eq!((t.stages, t.gate_hidden.len(), t.min_dwell), (Some(vec![0, 2]), 0, 3));
+/// assert!(toml::from_str::<CascadeConfig>("stage = [0]").is_err()); // unknown field
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CascadeConfig {
@@ -54,6 +72,23 @@ impl CascadeConfig {
     pub const KIND: &'static str = "cascade";
 
     /// Checks the values that do not depend on the candidates.
+    ///
+    /// # Errors
+    ///
+    /// [`CascadeError::NoStages`] for an empty `stages` list,
+    /// [`CascadeError::BadShape`] for a zero width in `gate_hidden`, and
+    /// [`CascadeError::Zero`] for `min_dwell = 0`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cascade::{CascadeConfig, CascadeError};
+    ///
+    /// let empty = CascadeConfig { stages: Some(vec![]), ..Default::default() };
+    /// assert!(matches!(empty.validate(), Err(CascadeError::NoStages)));
+    /// let bad = CascadeConfig { gate_hidden: vec![0], ..Default::default() };
+    /// assert_eq!(bad.validate().unwrap_err().field(), Some("gate_hidden"));
+    /// ```
     pub fn validate(&self) -> Result<()> {
         if let Some(s) = &self.stages
             && s.is_empty()
@@ -69,6 +104,43 @@ impl CascadeConfig {
 
     /// The stages for `set`: the configured ones, checked (in range, no
     /// repeats, non-decreasing FLOPs), or every candidate sorted by FLOPs.
+    ///
+    /// # Errors
+    ///
+    /// Those of [`CascadeConfig::validate`];
+    /// [`CascadeError::StageOutOfRange`] for an index that is not a
+    /// candidate, [`CascadeError::DuplicateStage`] for a candidate listed
+    /// twice and [`CascadeError::StagesNotByCost`] for a stage cheaper than
+    /// the one before it (all with field `stages`).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cascade::{CascadeConfig, CascadeError};
+    /// use caaps_core::PolicySet;
+    /// use caaps_core::testing::constant_policy;
+    ///
+    /// // Two candidates: a linear one (2 FLOPs) and a [8] one (32 FLOPs).
+    /// let set = PolicySet::new(vec![
+    ///     ("cheap".into(), constant_policy(&[], 1.0)),
+    ///     ("dear".into(), constant_policy(&[8], -1.0)),
+    /// ])?;
+    /// assert_eq!(CascadeConfig::default().stages_for(&set)?, [0, 1]);
+    /// let stages = |s: Vec<usize>| {
+    ///     CascadeConfig { stages: Some(s), ..Default::default() }.stages_for(&set)
+    /// };
+    /// assert_eq!(stages(vec![1])?, [1]); // a cascade may skip candidates
+    /// assert!(matches!(
+    ///     stages(vec![1, 0]),
+    ///     Err(CascadeError::StagesNotByCost { index: 0, flops: 2, previous: 32 })
+    /// ));
+    /// assert!(matches!(stages(vec![0, 0]), Err(CascadeError::DuplicateStage { index: 0 })));
+    /// assert!(matches!(
+    ///     stages(vec![0, 2]),
+    ///     Err(CascadeError::StageOutOfRange { index: 2, candidates: 2 })
+    /// ));
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
     pub fn stages_for<P: caaps_core::Policy>(&self, set: &PolicySet<P>) -> Result<Vec<usize>> {
         self.validate()?;
         let flops = set.flops();
@@ -111,6 +183,19 @@ impl CascadeConfig {
 /// Budgets are fractions of the largest candidate's FLOPs per step: a
 /// budget `b` asks for `b * F_max` FLOPs per step on average over an
 /// episode, counting the selector's own FLOPs when `count_selector` is on.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_cascade::BudgetConfig;
+///
+/// let c = BudgetConfig::default();
+/// assert_eq!((c.budget_min, c.budget_max, c.curve_points, c.pacing_gain), (0.1, 0.9, 9, 1.0));
+/// let t: BudgetConfig =
+///     toml::from_str("budget_min = 0.2\nbudget_max = 0.6\ncount_selector = false")?;
+/// assert!(t.validate().is_ok() && !t.count_selector);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BudgetConfig {
@@ -167,6 +252,30 @@ impl BudgetConfig {
     pub const KIND: &'static str = "budget";
 
     /// Checks every value that does not depend on the candidates.
+    ///
+    /// # Errors
+    ///
+    /// [`CascadeError::NotPositive`] for `budget_min`, `budget_max`,
+    /// `gap_penalty` and `pacing_horizon`; [`CascadeError::EmptyBudgetRange`]
+    /// (field `budget_max`) for `budget_min >= budget_max`;
+    /// [`CascadeError::BadShape`] for a zero width in `hidden`;
+    /// [`CascadeError::Negative`] for `tolerance` and `pacing_gain`;
+    /// [`CascadeError::Zero`] for `min_dwell` and `curve_points`. Whether
+    /// `budget_max` can be realised depends on the candidates and is
+    /// checked by [`crate::BudgetTask::new`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cascade::{BudgetConfig, CascadeError};
+    ///
+    /// let empty = BudgetConfig { budget_min: 0.5, budget_max: 0.5, ..Default::default() };
+    /// let err = empty.validate().unwrap_err();
+    /// assert!(matches!(err, CascadeError::EmptyBudgetRange { .. }));
+    /// assert_eq!(err.field(), Some("budget_max"));
+    /// let bad = BudgetConfig { pacing_gain: -1.0, ..Default::default() };
+    /// assert_eq!(bad.validate().unwrap_err().field(), Some("pacing_gain"));
+    /// ```
     pub fn validate(&self) -> Result<()> {
         positive("budget_min", self.budget_min)?;
         positive("budget_max", self.budget_max)?;
@@ -196,6 +305,23 @@ impl BudgetConfig {
 
     /// The evaluation budgets: `curve_points` evenly spaced over
     /// `[budget_min, budget_max]` (the midpoint for one point).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cascade::BudgetConfig;
+    ///
+    /// let c = BudgetConfig {
+    ///     budget_min: 0.2,
+    ///     budget_max: 0.8,
+    ///     curve_points: 4,
+    ///     ..Default::default()
+    /// };
+    /// let b = c.curve_budgets();
+    /// assert!(b.iter().zip([0.2, 0.4, 0.6, 0.8]).all(|(x, y)| (x - y).abs() < 1e-12), "{b:?}");
+    /// let one = BudgetConfig { curve_points: 1, ..c };
+    /// assert_eq!(one.curve_budgets(), [0.5]);
+    /// ```
     pub fn curve_budgets(&self) -> Vec<f64> {
         let n = self.curve_points;
         if n <= 1 {
@@ -211,6 +337,20 @@ impl BudgetConfig {
 
 /// A selector variant of this crate, as an experiment file names it
 /// (`[selector] kind = "cascade"` or `kind = "budget"`).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_cascade::SelectorVariant;
+///
+/// let v: SelectorVariant =
+///     toml::from_str("kind = \"budget\"\nbudget_min = 0.3\nbudget_max = 0.2")?;
+/// assert!(matches!(&v, SelectorVariant::Budget(b) if b.budget_min == 0.3));
+/// assert_eq!(v.validate().unwrap_err().field(), Some("budget_max")); // an empty range
+/// let c: SelectorVariant = toml::from_str("kind = \"cascade\"")?;
+/// assert!(matches!(c, SelectorVariant::Cascade(_)) && c.validate().is_ok());
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum SelectorVariant {
@@ -222,6 +362,11 @@ pub enum SelectorVariant {
 
 impl SelectorVariant {
     /// Validates the inner configuration.
+    ///
+    /// # Errors
+    ///
+    /// Those of [`CascadeConfig::validate`] or [`BudgetConfig::validate`]
+    /// (see the type's example).
     pub fn validate(&self) -> Result<()> {
         match self {
             SelectorVariant::Cascade(c) => c.validate(),
@@ -232,6 +377,19 @@ impl SelectorVariant {
 
 /// How the cascade's gates are trained (`kind = "cem"` or
 /// `kind = "reinforce"`, with the trainers' own configurations).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_cascade::CascadeTrainer;
+///
+/// assert_eq!(CascadeTrainer::default().kind(), "cem"); // Table A.2's CEM
+/// let t: CascadeTrainer =
+///     toml::from_str("kind = \"reinforce\"\niterations = 80\nlearning_rate = 0.05")?;
+/// assert!(matches!(&t, CascadeTrainer::Reinforce(r) if r.iterations == 80));
+/// assert_eq!(t.kind(), "reinforce");
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum CascadeTrainer {
@@ -242,7 +400,7 @@ pub enum CascadeTrainer {
 }
 
 impl CascadeTrainer {
-    /// The `kind` name.
+    /// The `kind` name (see the type's example).
     pub fn kind(&self) -> &'static str {
         match self {
             CascadeTrainer::Cem(_) => "cem",
@@ -251,6 +409,24 @@ impl CascadeTrainer {
     }
 
     /// Validates the trainer's configuration.
+    ///
+    /// # Errors
+    ///
+    /// [`CascadeError::Cem`] with caaps-cem's rejection, or
+    /// [`CascadeError::Pg`] with caaps-pg's; [`CascadeError::field`] names
+    /// the field either way.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cascade::{CascadeError, CascadeTrainer};
+    /// use caaps_cem::CemConfig;
+    ///
+    /// let t = CascadeTrainer::Cem(CemConfig::default().samples(10).elites(20));
+    /// let err = t.validate().unwrap_err();
+    /// assert!(matches!(err, CascadeError::Cem(_)));
+    /// assert_eq!(err.field(), Some("elites"));
+    /// ```
     pub fn validate(&self) -> Result<()> {
         match self {
             CascadeTrainer::Cem(c) => {

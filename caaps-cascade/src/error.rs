@@ -11,6 +11,23 @@ use thiserror::Error;
 /// each naming its field ([`CascadeError::field`]); they are returned by
 /// [`crate::CascadeConfig::validate`] and [`crate::BudgetConfig::validate`].
 /// The others wrap the errors of the crates this one builds on.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_cascade::{CascadeConfig, CascadeError};
+/// use caaps_core::CoreError;
+///
+/// let err = CascadeConfig { min_dwell: 0, ..Default::default() }.validate().unwrap_err();
+/// assert!(matches!(err, CascadeError::Zero { field: "min_dwell" }));
+/// assert_eq!(err.to_string(), "invalid config value for `min_dwell`: must be at least 1");
+///
+/// // Inside core's objectives and agent factories it travels as a core
+/// // error, and comes back whole.
+/// let core = CoreError::from(err);
+/// let back = core.downcast_ref::<CascadeError>().unwrap();
+/// assert_eq!(back.field(), Some("min_dwell"));
+/// ```
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum CascadeError {
@@ -132,7 +149,8 @@ pub enum CascadeError {
 
 impl CascadeError {
     /// The configuration field a rejection is about (`None` for errors
-    /// that are not about a config value).
+    /// that are not about a config value); the wrapped CEM and
+    /// policy-gradient rejections name theirs (see the type's example).
     pub fn field(&self) -> Option<&'static str> {
         match self {
             CascadeError::NoStages

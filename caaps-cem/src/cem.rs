@@ -102,6 +102,25 @@ impl Default for Cem<'_> {
 
 /// What one epoch's update saw and did; [`EpochStats::metrics`] is what
 /// the trainer reports.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_cem::{Cem, CemConfig};
+///
+/// let config = CemConfig::default().samples(4).elites(2);
+/// let cem = Cem::new(config.clone())?;
+/// let mut state = cem.initial_state(2)?;
+/// let population = vec![vec![1.0, 0.0], vec![3.0, 2.0], vec![-5.0, 9.0], vec![0.0, 0.0]];
+/// let stats = cem.update(&mut state, &population, &[1.0, 2.0, -1.0, 0.5])?;
+/// assert_eq!((stats.epoch, stats.best, stats.best_index), (0, 2.0, 1));
+/// assert_eq!((stats.mean, stats.elite_mean), (2.5 / 4.0, 1.5));
+///
+/// let metrics = stats.metrics(&config);
+/// let names: Vec<&str> = metrics.0.iter().map(|(n, _)| n.as_str()).collect();
+/// assert_eq!(names, ["best", "mean", "elite_mean", "mean_var"]);
+/// # Ok::<(), caaps_cem::CemError>(())
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct EpochStats {
     /// The epoch (0-based).
@@ -125,7 +144,7 @@ pub struct EpochStats {
 impl EpochStats {
     /// The metrics reported per epoch: `best`, `mean`, `elite_mean`,
     /// `mean_var`, then `noise` if a schedule is set and `best_so_far` with
-    /// `keep_best`.
+    /// `keep_best` (see the type's example).
     pub fn metrics(&self, config: &CemConfig) -> Metrics {
         let mut m = Metrics::new()
             .with("best", self.best)
@@ -144,11 +163,31 @@ impl EpochStats {
 
 impl<'a> Cem<'a> {
     /// A trainer with configuration `config`, validated here.
+    ///
+    /// # Errors
+    ///
+    /// Every rejection of [`CemConfig::check`], a [`CemError`] naming the
+    /// field ([`CemError::field`]).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cem::{Cem, CemConfig, CemError};
+    ///
+    /// let cem = Cem::new(CemConfig::default().samples(50).elites(5))?;
+    /// assert_eq!((cem.config().samples, cem.elite_weights().len()), (50, 5));
+    ///
+    /// let err = Cem::new(CemConfig::default().samples(0)).unwrap_err();
+    /// assert!(matches!(err, CemError::ZeroSamples));
+    /// assert_eq!(err.field(), Some("samples"));
+    /// # Ok::<(), CemError>(())
+    /// ```
     pub fn new(config: CemConfig) -> Result<Self> {
         Ok(Self::from_valid(config.check()?))
     }
 
-    /// A trainer from an already validated configuration.
+    /// A trainer from an already validated configuration (see
+    /// [`CemConfig::check`]'s example).
     pub fn from_valid(config: ValidCemConfig) -> Self {
         let weights = config.weights.weights(config.elites);
         Cem {
@@ -162,6 +201,30 @@ impl<'a> Cem<'a> {
     /// Starts the search at `mean` instead of `init_mean` in every
     /// coordinate (for example a policy's current weights); its length is
     /// checked against the objective at [`Trainer::init`].
+    ///
+    /// # Errors
+    ///
+    /// [`CemError::NonFiniteInitialMeanEntry`] (field `init_mean`) for a
+    /// NaN or infinite entry. A length that is not the objective's is
+    /// [`CemError::InitialMeanLength`], from [`Cem::initial_state`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cem::{Cem, CemConfig, CemError};
+    ///
+    /// let cem = Cem::new(CemConfig::default())?.with_initial_mean(vec![0.5, -0.5])?;
+    /// assert_eq!(cem.initial_state(2)?.mean, [0.5, -0.5]);
+    /// assert!(matches!(
+    ///     cem.initial_state(3),
+    ///     Err(CemError::InitialMeanLength { expected: 3, got: 2 })
+    /// ));
+    ///
+    /// let err =
+    ///     Cem::new(CemConfig::default())?.with_initial_mean(vec![0.0, f64::NAN]).unwrap_err();
+    /// assert_eq!(err.field(), Some("init_mean"));
+    /// # Ok::<(), CemError>(())
+    /// ```
     pub fn with_initial_mean(mut self, mean: Vec<f64>) -> Result<Self> {
         if let Some((index, value)) = mean.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(CemError::NonFiniteInitialMeanEntry {
@@ -173,18 +236,37 @@ impl<'a> Cem<'a> {
         Ok(self)
     }
 
-    /// The configuration.
+    /// The configuration (see [`Cem::new`]'s example).
     pub fn config(&self) -> &CemConfig {
         &self.config
     }
 
-    /// The elite weights, best elite first (they sum to 1).
+    /// The elite weights, best elite first (they sum to 1; see
+    /// [`CemConfig::check`]'s example).
     pub fn elite_weights(&self) -> &[f64] {
         &self.weights
     }
 
     /// The state before the first epoch for an objective of `dim`
     /// parameters.
+    ///
+    /// # Errors
+    ///
+    /// [`CemError::ZeroDimension`] for `dim = 0`, and
+    /// [`CemError::InitialMeanLength`] when an explicit initial mean
+    /// ([`Cem::with_initial_mean`]) is not `dim` long.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cem::{Cem, CemConfig, CemError};
+    ///
+    /// let cem = Cem::new(CemConfig::default().init_mean(1.0).init_var(0.5))?;
+    /// let state = cem.initial_state(3)?;
+    /// assert_eq!((state.mean, state.var, state.epoch), (vec![1.0; 3], vec![0.5; 3], 0));
+    /// assert!(matches!(cem.initial_state(0), Err(CemError::ZeroDimension)));
+    /// # Ok::<(), CemError>(())
+    /// ```
     pub fn initial_state(&self, dim: usize) -> Result<CemState> {
         if dim == 0 {
             return Err(CemError::ZeroDimension);
@@ -204,6 +286,29 @@ impl<'a> Cem<'a> {
 
     /// Draws the epoch's `samples` members from the state's distribution
     /// (see the type's docs for antithetic pairs and elitism).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cem::{Cem, CemConfig};
+    /// use caaps_core::rng::rng;
+    ///
+    /// let cem = Cem::new(CemConfig::default().samples(6).elites(2).antithetic(true))?;
+    /// let mut state = cem.initial_state(3)?;
+    /// state.mean = vec![1.0, -2.0, 0.5];
+    /// let population = cem.sample_population(&state, &mut rng(1));
+    /// assert_eq!(population.len(), 6);
+    /// // antithetic: member i + 3 is member i mirrored through the mean
+    /// for i in 0..3 {
+    ///     for j in 0..3 {
+    ///         let mid = 0.5 * (population[i][j] + population[i + 3][j]);
+    ///         assert!((mid - state.mean[j]).abs() < 1e-12);
+    ///     }
+    /// }
+    /// // the same generator draws the same members
+    /// assert_eq!(population, cem.sample_population(&state, &mut rng(1)));
+    /// # Ok::<(), caaps_cem::CemError>(())
+    /// ```
     pub fn sample_population(&self, state: &CemState, rng: &mut Rng) -> Vec<Vec<f64>> {
         let n = self.config.samples;
         let std: Vec<f64> = state.var.iter().map(|v| v.sqrt()).collect();
@@ -248,6 +353,22 @@ impl<'a> Cem<'a> {
     /// from `rng`, then member `i` gets `derive_seed(base, _, i)` (never a
     /// thread index), or every member the same seed with
     /// `common_random_numbers`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cem::{Cem, CemConfig};
+    /// use caaps_core::rng::rng;
+    ///
+    /// let own = Cem::new(CemConfig::default().samples(4).elites(1))?;
+    /// let seeds = own.evaluation_seeds(4, &mut rng(0));
+    /// assert!((1..4).all(|i| !seeds[..i].contains(&seeds[i]))); // one seed per member
+    ///
+    /// let crn = Cem::new(CemConfig::default().samples(4).elites(1).common_random_numbers(true))?;
+    /// let shared = crn.evaluation_seeds(4, &mut rng(0));
+    /// assert_eq!(shared, [seeds[0]; 4]); // member 0's seed for everyone
+    /// # Ok::<(), caaps_cem::CemError>(())
+    /// ```
     pub fn evaluation_seeds(&self, n: usize, rng: &mut Rng) -> Vec<u64> {
         let base: u64 = rng.random();
         if self.config.common_random_numbers {
@@ -265,6 +386,38 @@ impl<'a> Cem<'a> {
     /// [`Cem::sample_population`] drew (members changed, added or removed)
     /// as long as it has at least `elites` members of the state's
     /// dimension.
+    ///
+    /// # Errors
+    ///
+    /// [`CemError::FitnessLength`] when `fitness` and `population` differ
+    /// in length, [`CemError::TooFewMembers`] for fewer members than
+    /// elites, [`CemError::MemberLength`] for a member of another
+    /// dimension, and [`CemError::NonFiniteFitness`] for a NaN or infinite
+    /// fitness. The state is unchanged on error.
+    ///
+    /// # Examples
+    ///
+    /// The two best of four members are the elites; the mean and variance
+    /// are theirs:
+    ///
+    /// ```
+    /// use caaps_cem::{Cem, CemConfig, CemError};
+    ///
+    /// let cem = Cem::new(CemConfig::default().samples(4).elites(2))?;
+    /// let mut state = cem.initial_state(2)?;
+    /// let population = vec![vec![1.0, 0.0], vec![3.0, 2.0], vec![-5.0, 9.0], vec![0.0, 0.0]];
+    /// cem.update(&mut state, &population, &[1.0, 2.0, -1.0, 0.5])?;
+    /// assert_eq!(
+    ///     (state.mean.as_slice(), state.var.as_slice()),
+    ///     (&[2.0, 1.0][..], &[1.0, 1.0][..])
+    /// );
+    /// assert_eq!((state.epoch, state.evaluations), (1, 4));
+    ///
+    /// let err = cem.update(&mut state, &population, &[1.0, f64::NAN, 0.0, 0.0]).unwrap_err();
+    /// assert!(matches!(err, CemError::NonFiniteFitness { index: 1, .. }));
+    /// assert_eq!(state.epoch, 1);
+    /// # Ok::<(), CemError>(())
+    /// ```
     pub fn update(
         &self,
         state: &mut CemState,
@@ -356,6 +509,41 @@ impl<'a> Cem<'a> {
 
     /// One whole epoch on `problem` (what [`Trainer::next_iter`] runs),
     /// with the typed error.
+    ///
+    /// # Errors
+    ///
+    /// [`CemError::StateDimension`] when the state's dimension is not the
+    /// objective's, the objective's or evaluator's own failure
+    /// ([`CemError::Core`]), and those of [`Cem::update`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cem::{Cem, CemConfig, CemError};
+    /// use caaps_core::rng::rng;
+    /// use caaps_core::{BlackBox, FnObjective, SerialEvaluator};
+    ///
+    /// // Maximise -|x|^2 in 2 dimensions, ten epochs by hand.
+    /// let objective =
+    ///     FnObjective::new(2, |x: &[f64], _seed| -x.iter().map(|v| v * v).sum::<f64>());
+    /// let problem = BlackBox::new(&objective, &SerialEvaluator);
+    /// let cem = Cem::new(CemConfig::default().samples(30).elites(5))?;
+    /// let mut state = cem.initial_state(2)?;
+    /// let mut r = rng(0);
+    /// for _ in 0..10 {
+    ///     cem.epoch(&problem, &mut state, &mut r)?;
+    /// }
+    /// assert_eq!((state.epoch, state.evaluations), (10, 300));
+    /// assert!(state.mean.iter().all(|m| m.abs() < 0.1), "{:?}", state.mean);
+    /// assert!(state.mean_var() < 0.1); // from 10: the search narrowed
+    ///
+    /// let mut wrong = cem.initial_state(3)?;
+    /// assert!(matches!(
+    ///     cem.epoch(&problem, &mut wrong, &mut r),
+    ///     Err(CemError::StateDimension { expected: 2, got: 3 })
+    /// ));
+    /// # Ok::<(), CemError>(())
+    /// ```
     pub fn epoch(
         &self,
         problem: &BlackBox<'_>,
@@ -379,6 +567,34 @@ impl<'a> Cem<'a> {
 
     /// The answer of a run: the best sample seen with `keep_best` (once
     /// there is one), the distribution's mean otherwise.
+    ///
+    /// # Examples
+    ///
+    /// After a run, read it from the trainer and state the executor gives
+    /// back:
+    ///
+    /// ```
+    /// use caaps_cem::{Cem, CemConfig};
+    /// use caaps_core::{BlackBox, Executor, FnObjective, SerialEvaluator, Termination};
+    ///
+    /// // Maximise -(x - 3)^2.
+    /// let objective = FnObjective::new(1, |x: &[f64], _seed| -(x[0] - 3.0).powi(2));
+    /// let problem = BlackBox::new(&objective, &SerialEvaluator);
+    /// let config = CemConfig::default().samples(30).elites(6).epochs(15);
+    ///
+    /// let out = Executor::new(Cem::new(config.clone())?, 1).run(&problem)?;
+    /// assert_eq!(out.termination, Termination::MaxIters);
+    /// let x = out.trainer.solution(&out.state);
+    /// assert!((x[0] - 3.0).abs() < 1e-3, "{x:?}");
+    /// assert_eq!(x, out.state.mean.as_slice()); // Algorithm 2: the mean
+    ///
+    /// // With `keep_best`: the best sample ever evaluated.
+    /// let out = Executor::new(Cem::new(config.keep_best(true))?, 1).run(&problem)?;
+    /// let best = out.state.best.as_ref().unwrap();
+    /// assert_eq!(out.trainer.solution(&out.state), best.params.as_slice());
+    /// assert!(best.fitness > -1e-4);
+    /// # Ok::<(), caaps_cem::CemError>(())
+    /// ```
     pub fn solution<'s>(&self, state: &'s CemState) -> &'s [f64] {
         match (&state.best, self.config.keep_best) {
             (Some(b), true) => &b.params,

@@ -40,6 +40,30 @@ use crate::error::{CemError, Result};
 /// sepCEM (Pourchot & Sigaud 2019) adds a "damping" that decays
 /// exponentially from `1e-3` towards `1e-5` with rate `0.95`:
 /// [`NoiseSchedule::cem_rl`].
+///
+/// # Examples
+///
+/// ```
+/// use caaps_cem::{Cem, CemConfig, NoiseSchedule};
+///
+/// let z = NoiseSchedule::szita_lorincz();
+/// assert_eq!((z.at(0), z.at(60)), (5.0, 0.0)); // max(5 - t/10, 0)
+///
+/// // The noise keeps the variance up where the elites agree.
+/// let config = CemConfig::default()
+///     .samples(2)
+///     .elites(2)
+///     .noise(Some(NoiseSchedule::Constant { value: 0.25 }));
+/// let cem = Cem::new(config)?;
+/// let mut state = cem.initial_state(1)?;
+/// cem.update(&mut state, &[vec![1.0], vec![1.0]], &[0.0, 1.0])?;
+/// assert_eq!(state.var, [0.25]); // fitted variance 0, plus the noise
+///
+/// // Bad amounts are refused with the field's name.
+/// let bad = CemConfig::default().noise(Some(NoiseSchedule::Constant { value: -1.0 }));
+/// assert_eq!(bad.check().unwrap_err().field(), Some("noise.value"));
+/// # Ok::<(), caaps_cem::CemError>(())
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum NoiseSchedule {
@@ -69,6 +93,15 @@ pub enum NoiseSchedule {
 
 impl NoiseSchedule {
     /// Szita & Lorincz's decreasing noise `max(5 - t/10, 0)`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cem::NoiseSchedule;
+    /// let z = NoiseSchedule::szita_lorincz();
+    /// assert_eq!(z, NoiseSchedule::Linear { start: 5.0, decrease: 0.1 });
+    /// assert!((z.at(20) - 3.0).abs() < 1e-12);
+    /// ```
     pub fn szita_lorincz() -> Self {
         NoiseSchedule::Linear {
             start: 5.0,
@@ -77,6 +110,16 @@ impl NoiseSchedule {
     }
 
     /// CEM-RL sepCEM's damping: from `1e-3` towards `1e-5`, rate `0.95`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cem::NoiseSchedule;
+    /// let z = NoiseSchedule::cem_rl();
+    /// // one decay step before the first update: 0.95 * 1e-3 + 0.05 * 1e-5
+    /// assert!((z.at(0) - 9.505e-4).abs() < 1e-15);
+    /// assert!((z.at(1000) - 1e-5).abs() < 1e-15); // the limit
+    /// ```
     pub fn cem_rl() -> Self {
         NoiseSchedule::Exponential {
             start: 1e-3,
@@ -86,6 +129,15 @@ impl NoiseSchedule {
     }
 
     /// The noise `Z_t` added at the update of epoch `t` (0-based).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cem::NoiseSchedule;
+    /// assert_eq!(NoiseSchedule::Constant { value: 4.0 }.at(99), 4.0);
+    /// let linear = NoiseSchedule::Linear { start: 1.0, decrease: 0.25 };
+    /// assert_eq!([linear.at(0), linear.at(2), linear.at(9)], [1.0, 0.5, 0.0]);
+    /// ```
     pub fn at(&self, t: usize) -> f64 {
         match *self {
             NoiseSchedule::Constant { value } => value,
@@ -124,6 +176,27 @@ impl NoiseSchedule {
 }
 
 /// How the elites are weighted in the fit of mean and variance.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_cem::{Cem, CemConfig, EliteWeights};
+///
+/// let w = EliteWeights::Log.weights(3);
+/// assert!(w[0] > w[1] && w[1] > w[2]); // the best elite pulls hardest
+/// assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+///
+/// // Log weights move the mean towards the best elite.
+/// let fit = |weights: EliteWeights| -> Result<f64, caaps_cem::CemError> {
+///     let cem = Cem::new(CemConfig::default().samples(2).elites(2).weights(weights))?;
+///     let mut state = cem.initial_state(1)?;
+///     cem.update(&mut state, &[vec![0.0], vec![1.0]], &[0.0, 1.0])?;
+///     Ok(state.mean[0])
+/// };
+/// assert_eq!(fit(EliteWeights::Uniform)?, 0.5);
+/// assert!(fit(EliteWeights::Log)? > 0.5);
+/// # Ok::<(), caaps_cem::CemError>(())
+/// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EliteWeights {
@@ -139,6 +212,16 @@ pub enum EliteWeights {
 
 impl EliteWeights {
     /// The `e` weights, best elite first, summing to 1.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cem::EliteWeights;
+    /// assert_eq!(EliteWeights::Uniform.weights(4), [0.25; 4]);
+    /// // ln(3/1) : ln(3/2), normalised
+    /// let w = EliteWeights::Log.weights(2);
+    /// assert!((w[0] / w[1] - 3f64.ln() / 1.5f64.ln()).abs() < 1e-12);
+    /// ```
     pub fn weights(self, e: usize) -> Vec<f64> {
         let raw: Vec<f64> = match self {
             EliteWeights::Uniform => vec![1.0; e],
@@ -163,6 +246,30 @@ impl EliteWeights {
 /// Each field has a chainable setter of the same name
 /// (`CemConfig::default().samples(200).elites(10)`); [`CemConfig::check`]
 /// validates once.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_cem::{CemConfig, EliteWeights, NoiseSchedule};
+///
+/// let c = CemConfig::default().samples(200).elites(10).weights(EliteWeights::Log);
+/// assert_eq!((c.samples, c.elites, c.epochs, c.init_var), (200, 10, 100, 10.0));
+///
+/// // As a config file gives it: only what it changes.
+/// let t: CemConfig = toml::from_str(
+///     "samples = 200\nelites = 10\nweights = \"log\"\n\
+///  noise = { kind = \"linear\", start = 5.0, decrease = 0.1 }",
+/// )?;
+/// assert_eq!(t, c.clone().noise(Some(NoiseSchedule::szita_lorincz())));
+/// // unknown fields are rejected
+/// assert!(toml::from_str::<CemConfig>("sample = 200").is_err());
+///
+/// // Validation names the field of the first bad value.
+/// let err = c.elites(300).check().unwrap_err();
+/// assert_eq!(err.field(), Some("elites"));
+/// assert!(err.to_string().contains("300 elites cannot be chosen from 200 samples"));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CemConfig {
@@ -276,6 +383,29 @@ impl CemConfig {
 
     /// Checks every value without consuming the configuration; the first
     /// bad value is reported.
+    ///
+    /// # Errors
+    ///
+    /// One [`CemError`] variant per bad value, each naming its field
+    /// ([`CemError::field`]): [`CemError::ZeroSamples`],
+    /// [`CemError::ZeroElites`], [`CemError::ElitesExceedSamples`],
+    /// [`CemError::ZeroEpochs`], [`CemError::NonFiniteInitMean`],
+    /// [`CemError::NonPositiveInitVar`], [`CemError::InvalidVarFloor`],
+    /// [`CemError::AntitheticOddSamples`],
+    /// [`CemError::ElitismNeedsTwoSamples`], and for the noise schedule
+    /// [`CemError::InvalidNoise`] and [`CemError::InvalidNoiseTau`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cem::{CemConfig, CemError};
+    ///
+    /// let c = CemConfig::default().samples(9).elites(3).antithetic(true);
+    /// let err = c.check_ref().unwrap_err();
+    /// assert!(matches!(err, CemError::AntitheticOddSamples { samples: 9 }));
+    /// assert_eq!(err.field(), Some("antithetic"));
+    /// assert!(c.samples(10).check_ref().is_ok()); // mirrored pairs need an even count
+    /// ```
     pub fn check_ref(&self) -> Result<()> {
         if self.samples == 0 {
             return Err(CemError::ZeroSamples);
@@ -324,6 +454,25 @@ impl CemConfig {
     }
 
     /// Validates into the checked form the trainer is built from.
+    ///
+    /// # Errors
+    ///
+    /// As [`CemConfig::check_ref`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cem::{Cem, CemConfig};
+    ///
+    /// let valid = CemConfig::default().samples(50).elites(5).check()?;
+    /// assert_eq!(valid.samples, 50); // read through `Deref`
+    /// let cem = Cem::from_valid(valid);
+    /// assert_eq!(cem.elite_weights(), [0.2; 5]);
+    ///
+    /// let err = CemConfig::default().init_var(0.0).check().unwrap_err();
+    /// assert_eq!(err.field(), Some("init_var"));
+    /// # Ok::<(), caaps_cem::CemError>(())
+    /// ```
     pub fn check(self) -> Result<ValidCemConfig> {
         self.check_ref()?;
         Ok(ValidCemConfig(self))
@@ -332,12 +481,24 @@ impl CemConfig {
 
 /// A [`CemConfig`] that passed [`CemConfig::check`]; read it through
 /// `Deref`.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_cem::{CemConfig, ValidCemConfig};
+///
+/// let valid = ValidCemConfig::try_from(CemConfig::default().epochs(3))?;
+/// assert_eq!(valid.epochs, 3);
+/// assert_eq!(valid.into_inner(), CemConfig::default().epochs(3));
+/// assert!(ValidCemConfig::try_from(CemConfig::default().epochs(0)).is_err());
+/// # Ok::<(), caaps_cem::CemError>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(transparent)]
 pub struct ValidCemConfig(CemConfig);
 
 impl ValidCemConfig {
-    /// The configuration back, unchecked.
+    /// The configuration back, unchecked (see the type's example).
     pub fn into_inner(self) -> CemConfig {
         self.0
     }

@@ -9,6 +9,32 @@ use thiserror::Error;
 /// naming its field ([`CemError::field`]); they are returned by
 /// [`crate::CemConfig::check`] and [`crate::Cem::new`]. The others happen
 /// while training.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_cem::{Cem, CemConfig, CemError};
+/// use caaps_core::CoreError;
+///
+/// let err = Cem::new(CemConfig::default().var_floor(-1.0)).unwrap_err();
+/// assert!(matches!(err, CemError::InvalidVarFloor { value } if value == -1.0));
+/// assert_eq!(err.field(), Some("var_floor"));
+/// assert!(err.to_string().starts_with("invalid config value for `var_floor`"));
+///
+/// // Where core's error type is wanted, a rejection becomes its `Config`.
+/// match CoreError::from(err) {
+///     CoreError::Config { field, .. } => assert_eq!(field, "var_floor"),
+///     other => panic!("{other}"),
+/// }
+///
+/// // A training error names no field.
+/// let cem = Cem::new(CemConfig::default().samples(2).elites(2))?;
+/// let mut state = cem.initial_state(1)?;
+/// let err = cem.update(&mut state, &[vec![0.0]], &[1.0]).unwrap_err();
+/// assert!(matches!(err, CemError::TooFewMembers { members: 1, elites: 2 }));
+/// assert_eq!(err.field(), None);
+/// # Ok::<(), CemError>(())
+/// ```
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum CemError {
@@ -155,7 +181,8 @@ pub enum CemError {
 
 impl CemError {
     /// The configuration field a rejection is about (as spelt in the
-    /// config), or `None` for errors that happen while training.
+    /// config), or `None` for errors that happen while training (see the
+    /// type's example).
     pub fn field(&self) -> Option<&'static str> {
         use CemError::*;
         Some(match self {

@@ -13,6 +13,18 @@
 use serde::{Deserialize, Serialize};
 
 /// Adam's hyperparameters.
+///
+/// [`Default`] is PyTorch's, except `eps = 1e-5` (Stable-Baselines3's PPO).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_nn::AdamConfig;
+///
+/// let cfg = AdamConfig { lr: 1e-2, ..AdamConfig::default() };
+/// assert_eq!((cfg.beta1, cfg.beta2, cfg.eps), (0.9, 0.999, 1e-5));
+/// assert_eq!(AdamConfig::default().lr, 3e-4);
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AdamConfig {
@@ -38,6 +50,24 @@ impl Default for AdamConfig {
 }
 
 /// Adam's moments and step count for one parameter vector.
+///
+/// # Examples
+///
+/// Minimising `|p|^2` from `(1, -2)`:
+///
+/// ```
+/// use caaps_nn::{Adam, AdamConfig};
+///
+/// let cfg = AdamConfig { lr: 0.1, ..AdamConfig::default() };
+/// let mut p = vec![1.0f32, -2.0];
+/// let mut adam = Adam::new(p.len());
+/// for _ in 0..300 {
+///     let g: Vec<f32> = p.iter().map(|x| 2.0 * x).collect();
+///     adam.step(&cfg, cfg.lr, &mut p, &g);
+/// }
+/// assert_eq!(adam.t, 300);
+/// assert!(p.iter().all(|x| x.abs() < 0.05), "{p:?}");
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Adam {
     /// First moments.
@@ -50,6 +80,13 @@ pub struct Adam {
 
 impl Adam {
     /// Zero moments for `n` parameters.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// let adam = caaps_nn::Adam::new(3);
+    /// assert_eq!((adam.m, adam.v, adam.t), (vec![0.0; 3], vec![0.0; 3], 0));
+    /// ```
     pub fn new(n: usize) -> Self {
         Adam {
             m: vec![0.0; n],
@@ -60,6 +97,28 @@ impl Adam {
 
     /// One step on `params` (descending `grad`) with step size `lr`
     /// (overriding `cfg.lr`, for schedules).
+    ///
+    /// # Examples
+    ///
+    /// With the bias correction, the first step moves every parameter by
+    /// about `lr` against the sign of its gradient, whatever the
+    /// gradient's scale:
+    ///
+    /// ```
+    /// use caaps_nn::{Adam, AdamConfig};
+    ///
+    /// let cfg = AdamConfig { eps: 1e-8, ..AdamConfig::default() };
+    /// let mut adam = Adam::new(2);
+    /// let mut p = [1.0f32, 1.0];
+    /// adam.step(&cfg, 0.1, &mut p, &[1000.0, -0.001]);
+    /// assert!((p[0] - 0.9).abs() < 1e-5 && (p[1] - 1.1).abs() < 1e-4, "{p:?}");
+    /// assert_eq!(adam.t, 1);
+    /// ```
+    ///
+    /// # Panics
+    ///
+    /// If `params` or `grad` is not as long as the moments
+    /// ([`Adam::new`]'s `n`).
     pub fn step(&mut self, cfg: &AdamConfig, lr: f64, params: &mut [f32], grad: &[f32]) {
         assert_eq!(params.len(), self.m.len());
         assert_eq!(grad.len(), self.m.len());

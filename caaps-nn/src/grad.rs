@@ -35,8 +35,29 @@ use faer::{Accum, MatMut, MatRef, Par};
 /// `matmul` (chosen by benchmark, see the crate docs), so the result does not
 /// depend on the number of threads.
 ///
+/// # Examples
+///
+/// ```
+/// use caaps_nn::grad::gemm_acc;
+///
+/// // C (2 x 2) += A (2 x 3) B (3 x 2)
+/// let a = [1.0f32, 2.0, 3.0, 4.0, 5.0, 6.0];
+/// let b = [1.0f32, 0.0, 0.0, 1.0, 1.0, 1.0];
+/// let mut c = [10.0f32; 4];
+/// gemm_acc(&mut c, &a, false, 2, 3, &b, 2);
+/// assert_eq!(c, [14.0, 15.0, 20.0, 21.0]); // 10 + A B: it accumulates
+///
+/// // The same A given as its transpose (a row-major 3 x 2 slice).
+/// let a_t = [1.0f32, 4.0, 2.0, 5.0, 3.0, 6.0];
+/// let mut d = [0.0f32; 4];
+/// gemm_acc(&mut d, &a_t, true, 2, 3, &b, 2);
+/// assert_eq!(d, [4.0, 5.0, 10.0, 11.0]);
+/// ```
+///
 /// # Panics
-/// If a slice does not match the shapes.
+///
+/// If a slice does not match the shapes (`c.len() != np * n`,
+/// `a.len() != np * nq` or `b.len() != nq * n`).
 pub fn gemm_acc(
     c: &mut [f32],
     a: &[f32],
@@ -57,6 +78,33 @@ pub fn gemm_acc(
 }
 
 /// Gradients of an [`Mlp`]'s weights and biases, shaped like its layers.
+///
+/// # Examples
+///
+/// The gradient of `L = sum of the outputs` of a linear network
+/// `y = x W + b` over two rows is the sum of the rows for `W` and the
+/// number of rows for `b`:
+///
+/// ```
+/// use caaps_core::{Activation, Head, Mlp};
+/// use caaps_nn::grad::{self, MlpGrad, Tape};
+///
+/// let net = Mlp::new(2, &[], 1, Activation::Tanh, Head::Linear);
+/// let mut g = MlpGrad::zeros_like(&net);
+/// assert_eq!(g.num_params(), net.num_params()); // 2 weights + 1 bias
+///
+/// let mut tape = Tape::new();
+/// grad::forward(&net, &[1.0, 2.0, 3.0, 4.0], 2, &mut tape);
+/// grad::backward(&net, &mut tape, &[1.0, 1.0], &mut g);
+/// let mut flat = vec![0.0f32; g.num_params()];
+/// g.write_flat(&mut flat);
+/// assert_eq!(flat, [4.0, 6.0, 2.0]); // dL/dW = x_0 + x_1, dL/db = 2
+///
+/// // `backward` adds: zero the gradient between minibatches.
+/// g.zero();
+/// g.write_flat(&mut flat);
+/// assert_eq!(flat, [0.0; 3]);
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct MlpGrad {
     /// One entry per layer, `w` input-major like [`Layer::w`].
@@ -64,7 +112,7 @@ pub struct MlpGrad {
 }
 
 impl MlpGrad {
-    /// Zero gradients for `mlp`.
+    /// Zero gradients for `mlp` (see the type's example).
     pub fn zeros_like(mlp: &Mlp) -> Self {
         MlpGrad {
             layers: mlp
@@ -75,7 +123,7 @@ impl MlpGrad {
         }
     }
 
-    /// Sets every entry to zero.
+    /// Sets every entry to zero (see the type's example).
     pub fn zero(&mut self) {
         for l in &mut self.layers {
             l.w.iter_mut().for_each(|x| *x = 0.0);
@@ -83,13 +131,19 @@ impl MlpGrad {
         }
     }
 
-    /// Number of entries (equal to [`Mlp::num_params`]).
+    /// Number of entries (equal to [`Mlp::num_params`]; see the type's
+    /// example).
     pub fn num_params(&self) -> usize {
         self.layers.iter().map(Layer::num_params).sum()
     }
 
     /// Writes the entries into `out` in the order of [`Mlp::params_flat`]
-    /// (per layer: weights input-major, then biases).
+    /// (per layer: weights input-major, then biases); see the type's
+    /// example.
+    ///
+    /// # Panics
+    ///
+    /// If `out` has fewer than [`MlpGrad::num_params`] entries.
     pub fn write_flat(&self, out: &mut [f32]) {
         let mut k = 0;
         for l in &self.layers {
@@ -103,6 +157,30 @@ impl MlpGrad {
 
 /// Copies the weights and biases of `mlp` into `out` (order of
 /// [`Mlp::params_flat`], in `f32`).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::rng::rng;
+/// use caaps_core::{Activation, Head, Mlp};
+/// use caaps_nn::grad;
+///
+/// let mut net = Mlp::new(3, &[4], 2, Activation::Tanh, Head::Linear);
+/// net.init_normal(&mut rng(1));
+/// let mut p = vec![0.0f32; net.num_params()];
+/// grad::read_params(&net, &mut p);
+/// let wide: Vec<f64> = p.iter().map(|x| *x as f64).collect();
+/// assert_eq!(wide, net.params_flat()); // the same order as core's view
+///
+/// // A step on the flat vector, written back.
+/// p.iter_mut().for_each(|x| *x = 0.5 * *x);
+/// grad::write_params(&mut net, &p);
+/// assert_eq!(net.layers()[0].w[0], p[0]);
+/// ```
+///
+/// # Panics
+///
+/// If `out` has fewer than [`Mlp::num_params`] entries.
 pub fn read_params(mlp: &Mlp, out: &mut [f32]) {
     let mut k = 0;
     for l in mlp.layers() {
@@ -114,7 +192,12 @@ pub fn read_params(mlp: &Mlp, out: &mut [f32]) {
 }
 
 /// Sets the weights and biases of `mlp` from `p` (order of
-/// [`Mlp::params_flat`]).
+/// [`Mlp::params_flat`]); the inverse of [`read_params`], whose example
+/// shows both.
+///
+/// # Panics
+///
+/// If `p` has fewer than [`Mlp::num_params`] entries.
 pub fn write_params(mlp: &mut Mlp, p: &[f32]) {
     let mut k = 0;
     for l in mlp.layers_mut() {
@@ -128,6 +211,20 @@ pub fn write_params(mlp: &mut Mlp, p: &[f32]) {
 /// The activations of a batch forward pass, kept for the backward pass,
 /// and the scratch the backward pass needs. Reuse one per network: it
 /// grows to the largest batch and then allocates nothing.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, Head, Mlp};
+/// use caaps_nn::grad::{self, Tape};
+///
+/// let net = Mlp::new(2, &[3], 4, Activation::Tanh, Head::Linear);
+/// let mut tape = Tape::new();
+/// assert_eq!((tape.rows(), tape.output().len()), (0, 0));
+/// grad::forward(&net, &[0.0; 5 * 2], 5, &mut tape);
+/// // the last batch's outputs stay on the tape for `backward`
+/// assert_eq!((tape.rows(), tape.output().len()), (5, 5 * 4));
+/// ```
 #[derive(Clone, Debug, Default)]
 pub struct Tape {
     rows: usize,
@@ -139,17 +236,18 @@ pub struct Tape {
 }
 
 impl Tape {
-    /// An empty tape.
+    /// An empty tape (see the type's example).
     pub fn new() -> Self {
         Self::default()
     }
 
-    /// Rows of the last forward pass.
+    /// Rows of the last forward pass (see the type's example).
     pub fn rows(&self) -> usize {
         self.rows
     }
 
-    /// The output of the last forward pass (`rows x out_dim`).
+    /// The output of the last forward pass (`rows x out_dim`; see the
+    /// type's example).
     pub fn output(&self) -> &[f32] {
         self.acts.last().map(Vec::as_slice).unwrap_or(&[])
     }
@@ -164,6 +262,33 @@ fn resize(v: &mut Vec<f32>, n: usize) {
 /// Forward pass of `mlp` on `rows` already normalised inputs `x`
 /// (`rows x obs_dim`, row-major); returns the outputs (`rows x out_dim`)
 /// and keeps the activations in `tape` for [`backward`].
+///
+/// # Examples
+///
+/// A batch gives, row by row, what core's one-observation
+/// [`Mlp::forward_f32`] gives (the same `tanh`):
+///
+/// ```
+/// use caaps_core::rng::rng;
+/// use caaps_core::{Activation, ForwardBuf, Head, Mlp};
+/// use caaps_nn::grad::{self, Tape};
+///
+/// let mut net = Mlp::new(3, &[8, 8], 2, Activation::Tanh, Head::Linear);
+/// net.init_normal(&mut rng(0));
+/// let x = [0.1f32, -0.4, 0.9, 1.0, 0.0, -1.0];
+/// let mut tape = Tape::new();
+/// let y = grad::forward(&net, &x, 2, &mut tape).to_vec();
+/// assert_eq!(y.len(), 2 * 2);
+/// let mut out = [0.0f32; 2];
+/// for (row, want) in x.chunks(3).zip(y.chunks(2)) {
+///     net.forward_f32(row, &mut ForwardBuf::default(), &mut out);
+///     assert!(out.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-5));
+/// }
+/// ```
+///
+/// # Panics
+///
+/// If `x.len() != rows * mlp.obs_dim()`.
 pub fn forward<'t>(mlp: &Mlp, x: &[f32], rows: usize, tape: &'t mut Tape) -> &'t [f32] {
     let layers = mlp.layers();
     let n = layers.len();
@@ -194,6 +319,47 @@ pub fn forward<'t>(mlp: &Mlp, x: &[f32], rows: usize, tape: &'t mut Tape) -> &'t
 /// Backward pass: given `dout = dL/d(output)` of the last [`forward`] on
 /// `tape` (same network, `rows x out_dim`), **adds** `dL/dW` and `dL/db`
 /// to `grad`.
+///
+/// # Examples
+///
+/// The gradient agrees with a finite difference of the loss
+/// `L = sum_r y_r` of a tanh network:
+///
+/// ```
+/// use caaps_core::rng::rng;
+/// use caaps_core::{Activation, Head, Mlp};
+/// use caaps_nn::grad::{self, MlpGrad, Tape};
+///
+/// let mut net = Mlp::new(2, &[4], 1, Activation::Tanh, Head::Linear);
+/// net.init_normal(&mut rng(3));
+/// let x = [0.5f32, -0.2, 0.1, 0.8, -0.7, 0.3];
+/// let loss = |net: &Mlp| grad::forward(net, &x, 3, &mut Tape::new()).iter().sum::<f32>();
+///
+/// let mut tape = Tape::new();
+/// grad::forward(&net, &x, 3, &mut tape);
+/// let mut g = MlpGrad::zeros_like(&net);
+/// grad::backward(&net, &mut tape, &[1.0; 3], &mut g);
+/// let mut flat = vec![0.0f32; g.num_params()];
+/// g.write_flat(&mut flat);
+///
+/// // dL/dw for the first weight, by central differences
+/// let mut p = vec![0.0f32; net.num_params()];
+/// grad::read_params(&net, &mut p);
+/// let eps = 1e-2;
+/// let mut shifted = net.clone();
+/// p[0] += eps;
+/// grad::write_params(&mut shifted, &p);
+/// let up = loss(&shifted);
+/// p[0] -= 2.0 * eps;
+/// grad::write_params(&mut shifted, &p);
+/// let down = loss(&shifted);
+/// assert!(((up - down) / (2.0 * eps) - flat[0]).abs() < 1e-2);
+/// ```
+///
+/// # Panics
+///
+/// If `dout.len()` is not `rows * mlp.out_dim()` of the last forward
+/// pass, or `grad` is not shaped like `mlp` ([`MlpGrad::zeros_like`]).
 pub fn backward(mlp: &Mlp, tape: &mut Tape, dout: &[f32], grad: &mut MlpGrad) {
     let layers = mlp.layers();
     let rows = tape.rows;
@@ -253,6 +419,12 @@ pub fn backward(mlp: &Mlp, tape: &mut Tape, dout: &[f32], grad: &mut MlpGrad) {
 }
 
 /// Euclidean norm of `g` (accumulated in `f64`).
+///
+/// # Examples
+///
+/// ```
+/// assert_eq!(caaps_nn::grad::l2_norm(&[3.0, 4.0]), 5.0);
+/// ```
 pub fn l2_norm(g: &[f32]) -> f64 {
     g.iter()
         .map(|x| (*x as f64) * (*x as f64))
@@ -263,6 +435,19 @@ pub fn l2_norm(g: &[f32]) -> f64 {
 /// Scales `g` so that its norm is at most `max_norm` (PyTorch's
 /// `clip_grad_norm_`: factor `max_norm / (norm + 1e-6)` when the norm
 /// exceeds it). Returns the norm before clipping.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_nn::grad::{clip_grad_norm, l2_norm};
+///
+/// let mut g = [3.0f32, 4.0];
+/// assert_eq!(clip_grad_norm(&mut g, 0.5), 5.0); // the norm before
+/// assert!((l2_norm(&g) - 0.5).abs() < 1e-6); // the norm after
+/// let mut small = [0.1f32, 0.1];
+/// clip_grad_norm(&mut small, 0.5);
+/// assert_eq!(small, [0.1, 0.1]); // below the limit: unchanged
+/// ```
 pub fn clip_grad_norm(g: &mut [f32], max_norm: f64) -> f64 {
     let norm = l2_norm(g);
     if norm > max_norm {

@@ -175,6 +175,27 @@ pub(crate) fn shape(field: &'static str, s: &[usize]) -> Result<()> {
 /// running standard deviation of the discounted return (PPO2's
 /// `VecNormalize`), advantages normalised per minibatch, Adam with
 /// `eps = 1e-5`, orthogonal initialisation, log std starting at 0.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::PpoConfig;
+///
+/// let table_a1 = PpoConfig::default();
+/// assert_eq!(
+///     (table_a1.frames_per_update, table_a1.n_minibatches, table_a1.updates),
+///     (32000, 32, 600)
+/// );
+///
+/// // A config file gives only what it changes; unknown fields are refused.
+/// let tiny: PpoConfig = serde_json::from_str(
+///     r#"{"updates": 2, "frames_per_update": 256, "n_minibatches": 4, "clip_range_vf": null}"#,
+/// )?;
+/// assert_eq!((tiny.clip_range_vf, tiny.gamma), (None, 0.99));
+/// assert!(tiny.validate().is_ok());
+/// assert!(serde_json::from_str::<PpoConfig>(r#"{"update": 2}"#).is_err());
+/// # Ok::<(), serde_json::Error>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PpoConfig {
@@ -289,6 +310,36 @@ impl Default for PpoConfig {
 impl PpoConfig {
     /// Checks every value; the first bad one is returned as a typed error
     /// naming its field.
+    ///
+    /// # Errors
+    ///
+    /// [`PgError::OutOfRange`] for `gamma` outside `(0, 1]`, `gae_lambda`
+    /// outside `[0, 1]` and a non-finite `init_log_std`;
+    /// [`PgError::NotPositive`] for `learning_rate`, `clip_range`,
+    /// `clip_range_vf`, `max_grad_norm`, `adam_eps` and `target_kl`;
+    /// [`PgError::Negative`] for `vf_coef` and `ent_coef`; [`PgError::Zero`]
+    /// for `n_epochs`, `n_minibatches`, `frames_per_update`, `updates`,
+    /// `num_envs` and (with `eval_every`) `eval_episodes`;
+    /// [`PgError::BadShape`] for `value_hidden`; [`PgError::Inconsistent`]
+    /// for a `value_warmup` that leaves no policy update, a
+    /// `frames_per_update` that is not a multiple of `num_envs`
+    /// (field `num_envs`) and fewer frames than `n_minibatches`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_pg::{PgError, PpoConfig};
+    ///
+    /// let bad = PpoConfig { gamma: 1.5, ..Default::default() };
+    /// let err = bad.validate().unwrap_err();
+    /// assert!(matches!(err, PgError::OutOfRange { field: "gamma", .. }));
+    /// assert_eq!(err.to_string(), "invalid config value for `gamma`: 1.5 is not in (0, 1]");
+    ///
+    /// let odd = PpoConfig { frames_per_update: 1001, num_envs: 2, ..Default::default() };
+    /// assert_eq!(odd.validate().unwrap_err().field(), Some("num_envs"));
+    /// let warm = PpoConfig { updates: 3, value_warmup: 3, ..Default::default() };
+    /// assert_eq!(warm.validate().unwrap_err().field(), Some("value_warmup"));
+    /// ```
     pub fn validate(&self) -> Result<()> {
         unit_half_open("gamma", self.gamma)?;
         unit_closed("gae_lambda", self.gae_lambda)?;
@@ -352,6 +403,17 @@ impl PpoConfig {
 }
 
 /// The baseline subtracted from REINFORCE's returns.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::{Baseline, ReinforceConfig};
+///
+/// assert_eq!(Baseline::default(), Baseline::Value);
+/// let c: ReinforceConfig = serde_json::from_str(r#"{"baseline": "mean"}"#)?;
+/// assert_eq!(c.baseline, Baseline::Mean);
+/// # Ok::<(), serde_json::Error>(())
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Baseline {
@@ -368,6 +430,19 @@ pub enum Baseline {
 
 /// REINFORCE (Williams 1992) on the softmax selector, with the augmented
 /// reward `r - w p(chosen)` of the task, a baseline and an entropy bonus.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::{Baseline, ReinforceConfig};
+///
+/// let c = ReinforceConfig { iterations: 30, ..Default::default() };
+/// assert_eq!((c.episodes_per_iter, c.baseline, c.gae_lambda), (8, Baseline::Value, 1.0));
+/// assert!(c.validate().is_ok());
+///
+/// let bad = ReinforceConfig { temperature: 0.0, ..c };
+/// assert_eq!(bad.validate().unwrap_err().field(), Some("temperature"));
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReinforceConfig {
@@ -426,6 +501,21 @@ impl Default for ReinforceConfig {
 
 impl ReinforceConfig {
     /// Checks every value.
+    ///
+    /// # Errors
+    ///
+    /// [`PgError::Zero`] for `iterations`, and those of
+    /// [`ReinforceConfig::validate_step`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_pg::{PgError, ReinforceConfig};
+    ///
+    /// let c = ReinforceConfig { iterations: 0, ..Default::default() };
+    /// assert!(matches!(c.validate(), Err(PgError::Zero { field: "iterations" })));
+    /// assert!(c.validate_step().is_ok()); // what the hybrid checks
+    /// ```
     pub fn validate(&self) -> Result<()> {
         count("iterations", self.iterations)?;
         self.validate_step()
@@ -433,6 +523,26 @@ impl ReinforceConfig {
 
     /// Checks the values used by one gradient step (all but
     /// `iterations`; the hybrid uses these).
+    ///
+    /// # Errors
+    ///
+    /// [`PgError::Zero`] for `episodes_per_iter` and `value_epochs`;
+    /// [`PgError::NotPositive`] for `learning_rate`, `temperature`,
+    /// `value_learning_rate` and `max_grad_norm`; [`PgError::Negative`] for
+    /// `entropy_coef` and `init_gain`; [`PgError::OutOfRange`] for
+    /// `baseline_decay` outside `[0, 1)` and `gae_lambda` outside `[0, 1]`;
+    /// [`PgError::BadShape`] for `value_hidden`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_pg::ReinforceConfig;
+    ///
+    /// let c = ReinforceConfig { value_hidden: vec![64, 0], ..Default::default() };
+    /// let err = c.validate_step().unwrap_err();
+    /// assert_eq!(err.field(), Some("value_hidden"));
+    /// assert!(err.to_string().contains("[64, 0]"));
+    /// ```
     pub fn validate_step(&self) -> Result<()> {
         count("episodes_per_iter", self.episodes_per_iter)?;
         positive("learning_rate", self.learning_rate)?;
@@ -450,6 +560,20 @@ impl ReinforceConfig {
 }
 
 /// A trainer configuration, chosen by `kind`.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::PgConfig;
+///
+/// let c: PgConfig = serde_json::from_str(r#"{"kind": "reinforce", "iterations": 0}"#)?;
+/// assert!(matches!(&c, PgConfig::Reinforce(r) if r.episodes_per_iter == 8));
+/// // `validate` checks the inner configuration
+/// assert_eq!(c.validate().unwrap_err().field(), Some("iterations"));
+/// // a `kind` that is not a trainer of this crate
+/// assert!(serde_json::from_str::<PgConfig>(r#"{"kind": "cem"}"#).is_err());
+/// # Ok::<(), serde_json::Error>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum PgConfig {
@@ -463,6 +587,11 @@ pub enum PgConfig {
 
 impl PgConfig {
     /// Validates the inner configuration.
+    ///
+    /// # Errors
+    ///
+    /// Those of [`PpoConfig::validate`], [`ReinforceConfig::validate`] or
+    /// [`crate::HybridConfig::validate`] (see the type's example).
     pub fn validate(&self) -> Result<()> {
         match self {
             PgConfig::Ppo(c) => c.validate(),

@@ -30,6 +30,30 @@ use caaps_core::streams::{
 };
 
 /// DAgger settings (`[policies.distill]` in a study config).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::{DistillConfig, PgError};
+///
+/// // A trimmed specialist linear policy next to a plainly distilled [64].
+/// let cfg = DistillConfig {
+///     students: Some(vec![vec![], vec![64]]),
+///     student_keep: Some(vec![0.5, 1.0]),
+///     ..Default::default()
+/// };
+/// cfg.validate()?;
+/// assert!(cfg.distils(&[]) && !cfg.distils(&[64, 64]));
+/// assert_eq!((cfg.keep_for(&[]), cfg.keep_for(&[64])), (0.5, 1.0));
+///
+/// // `student_keep` needs one value per student.
+/// let bad = DistillConfig { student_keep: Some(vec![0.5]), ..cfg };
+/// assert!(matches!(
+///     bad.validate(),
+///     Err(PgError::Inconsistent { field: "distill.student_keep", .. })
+/// ));
+/// # Ok::<(), PgError>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DistillConfig {
@@ -83,6 +107,30 @@ pub struct DistillConfig {
 /// Humanoid network that falls in a few episodes); PPO on the task's own
 /// reward, starting from the student's weights, log std and normaliser,
 /// trains it where it drifts.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::{DistillConfig, FinetuneConfig, PpoConfig};
+///
+/// let tune = FinetuneConfig {
+///     students: Some(vec![vec![64]]),
+///     ppo: PpoConfig { value_warmup: 5, learning_rate: 1e-4, ..Default::default() },
+///     ..Default::default()
+/// };
+/// assert!(tune.tunes(&[64]) && !tune.tunes(&[]));
+/// assert!(tune.validate().is_ok());
+///
+/// let cfg = DistillConfig { finetune: Some(tune), ..Default::default() };
+/// assert!(cfg.finetune_for(&[64]).is_some() && cfg.finetune_for(&[]).is_none());
+///
+/// // Its PPO settings are checked as PPO's.
+/// let bad = FinetuneConfig {
+///     ppo: PpoConfig { value_warmup: 600, ..Default::default() },
+///     ..Default::default()
+/// };
+/// assert_eq!(bad.validate().unwrap_err().field(), Some("value_warmup"));
+/// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FinetuneConfig {
@@ -105,7 +153,7 @@ pub struct FinetuneConfig {
 }
 
 impl FinetuneConfig {
-    /// Whether student `hidden` is fine-tuned.
+    /// Whether student `hidden` is fine-tuned (see the type's example).
     pub fn tunes(&self, hidden: &[usize]) -> bool {
         self.students
             .as_ref()
@@ -113,6 +161,13 @@ impl FinetuneConfig {
     }
 
     /// Checks the PPO settings and the students' shapes.
+    ///
+    /// # Errors
+    ///
+    /// [`PgError::BadShape`] (field `distill.finetune.students`),
+    /// [`PgError::OutOfRange`] for a non-finite `log_std` (field
+    /// `distill.finetune.log_std`), and those of [`PpoConfig::validate`]
+    /// (see the type's example).
     pub fn validate(&self) -> Result<()> {
         for s in self.students.iter().flatten() {
             crate::config::shape("distill.finetune.students", s)?;
@@ -150,7 +205,7 @@ impl Default for DistillConfig {
 }
 
 impl DistillConfig {
-    /// Whether `hidden` is to be distilled.
+    /// Whether `hidden` is to be distilled (see the type's example).
     pub fn distils(&self, hidden: &[usize]) -> bool {
         self.students
             .as_ref()
@@ -158,7 +213,7 @@ impl DistillConfig {
     }
 
     /// The `keep` of student `hidden`: its entry of `student_keep`, else
-    /// `keep`.
+    /// `keep` (see the type's example).
     pub fn keep_for(&self, hidden: &[usize]) -> f64 {
         match (&self.students, &self.student_keep) {
             (Some(s), Some(k)) => s
@@ -170,12 +225,35 @@ impl DistillConfig {
         }
     }
 
-    /// The fine-tuning of student `hidden`, if it is fine-tuned.
+    /// The fine-tuning of student `hidden`, if it is fine-tuned (see
+    /// [`FinetuneConfig`]'s example).
     pub fn finetune_for(&self, hidden: &[usize]) -> Option<&FinetuneConfig> {
         self.finetune.as_ref().filter(|f| f.tunes(hidden))
     }
 
     /// Checks every value.
+    ///
+    /// # Errors
+    ///
+    /// Every field is named with its `distill.` prefix:
+    /// [`PgError::Zero`] for `rounds`, `episodes_per_round`, `epochs` and
+    /// `batch_size`; [`PgError::NotPositive`] for `learning_rate`;
+    /// [`PgError::OutOfRange`] for `keep` or a `student_keep` value outside
+    /// `(0, 1]`, `beta0` outside `[0, 1]` and `beta_min` outside
+    /// `[0, beta0]`; [`PgError::Inconsistent`] for a `student_keep` without
+    /// one value per student and a fine-tuned student that is not a
+    /// student; and those of [`FinetuneConfig::validate`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_pg::DistillConfig;
+    ///
+    /// let bad = DistillConfig { beta0: 0.5, beta_min: 0.8, ..Default::default() };
+    /// let err = bad.validate().unwrap_err();
+    /// assert_eq!(err.field(), Some("distill.beta_min"));
+    /// assert!(err.to_string().contains("[0, beta0]"));
+    /// ```
     pub fn validate(&self) -> Result<()> {
         if let Some(f) = &self.finetune {
             f.validate()?;
@@ -255,6 +333,21 @@ impl DistillConfig {
     /// lists that pick the students and the teacher. What a student's file
     /// records (as JSON under [`RECIPE_KEY`]) and [`check_distilled_with`]
     /// compares.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_pg::DistillConfig;
+    ///
+    /// let cfg = DistillConfig {
+    ///     students: Some(vec![vec![], vec![64]]),
+    ///     student_keep: Some(vec![0.5, 1.0]),
+    ///     ..Default::default()
+    /// };
+    /// let recipe = cfg.for_student(&[]);
+    /// assert_eq!((recipe.keep, recipe.students, recipe.student_keep), (0.5, None, None));
+    /// assert_eq!(recipe.rounds, cfg.rounds);
+    /// ```
     pub fn for_student(&self, hidden: &[usize]) -> DistillConfig {
         DistillConfig {
             keep: self.keep_for(hidden),
@@ -280,6 +373,49 @@ pub const RECIPE_KEY: &str = "distill_config";
 /// ([`PgError::StaleModel`] names each differing field). Files that were
 /// not distilled, or written before the recipe was recorded, are taken as
 /// they are.
+///
+/// # Errors
+///
+/// [`PgError::StaleModel`] listing every difference (as
+/// `distill <field>: on file -> asked`), and [`PgError::Core`] for a file
+/// that cannot be read.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::model::{ModelMeta, save_policy};
+/// use caaps_core::{Activation, Head, Mlp};
+/// use caaps_pg::distill::RECIPE_KEY;
+/// use caaps_pg::{DistillConfig, PgError, check_distilled_with};
+///
+/// // A student file as a study writes it: the recipe, teacher and seed in
+/// // its metadata.
+/// let recipe = DistillConfig::default().for_student(&[]);
+/// let mut meta = ModelMeta::default();
+/// for (k, v) in [
+///     ("trainer", "distill".to_string()),
+///     (RECIPE_KEY, serde_json::to_string(&recipe)?),
+///     ("teacher", "[64,64]".to_string()),
+///     ("seed", "1".to_string()),
+/// ] {
+///     meta.extra.insert(k.to_string(), v);
+/// }
+/// let dir = tempfile::tempdir()?;
+/// let file = dir.path().join("policy_linear.safetensors");
+/// save_policy(&file, &Mlp::new(3, &[], 1, Activation::Tanh, Head::Gaussian), &meta)?;
+///
+/// check_distilled_with(&file, &recipe, "[64,64]", 1)?; // the same recipe: reused
+/// let other = DistillConfig { rounds: 4, ..recipe.clone() };
+/// let err = check_distilled_with(&file, &other, "[64]", 1).unwrap_err();
+/// assert!(matches!(err, PgError::StaleModel { .. }));
+/// let text = err.to_string();
+/// assert!(
+///     text.contains("distill rounds: 8 -> 4")
+///         && text.contains("distill teacher: [64,64] -> [64]"),
+///     "{text}"
+/// );
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn check_distilled_with(
     model: &std::path::Path,
     recipe: &DistillConfig,
@@ -305,6 +441,21 @@ pub fn check_distilled_with(
 }
 
 /// What a distillation run measured.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, Head, Mlp};
+/// use caaps_pg::{DistillConfig, distill};
+///
+/// let maker = caaps_envs::registry().maker("Pendulum-v1")?;
+/// let teacher = Mlp::new(3, &[8], 1, Activation::Tanh, Head::Gaussian);
+/// let cfg = DistillConfig { rounds: 2, episodes_per_round: 2, epochs: 2, ..Default::default() };
+/// let (_, report) = distill(&cfg, &teacher, &[], &maker, 0)?;
+/// assert_eq!(report.mse.len(), 2); // one per round
+/// assert_eq!(report.states, 2 * 2 * 200); // Pendulum's episodes are 200 steps
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct DistillReport {
     /// Mean squared error of the student on the data it was fitted to (the
@@ -316,6 +467,45 @@ pub struct DistillReport {
 
 /// Distils `teacher` into a new network of hidden widths `hidden` on the
 /// environments made by `maker`.
+///
+/// The student has the teacher's inputs, outputs, head, log std and
+/// observation normaliser; the result is a function of `seed` alone.
+///
+/// # Errors
+///
+/// Those of [`DistillConfig::validate`]; [`PgError::Core`] for an
+/// environment that cannot be made or refuses an action (a teacher of
+/// another environment) and for a stop request
+/// ([`caaps_core::CoreError::Interrupted`], checked between rounds).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::rng::rng;
+/// use caaps_core::{Activation, Head, Mlp};
+/// use caaps_pg::{DistillConfig, distill};
+///
+/// let maker = caaps_envs::registry().maker("Pendulum-v1")?;
+/// let mut teacher = Mlp::new(3, &[16], 1, Activation::Tanh, Head::Gaussian);
+/// teacher.init_orthogonal(1.0, &mut rng(0));
+/// let cfg = DistillConfig {
+///     rounds: 3,
+///     episodes_per_round: 2,
+///     epochs: 20,
+///     batch_size: 64,
+///     ..Default::default()
+/// };
+/// let (student, report) = distill(&cfg, &teacher, &[16], &maker, 1)?;
+/// assert_eq!((student.hidden(), student.head()), (&[16][..], Head::Gaussian));
+/// assert_eq!(student.log_std, teacher.log_std);
+/// // the student's error on the teacher's outputs shrinks round after round
+/// assert!(report.mse[2] < report.mse[0], "{:?}", report.mse);
+/// assert!(report.mse[2] < 0.01, "{:?}", report.mse);
+///
+/// // The same seed gives the same student.
+/// assert_eq!(distill(&cfg, &teacher, &[16], &maker, 1)?.0, student);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn distill(
     cfg: &DistillConfig,
     teacher: &Mlp,

@@ -8,6 +8,28 @@ use thiserror::Error;
 /// Configuration errors name the offending field as it is spelt in the
 /// config file (`learning_rate`, `n_minibatches`, ...); there is one variant
 /// per kind of bad value.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::CoreError;
+/// use caaps_pg::{PgError, PpoConfig};
+///
+/// let err = PpoConfig { n_minibatches: 0, ..Default::default() }.validate().unwrap_err();
+/// assert!(matches!(err, PgError::Zero { field: "n_minibatches" }));
+/// assert_eq!(err.field(), Some("n_minibatches"));
+///
+/// // Where core's error type is wanted, a rejection becomes its `Config`.
+/// match CoreError::from(err) {
+///     CoreError::Config { field, .. } => assert_eq!(field, "n_minibatches"),
+///     other => panic!("{other}"),
+/// }
+///
+/// // Other errors name no field.
+/// let unknown = caaps_pg::PpoProblem::new(&caaps_envs::registry(), "Nope-v0").err().unwrap();
+/// assert!(matches!(unknown, PgError::Core(CoreError::UnknownEnv { .. })));
+/// assert_eq!(unknown.field(), None);
+/// ```
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum PgError {
@@ -95,7 +117,9 @@ pub enum PgError {
 }
 
 impl PgError {
-    /// The config field a configuration error names, if it is one.
+    /// The config field a configuration error names, if it is one (see the
+    /// type's example); a CEM rejection inside the hybrid names the CEM
+    /// field.
     pub fn field(&self) -> Option<&'static str> {
         match self {
             PgError::NotPositive { field, .. }

@@ -59,6 +59,26 @@ use caaps_nn::adam::Adam;
 use caaps_core::streams::HYBRID_EVAL as STREAM_EVAL;
 
 /// Configuration of the hybrid.
+///
+/// [`Default`] is CEM-RL's split: 20 members of which half take 2
+/// REINFORCE steps each per generation (0.3 step size, GAE(0.9)), 5
+/// elites, 30 generations, initial variance 1.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::{HybridConfig, PgConfig};
+///
+/// let c = HybridConfig::default();
+/// assert_eq!((c.cem.samples, c.cem.elites, c.rl_fraction, c.pg_steps), (20, 5, 0.5, 2));
+///
+/// // In a config file, under `kind = "hybrid"`, with the CEM part nested.
+/// let c: PgConfig =
+///     serde_json::from_str(r#"{"kind": "hybrid", "cem": {"samples": 10, "elites": 20}}"#)?;
+/// // the CEM part is checked by caaps-cem's rules, named by its field
+/// assert_eq!(c.validate().unwrap_err().field(), Some("elites"));
+/// # Ok::<(), serde_json::Error>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct HybridConfig {
@@ -98,6 +118,23 @@ impl Default for HybridConfig {
 
 impl HybridConfig {
     /// Checks every value (the CEM part with caaps-cem's own checks).
+    ///
+    /// # Errors
+    ///
+    /// [`PgError::Inconsistent`] naming the CEM field (`samples`,
+    /// `elites`, ...) for a bad CEM part; [`PgError::OutOfRange`] for
+    /// `rl_fraction` outside `[0, 1]`; [`PgError::Zero`] for `pg_steps`;
+    /// and those of [`ReinforceConfig::validate_step`] for the REINFORCE
+    /// step.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_pg::HybridConfig;
+    ///
+    /// let bad = HybridConfig { rl_fraction: 1.5, ..Default::default() };
+    /// assert_eq!(bad.validate().unwrap_err().field(), Some("rl_fraction"));
+    /// ```
     pub fn validate(&self) -> Result<()> {
         self.cem.check_ref().map_err(|e| PgError::Inconsistent {
             field: e.field().unwrap_or("cem"),
@@ -110,6 +147,33 @@ impl HybridConfig {
 }
 
 /// Everything the hybrid needs to continue a run.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = PolicySet::new(vec![
+/// #     ("+1".into(), constant_policy(&[], 1.0)),
+/// #     ("-1".into(), constant_policy(&[], -1.0)),
+/// # ])?;
+/// # let task = SelectorTask::new(
+/// #     &sign_registry(), SignEnv::ID, Arc::new(set), &CostModel::Thesis, RolloutSpec::default(), 2, None,
+/// # )?;
+/// // `task`: the sign task of `Hybrid`'s example, 2 rollouts per fitness
+/// use caaps_core::Executor;
+/// use caaps_pg::{Hybrid, HybridConfig};
+///
+/// let out = Executor::new(Hybrid::new(HybridConfig::default())?, 0).max_iters(2).run(&task)?;
+/// let state = &out.state;
+/// assert_eq!((state.cem.epoch, state.cem.evaluations), (2, 2 * 20));
+/// assert_eq!(out.last_metrics.get("steps"), Some(state.steps as f64));
+/// let (best, fitness) = state.best.as_ref().unwrap();
+/// assert_eq!(best.len(), task.num_params());
+/// assert!(*fitness >= out.last_metrics.get("best").unwrap());
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HybridState {
     /// The CEM search distribution.
@@ -122,7 +186,48 @@ pub struct HybridState {
     pub best: Option<(Vec<f64>, f64)>,
 }
 
-/// The CEM-RL style hybrid trainer.
+/// The CEM-RL style hybrid trainer (the [module docs](self) give one
+/// generation).
+///
+/// # Examples
+///
+/// On the sign task, whose right selection is known: `x ~ U(-1, 1)` is
+/// observed and the reward is 1 when the action has the sign of `x`; one
+/// candidate always answers +1, the other -1.
+///
+/// ```
+/// use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// use caaps_core::{CostModel, Executor, PolicySet, RolloutSpec, SelectMode, SelectorTask};
+/// use caaps_pg::{Hybrid, HybridConfig, run_selector_episode};
+/// use std::sync::Arc;
+///
+/// let set = PolicySet::new(vec![
+///     ("+1".into(), constant_policy(&[], 1.0)),
+///     ("-1".into(), constant_policy(&[], -1.0)),
+/// ])?;
+/// let task = SelectorTask::new(
+///     &sign_registry(),
+///     SignEnv::ID,
+///     Arc::new(set),
+///     &CostModel::Thesis,
+///     RolloutSpec::default(),
+///     2,
+///     None,
+/// )?;
+///
+/// let cfg = HybridConfig::default();
+/// let out = Executor::new(Hybrid::new(cfg)?, 4).max_iters(10).run(&task)?;
+/// assert_eq!(out.iters, 10);
+///
+/// // The answer is the CEM mean, as a selector of the task's shape.
+/// let selector = task.factory.selector(Hybrid::solution(&out.state))?;
+/// let mut total = 0.0;
+/// for seed in 0..10 {
+///     total += run_selector_episode(&task, &selector, SelectMode::Argmax, seed)?.task_return;
+/// }
+/// assert!(total / 10.0 >= 18.5, "mean return {}", total / 10.0); // of 20
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub struct Hybrid {
     cfg: HybridConfig,
     cem: Cem<'static>,
@@ -130,6 +235,24 @@ pub struct Hybrid {
 
 impl Hybrid {
     /// A trainer; validates `cfg`.
+    ///
+    /// # Errors
+    ///
+    /// Those of [`HybridConfig::validate`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_pg::{Hybrid, HybridConfig, PgError};
+    ///
+    /// let mut cfg = HybridConfig::default();
+    /// cfg.cem.samples = 0;
+    /// let err = Hybrid::new(cfg).err().unwrap();
+    /// assert!(matches!(err, PgError::Inconsistent { field: "samples", .. }));
+    /// assert!(err.to_string().contains("cem: "));
+    /// assert_eq!(Hybrid::new(HybridConfig::default())?.config().pg_steps, 2);
+    /// # Ok::<(), PgError>(())
+    /// ```
     pub fn new(cfg: HybridConfig) -> Result<Self> {
         cfg.validate()?;
         let cem = Cem::new(cfg.cem.clone()).map_err(|e| PgError::Inconsistent {
@@ -139,12 +262,14 @@ impl Hybrid {
         Ok(Hybrid { cfg, cem })
     }
 
-    /// The configuration.
+    /// The configuration (see [`Hybrid::new`]'s example).
     pub fn config(&self) -> &HybridConfig {
         &self.cfg
     }
 
-    /// The answer of a run: the CEM mean (as CEM returns it).
+    /// The answer of a run: the CEM mean (as CEM returns it), the flat
+    /// parameters of a selector of the task's shape (see the type's
+    /// example).
     pub fn solution(state: &HybridState) -> &[f64] {
         &state.cem.mean
     }

@@ -23,6 +23,14 @@ use crate::error::Result;
 use crate::ppo::{BestPolicy, Ppo, PpoProblem};
 
 /// The name of a shape in model metadata: `"[]"`, `"[64]"`, `"[64,64]"`.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::shape_name;
+/// assert_eq!(shape_name(&[]), "[]");
+/// assert_eq!(shape_name(&[64, 64]), "[64,64]");
+/// ```
 pub fn shape_name(hidden: &[usize]) -> String {
     format!(
         "[{}]",
@@ -35,6 +43,14 @@ pub fn shape_name(hidden: &[usize]) -> String {
 }
 
 /// The file stem of a shape: `policy_linear`, `policy_64`, `policy_64x64`.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::{shape_stem, thesis_shapes};
+/// let stems: Vec<String> = thesis_shapes().iter().map(|h| shape_stem(h)).collect();
+/// assert_eq!(stems, ["policy_linear", "policy_64", "policy_64x64", "policy_64x64x64"]);
+/// ```
 pub fn shape_stem(hidden: &[usize]) -> String {
     if hidden.is_empty() {
         "policy_linear".into()
@@ -53,6 +69,17 @@ pub fn shape_stem(hidden: &[usize]) -> String {
 /// The run seed of one shape of a policy set: derived from the set's seed
 /// and the shape itself (not its position in the list), so training a
 /// subset of shapes gives the same policies.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::shape_seed;
+/// // the same shape, the same seed, wherever it is in the list
+/// assert_eq!(shape_seed(7, &[64]), shape_seed(7, &[64]));
+/// assert_ne!(shape_seed(7, &[64]), shape_seed(7, &[64, 64]));
+/// assert_ne!(shape_seed(7, &[64]), shape_seed(8, &[64]));
+/// assert_ne!(shape_seed(7, &[]), shape_seed(7, &[0])); // no two shapes collide
+/// ```
 pub fn shape_seed(seed: u64, hidden: &[usize]) -> u64 {
     let h = hidden
         .iter()
@@ -63,6 +90,14 @@ pub fn shape_seed(seed: u64, hidden: &[usize]) -> u64 {
 
 /// The thesis' four candidate shapes: `[]`, `[64]`, `[64, 64]`,
 /// `[64, 64, 64]` (`docs/THESIS.md#candidates-and-their-cost`).
+///
+/// # Examples
+///
+/// ```
+/// let shapes = caaps_pg::thesis_shapes();
+/// assert_eq!(shapes.len(), 4);
+/// assert_eq!((shapes[0].len(), shapes[3].as_slice()), (0, &[64, 64, 64][..]));
+/// ```
 pub fn thesis_shapes() -> Vec<Vec<usize>> {
     vec![vec![], vec![64], vec![64, 64], vec![64, 64, 64]]
 }
@@ -75,6 +110,41 @@ pub fn thesis_shapes() -> Vec<Vec<usize>> {
 /// [`PpoConfig::eval_every`] the saved policy is the best one evaluated
 /// (metadata `selected_update`, `selected_eval_return`). Returns the
 /// model path; an existing model file is not retrained.
+///
+/// # Errors
+///
+/// Those of [`Ppo::new`] and of the run ([`caaps_core::Executor::run`]:
+/// environment failures, a checkpoint of another configuration or seed, a
+/// diverged update, a stop request); [`crate::PgError::Core`] when a file cannot
+/// be written; and [`crate::PgError::StaleModel`] when the existing model file was
+/// trained on another environment, from another seed or with another
+/// config (the error lists what differs).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::{PgError, PpoConfig, train_policy};
+///
+/// let dir = tempfile::tempdir()?;
+/// let registry = caaps_envs::registry();
+/// let cfg =
+///     PpoConfig { updates: 2, frames_per_update: 256, n_minibatches: 4, ..Default::default() };
+/// let model = train_policy(&cfg, &registry, "CartPole-v1", &[8], dir.path(), 0, false)?;
+/// assert!(model.ends_with("policy_8.safetensors"));
+/// assert!(dir.path().join("policy_8.jsonl").exists()); // the training curve
+/// let (policy, meta) = caaps_core::model::load_policy(&model)?;
+/// assert_eq!((policy.hidden(), meta.extra["frames"].as_str()), (&[8][..], "512"));
+///
+/// // Asked again with the same settings, the file is reused; with others,
+/// // refused with what differs.
+/// assert_eq!(train_policy(&cfg, &registry, "CartPole-v1", &[8], dir.path(), 0, false)?, model);
+/// let other = PpoConfig { learning_rate: 1e-3, ..cfg };
+/// let err =
+///     train_policy(&other, &registry, "CartPole-v1", &[8], dir.path(), 0, false).unwrap_err();
+/// assert!(matches!(err, PgError::StaleModel { .. }));
+/// assert!(err.to_string().contains("learning_rate: 0.0003 -> 0.001"), "{err}");
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn train_policy(
     cfg: &PpoConfig,
     registry: &EnvRegistry,
@@ -145,6 +215,34 @@ fn run_ppo(
 }
 
 /// What [`finetune_policy`] gives back.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::rng::rng;
+/// use caaps_core::{Activation, Head, Mlp, RunningNorm};
+/// use caaps_pg::{PpoConfig, finetune_policy};
+///
+/// let dir = tempfile::tempdir()?;
+/// let mut start = Mlp::new(4, &[8], 2, Activation::Tanh, Head::Categorical);
+/// start.init_orthogonal(0.01, &mut rng(0));
+/// start.norm = Some(RunningNorm::new(4)); // as `normalize_obs` wants
+/// let cfg = PpoConfig {
+///     updates: 2,
+///     frames_per_update: 256,
+///     n_minibatches: 4,
+///     eval_every: 2,
+///     eval_episodes: 2,
+///     ..Default::default()
+/// };
+/// let registry = caaps_envs::registry();
+/// let tuned =
+///     finetune_policy(&cfg, &registry, "CartPole-v1", &start, dir.path(), "ft", 0, false)?;
+/// assert_eq!(tuned.frames, 512);
+/// let best = tuned.best.as_ref().unwrap(); // evaluated after update 2
+/// assert_eq!((best.update, &best.policy), (2, &tuned.policy));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct Finetuned {
     /// The policy to deploy (the best evaluated one with
@@ -161,6 +259,48 @@ pub struct Finetuned {
 /// `out_dir` (a rerun resumes from the checkpoint; one written for another
 /// starting policy or config is refused). Saves nothing else: the caller
 /// records how the result was made.
+///
+/// # Errors
+///
+/// Those of [`PpoProblem::new`], [`Ppo::new`], [`Ppo::starting_from`]
+/// (a policy that does not fit) and of the run; [`crate::PgError::Core`] when
+/// `out_dir` cannot be created or a file cannot be written; a checkpoint
+/// written for another starting policy, config or seed is refused
+/// ([`caaps_core::CoreError::Checkpoint`]).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::rng::rng;
+/// use caaps_core::{Activation, Head, Mlp, RunningNorm};
+/// use caaps_pg::{PpoConfig, finetune_policy};
+///
+/// let dir = tempfile::tempdir()?;
+/// let mut start = Mlp::new(4, &[8], 2, Activation::Tanh, Head::Categorical);
+/// start.init_orthogonal(0.01, &mut rng(0));
+/// start.norm = Some(RunningNorm::new(4));
+/// let cfg = PpoConfig {
+///     updates: 2,
+///     value_warmup: 1, // the value network first, the policy in update 2
+///     frames_per_update: 256,
+///     n_minibatches: 4,
+///     ..Default::default()
+/// };
+/// let registry = caaps_envs::registry();
+/// let tuned =
+///     finetune_policy(&cfg, &registry, "CartPole-v1", &start, dir.path(), "ft", 0, false)?;
+/// assert_ne!(tuned.policy.params_flat(), start.params_flat());
+/// assert!(dir.path().join("ft.ckpt.json").exists() && dir.path().join("ft.jsonl").exists());
+///
+/// // Another starting policy does not resume that checkpoint.
+/// let mut other = start.clone();
+/// other.layers_mut()[0].b[0] = 0.5;
+/// assert!(
+///     finetune_policy(&cfg, &registry, "CartPole-v1", &other, dir.path(), "ft", 0, false)
+///         .is_err()
+/// );
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[allow(clippy::too_many_arguments)]
 pub fn finetune_policy(
     cfg: &PpoConfig,
@@ -187,7 +327,29 @@ pub fn finetune_policy(
 /// Checks the model file that [`train_policy`] would reuse for `hidden` in
 /// `out_dir` (if there is one) against `cfg`, `env_id` and `seed`, without
 /// training anything: the error [`train_policy`] would give, before any
-/// other work is done ([`PgError::StaleModel`] names the differing fields).
+/// other work is done ([`crate::PgError::StaleModel`] names the differing fields).
+///
+/// # Errors
+///
+/// [`crate::PgError::StaleModel`] for a file trained otherwise, and
+/// [`crate::PgError::Core`] for a model file that cannot be read.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::{PpoConfig, check_policy_file, train_policy};
+///
+/// let dir = tempfile::tempdir()?;
+/// let cfg =
+///     PpoConfig { updates: 1, frames_per_update: 256, n_minibatches: 4, ..Default::default() };
+/// // no file yet: nothing to refuse
+/// check_policy_file(&cfg, "CartPole-v1", &[], dir.path(), 3)?;
+/// train_policy(&cfg, &caaps_envs::registry(), "CartPole-v1", &[], dir.path(), 3, false)?;
+/// check_policy_file(&cfg, "CartPole-v1", &[], dir.path(), 3)?;
+/// let err = check_policy_file(&cfg, "Acrobot-v1", &[], dir.path(), 4).unwrap_err().to_string();
+/// assert!(err.contains("env: CartPole-v1 -> Acrobot-v1") && err.contains("seed: "), "{err}");
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn check_policy_file(
     cfg: &PpoConfig,
     env_id: &str,
@@ -238,6 +400,40 @@ fn check_trained_with(model: &Path, cfg: &PpoConfig, env_id: &str, seed: u64) ->
 /// the policies do not depend on the number of threads), each saved as
 /// described in [`train_policy`]. Shapes whose model file exists are
 /// skipped. Returns the model paths in the order of `shapes`.
+///
+/// # Errors
+///
+/// Those of [`PpoConfig::validate`] before anything runs,
+/// [`crate::PgError::BadShape`] (field `shapes`) for a zero width,
+/// [`crate::PgError::Core`] when `out_dir` cannot be created, and those of
+/// [`train_policy`] for each shape.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::model::load_policy_set;
+/// use caaps_pg::{PpoConfig, train_policy_set};
+///
+/// let dir = tempfile::tempdir()?;
+/// let cfg =
+///     PpoConfig { updates: 2, frames_per_update: 256, n_minibatches: 4, ..Default::default() };
+/// let shapes = vec![vec![], vec![8]];
+/// let registry = caaps_envs::registry();
+/// let paths = train_policy_set(&cfg, &registry, "Pendulum-v1", &shapes, dir.path(), 0, false)?;
+/// assert!(
+///     paths[0].ends_with("policy_linear.safetensors")
+///         && paths[1].ends_with("policy_8.safetensors")
+/// );
+///
+/// // The candidate set, cheapest first, ready for a selector.
+/// let set = load_policy_set(&paths)?;
+/// assert_eq!((set.len(), set.names()), (2, &["[]".to_string(), "[8]".to_string()][..]));
+/// assert!(set.flops()[0] < set.flops()[1]);
+///
+/// let bad = train_policy_set(&cfg, &registry, "Pendulum-v1", &[vec![0]], dir.path(), 0, false);
+/// assert_eq!(bad.unwrap_err().field(), Some("shapes"));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn train_policy_set(
     cfg: &PpoConfig,
     registry: &EnvRegistry,

@@ -57,6 +57,18 @@ use caaps_core::streams::PPO_EVAL as STREAM_EVAL;
 use caaps_core::streams::PPO_SELECTION_SEED as SELECT_SEED;
 
 /// What PPO trains on: an environment (any id of a registry).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::PpoProblem;
+///
+/// let problem = PpoProblem::new(&caaps_envs::registry(), "CartPole-v1")?;
+/// assert_eq!(problem.env_id, "CartPole-v1");
+/// let env = (problem.maker)()?; // a fresh environment per call
+/// assert_eq!(env.observation_space().flat_dim(), 4);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone)]
 pub struct PpoProblem {
     /// The environment id (for model metadata).
@@ -67,6 +79,22 @@ pub struct PpoProblem {
 
 impl PpoProblem {
     /// The problem of environment `env_id` of `registry`.
+    ///
+    /// # Errors
+    ///
+    /// [`PgError::Core`] with [`caaps_core::CoreError::UnknownEnv`] (or
+    /// `UnavailableEnv`) when `registry` has no environment `env_id`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_pg::PpoProblem;
+    ///
+    /// let registry = caaps_envs::registry();
+    /// assert!(PpoProblem::new(&registry, "Pendulum-v1").is_ok());
+    /// let err = PpoProblem::new(&registry, "Pendulum-v9").err().unwrap();
+    /// assert!(err.to_string().starts_with(r#"unknown environment id "Pendulum-v9""#));
+    /// ```
     pub fn new(registry: &EnvRegistry, env_id: &str) -> Result<Self> {
         Ok(PpoProblem {
             env_id: env_id.to_string(),
@@ -77,6 +105,19 @@ impl PpoProblem {
 
 /// Running mean and variance of a scalar (the discounted return, for
 /// reward scaling), merged batch-wise as [`RunningNorm`] does.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::ppo::ScalarStats;
+///
+/// let mut s = ScalarStats::default(); // mean 0, variance 1, a tiny count
+/// s.update(&[1.0, 2.0, 3.0]);
+/// s.update(&[4.0, 5.0]);
+/// // the mean and population variance of 1..=5, up to the 1e-4 prior
+/// assert!((s.mean - 3.0).abs() < 1e-3 && (s.var - 2.0).abs() < 1e-3);
+/// assert!((s.count - 5.0).abs() < 1e-3);
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ScalarStats {
     /// Mean.
@@ -98,7 +139,8 @@ impl Default for ScalarStats {
 }
 
 impl ScalarStats {
-    /// Merges a batch of values.
+    /// Merges a batch of values (see the type's example; an empty batch
+    /// changes nothing).
     pub fn update(&mut self, xs: &[f64]) {
         if xs.is_empty() {
             return;
@@ -115,6 +157,26 @@ impl ScalarStats {
 }
 
 /// Everything PPO needs to continue a run.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::Executor;
+/// use caaps_pg::{Ppo, PpoConfig, PpoProblem};
+///
+/// let problem = PpoProblem::new(&caaps_envs::registry(), "CartPole-v1")?;
+/// let cfg =
+///     PpoConfig { updates: 2, frames_per_update: 256, n_minibatches: 4, ..Default::default() };
+/// let state = Executor::new(Ppo::new(cfg, &[8])?, 0).run(&problem)?.state;
+/// assert_eq!((state.updates, state.frames), (2, 512));
+/// assert_eq!(state.policy.hidden(), [8]);
+/// assert_eq!(state.value.hidden(), [64, 64]); // PpoConfig::value_hidden
+/// // Adam over the policy, its log std (none for CartPole's categorical head) and the value net
+/// assert_eq!(state.adam.m.len(), state.policy.num_params() + state.value.num_params());
+/// // without `eval_every` the last policy is the one to deploy
+/// assert!(state.best.is_none() && state.selected_policy() == &state.policy);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PpoState {
     /// The policy; its normaliser holds the statistics it was trained with.
@@ -140,6 +202,29 @@ pub struct PpoState {
 
 /// The policy with the highest mean evaluation return so far, kept by
 /// [`PpoConfig::eval_every`].
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::Executor;
+/// use caaps_pg::{Ppo, PpoConfig, PpoProblem};
+///
+/// let problem = PpoProblem::new(&caaps_envs::registry(), "CartPole-v1")?;
+/// let cfg = PpoConfig {
+///     updates: 2,
+///     frames_per_update: 256,
+///     n_minibatches: 4,
+///     eval_every: 1, // evaluate after every update
+///     eval_episodes: 2,
+///     ..Default::default()
+/// };
+/// let out = Executor::new(Ppo::new(cfg, &[8])?, 0).run(&problem)?;
+/// let best = out.state.best.as_ref().unwrap();
+/// assert!(best.update == 1 || best.update == 2);
+/// assert!(best.mean_return >= out.last_metrics.get("eval_return").unwrap());
+/// assert_eq!(out.state.selected_policy(), &best.policy);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BestPolicy {
     /// The policy as it was after update `update` (with its normaliser).
@@ -152,13 +237,42 @@ pub struct BestPolicy {
 
 impl PpoState {
     /// The policy to deploy: the best one kept by `eval_every` if any, else
-    /// the last one.
+    /// the last one (see [`BestPolicy`]'s example).
     pub fn selected_policy(&self) -> &Mlp {
         self.best.as_ref().map_or(&self.policy, |b| &b.policy)
     }
 }
 
 /// The PPO trainer for one policy shape.
+///
+/// Run it with core's [`caaps_core::Executor`] on a [`PpoProblem`]; the
+/// metrics of every update are the losses, returns and step rate, and the
+/// run checkpoints and resumes exactly.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Executor, Termination};
+/// use caaps_pg::{Ppo, PpoConfig, PpoProblem};
+///
+/// let problem = PpoProblem::new(&caaps_envs::registry(), "Pendulum-v1")?;
+/// let cfg =
+///     PpoConfig { updates: 2, frames_per_update: 256, n_minibatches: 4, ..Default::default() };
+/// let ppo = Ppo::new(cfg, &[16])?;
+/// assert_eq!((ppo.hidden(), ppo.config().updates), (&[16][..], 2));
+///
+/// let out = Executor::new(ppo, 3).run(&problem)?;
+/// assert_eq!((out.iters, out.termination), (2, Termination::MaxIters));
+/// assert_eq!(out.last_metrics.get("frames"), Some(512.0));
+/// assert!(out.last_metrics.get("policy_loss").unwrap().is_finite());
+/// // a Gaussian head for Pendulum's box action, with a learned log std
+/// assert_eq!(out.state.policy.log_std.len(), 1);
+///
+/// // The same seed gives the same run.
+/// let again = Executor::new(out.trainer, 3).run(&problem)?;
+/// assert_eq!(again.state, out.state);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub struct Ppo {
     cfg: PpoConfig,
     hidden: Vec<usize>,
@@ -214,6 +328,23 @@ struct LossStats {
 impl Ppo {
     /// A PPO trainer for a policy with hidden widths `hidden` (empty: a
     /// linear policy). Validates `cfg`.
+    ///
+    /// # Errors
+    ///
+    /// Those of [`PpoConfig::validate`], and [`PgError::BadShape`] (field
+    /// `hidden`) for a zero width in `hidden`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_pg::{Ppo, PpoConfig};
+    ///
+    /// assert!(Ppo::new(PpoConfig::default(), &[]).is_ok()); // a linear policy
+    /// let err = Ppo::new(PpoConfig::default(), &[64, 0]).err().unwrap();
+    /// assert_eq!(err.field(), Some("hidden"));
+    /// let bad = PpoConfig { learning_rate: -1.0, ..Default::default() };
+    /// assert_eq!(Ppo::new(bad, &[64]).err().unwrap().field(), Some("learning_rate"));
+    /// ```
     pub fn new(cfg: PpoConfig, hidden: &[usize]) -> Result<Self> {
         cfg.validate()?;
         crate::config::shape("hidden", hidden)?;
@@ -232,6 +363,48 @@ impl Ppo {
     /// usually wanted. `policy` must have this trainer's hidden widths and
     /// tanh activations; the environment's spaces are checked at
     /// [`Trainer::init`].
+    ///
+    /// # Errors
+    ///
+    /// [`PgError::BadInit`] when `policy` has other hidden widths than the
+    /// trainer, another activation, a non-finite weight, or an observation
+    /// normaliser where `normalize_obs` is off (or none where it is on).
+    /// At [`Trainer::init`] (so from [`caaps_core::Executor::run`]), also
+    /// [`PgError::BadInit`] for inputs, outputs or head that do not fit the
+    /// environment.
+    ///
+    /// # Examples
+    ///
+    /// A fine-tuning: during the [`PpoConfig::value_warmup`] updates only
+    /// the fresh value network trains, so the policy is still the one it
+    /// started from.
+    ///
+    /// ```
+    /// use caaps_core::Executor;
+    /// use caaps_pg::{PgError, Ppo, PpoConfig, PpoProblem};
+    ///
+    /// let problem = PpoProblem::new(&caaps_envs::registry(), "CartPole-v1")?;
+    /// let cfg = PpoConfig {
+    ///     updates: 2,
+    ///     frames_per_update: 256,
+    ///     n_minibatches: 4,
+    ///     ..Default::default()
+    /// };
+    /// let trained = Executor::new(Ppo::new(cfg.clone(), &[8])?, 0).run(&problem)?.state.policy;
+    ///
+    /// let tune = PpoConfig { value_warmup: 1, ..cfg };
+    /// let fine_tune = || Ppo::new(tune.clone(), &[8])?.starting_from(trained.clone());
+    /// let start = Executor::new(fine_tune()?, 1).max_iters(0).run(&problem)?.state;
+    /// assert_eq!(start.policy.params_flat(), trained.params_flat());
+    /// let warm = Executor::new(fine_tune()?, 1).max_iters(1).run(&problem)?.state;
+    /// assert_eq!(warm.policy.params_flat(), trained.params_flat()); // the policy waited
+    /// assert_ne!(warm.value, start.value); // while the value network trained
+    ///
+    /// // A policy of another shape does not fit.
+    /// let err = Ppo::new(tune, &[16])?.starting_from(trained).err().unwrap();
+    /// assert!(matches!(err, PgError::BadInit { .. }), "{err}");
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
     pub fn starting_from(mut self, policy: Mlp) -> Result<Self> {
         if policy.hidden() != self.hidden.as_slice() || policy.activation() != Activation::Tanh {
             return Err(PgError::BadInit {
@@ -265,12 +438,12 @@ impl Ppo {
         Ok(self)
     }
 
-    /// The configuration.
+    /// The configuration (see the type's example).
     pub fn config(&self) -> &PpoConfig {
         &self.cfg
     }
 
-    /// The policy's hidden widths.
+    /// The policy's hidden widths (see the type's example).
     pub fn hidden(&self) -> &[usize] {
         &self.hidden
     }
@@ -850,7 +1023,7 @@ impl Trainer for Ppo {
 
     fn init(&mut self, problem: &PpoProblem, rng: &mut Rng) -> Result<PpoState, PgError> {
         let env = (problem.maker)()?;
-        Ok(self.init_state(env.as_ref(), rng)?)
+        self.init_state(env.as_ref(), rng)
     }
 
     fn next_iter(
@@ -889,7 +1062,7 @@ impl Trainer for Ppo {
                 .first_non_finite()
                 .map(|(w, x)| (format!("value {w}"), x))
         }) {
-            return Err(diverged(state.updates - 1, &format!("policy {at}"), value).into());
+            return Err(diverged(state.updates - 1, &format!("policy {at}"), value));
         }
         let mut eval_return = None;
         if self.cfg.eval_every > 0
@@ -986,6 +1159,31 @@ fn explained_variance(pred: &[f32], target: &[f32]) -> f64 {
 /// Evaluates `policy` deterministically (Gaussian mean / argmax) on
 /// `episodes` episodes whose seeds derive from `seed`, with
 /// [`caaps_core::evaluate`].
+///
+/// # Errors
+///
+/// [`PgError::Core`] for an environment that cannot be made or refuses a
+/// step (an action that does not fit its space, for instance a policy
+/// trained for another environment).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, Head, Mlp};
+/// use caaps_pg::{PpoProblem, evaluate_policy};
+///
+/// let problem = PpoProblem::new(&caaps_envs::registry(), "CartPole-v1")?;
+/// // Zero weights: equal logits, the argmax always pushes left.
+/// let left = Mlp::new(4, &[8], 2, Activation::Tanh, Head::Categorical);
+/// let report = evaluate_policy(&problem.maker, &left, 5, 1)?;
+/// assert_eq!(report.episodes.len(), 5);
+/// // CartPole pays 1 per step; pushing one way, the pole falls in a few steps
+/// assert_eq!(report.task_return.mean, report.length.mean);
+/// assert!(report.task_return.mean < 20.0);
+/// // The same seed gives the same episodes.
+/// assert_eq!(evaluate_policy(&problem.maker, &left, 5, 1)?.task_return, report.task_return);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn evaluate_policy(
     maker: &EnvMaker,
     policy: &Mlp,

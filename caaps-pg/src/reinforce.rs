@@ -46,6 +46,27 @@ use caaps_core::streams::{REINFORCE_AGENT as STREAM_AGENT, REINFORCE_ENV as STRE
 
 /// One recorded episode of the softmax meta-policy: the decisions the
 /// selector took and the return-to-go of each.
+///
+/// # Examples
+///
+/// An episode as [`run_selector_episode`] records it, and as the gradient
+/// reads it: one input row per decision.
+///
+/// ```
+/// use caaps_pg::reinforce::SelectorEpisode;
+///
+/// let mut ep = SelectorEpisode {
+///     inputs: vec![0.4, -0.2], // two decisions of a one-input selector
+///     choices: vec![0, 1],
+///     steps: vec![0, 1],
+///     usage: vec![1, 1],
+///     length: 2,
+///     ..Default::default()
+/// };
+/// ep.finish_returns(&[1.0, 0.5], 0.9); // augmented rewards of the two steps
+/// assert!((ep.augmented_return - (1.0 + 0.9 * 0.5)).abs() < 1e-12);
+/// assert_eq!(ep.returns.len(), ep.choices.len());
+/// ```
 #[derive(Clone, Debug, Default)]
 pub struct SelectorEpisode {
     /// Normalised selector inputs, one row of `obs_dim` per decision.
@@ -74,6 +95,24 @@ impl SelectorEpisode {
     /// Fills the return fields (`augmented_return`, `returns`,
     /// `segment_rewards`, `segment_discounts`) from the per-step augmented
     /// rewards of the episode and the decision steps already in `steps`.
+    ///
+    /// # Examples
+    ///
+    /// Three steps of reward 1, decisions at steps 0 and 2, `gamma = 0.5`:
+    ///
+    /// ```
+    /// use caaps_pg::reinforce::SelectorEpisode;
+    ///
+    /// let mut ep = SelectorEpisode { steps: vec![0, 2], ..Default::default() };
+    /// ep.finish_returns(&[1.0, 1.0, 1.0], 0.5);
+    /// assert_eq!(ep.augmented_return, 1.75); // 1 + 0.5 + 0.25
+    /// assert_eq!(ep.returns, [1.75, 1.0]); // return-to-go at each decision
+    /// // reward until the next decision, and the discount to it
+    /// assert_eq!(
+    ///     (ep.segment_rewards.as_slice(), ep.segment_discounts.as_slice()),
+    ///     (&[1.5, 1.0][..], &[0.25, 0.0][..])
+    /// );
+    /// ```
     pub fn finish_returns(&mut self, rewards: &[f64], gamma: f64) {
         let mut to_go = vec![0.0; rewards.len() + 1];
         for t in (0..rewards.len()).rev() {
@@ -97,6 +136,43 @@ impl SelectorEpisode {
 
 /// Runs one episode of `selector` over `task`'s candidates with choice
 /// mode `mode`; every draw derives from `seed`.
+///
+/// # Errors
+///
+/// [`PgError::Core`] for an environment that cannot be made or refuses a
+/// step.
+///
+/// # Examples
+///
+/// A selector with zero weights scores the candidates equally, and the
+/// argmax takes the first: candidate 0 acts at every step.
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = PolicySet::new(vec![
+/// #     ("+1".into(), constant_policy(&[], 1.0)),
+/// #     ("-1".into(), constant_policy(&[], -1.0)),
+/// # ])?;
+/// # let task = SelectorTask::new(
+/// #     &sign_registry(), SignEnv::ID, Arc::new(set), &CostModel::Thesis, RolloutSpec::default(), 1, None,
+/// # )?;
+/// // `task`: the sign task of `Reinforce`'s example (candidate 0 answers
+/// // +1, candidate 1 answers -1; reward 1 for the sign of the observation)
+/// use caaps_core::SelectMode;
+/// use caaps_pg::run_selector_episode;
+///
+/// let zero = task.factory.template.clone();
+/// let ep = run_selector_episode(&task, &zero, SelectMode::Argmax, 7)?;
+/// assert_eq!((ep.length, ep.usage.as_slice()), (20, &[20, 0][..]));
+/// assert_eq!(ep.choices, [0; 20]); // the selector ran at every step (no dwell)
+/// assert!(ep.task_return < 20.0); // +1 is wrong whenever x < 0
+/// // the same seed gives the same episode
+/// let again = run_selector_episode(&task, &zero, SelectMode::Argmax, 7)?;
+/// assert_eq!((again.inputs, again.task_return), (ep.inputs, ep.task_return));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn run_selector_episode(
     task: &SelectorTask,
     selector: &MlpSelector,
@@ -151,6 +227,37 @@ pub fn run_selector_episode(
 }
 
 /// Runs one episode per seed in parallel, results in seed order.
+///
+/// # Errors
+///
+/// As [`run_selector_episode`].
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = PolicySet::new(vec![
+/// #     ("+1".into(), constant_policy(&[], 1.0)),
+/// #     ("-1".into(), constant_policy(&[], -1.0)),
+/// # ])?;
+/// # let task = SelectorTask::new(
+/// #     &sign_registry(), SignEnv::ID, Arc::new(set), &CostModel::Thesis, RolloutSpec::default(), 1, None,
+/// # )?;
+/// // `task`: the sign task of `Reinforce`'s example (candidate 0 answers
+/// // +1, candidate 1 answers -1; reward 1 for the sign of the observation)
+/// use caaps_core::SelectMode;
+/// use caaps_pg::reinforce::{run_selector_episode, run_selector_episodes};
+///
+/// let sel = task.factory.template.clone();
+/// let mode = SelectMode::Softmax { temperature: 1.0 };
+/// let eps = run_selector_episodes(&task, &sel, mode, &[1, 2, 3])?;
+/// assert_eq!(eps.len(), 3);
+/// let second = run_selector_episode(&task, &sel, mode, 2)?;
+/// assert_eq!((&eps[1].choices, eps[1].task_return), (&second.choices, second.task_return));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn run_selector_episodes(
     task: &SelectorTask,
     selector: &MlpSelector,
@@ -166,6 +273,30 @@ pub fn run_selector_episodes(
 
 /// A learned state-value baseline `V(s, t / horizon)` fitted by least
 /// squares to standardised returns.
+///
+/// # Examples
+///
+/// Returns that grow with the observation are learnt:
+///
+/// ```
+/// use caaps_core::rng::rng;
+/// use caaps_pg::reinforce::{SelectorEpisode, ValueBaseline};
+///
+/// let ep = SelectorEpisode {
+///     inputs: vec![-1.0, -0.5, 0.0, 0.5, 1.0],
+///     steps: vec![0, 1, 2, 3, 4],
+///     returns: vec![-2.0, -1.0, 0.0, 1.0, 2.0],
+///     ..Default::default()
+/// };
+/// let eps = [ep];
+/// let mut v = ValueBaseline::new(1, &[8], 5.0, &mut rng(0));
+/// let first = v.fit(&eps, 1e-2, 1);
+/// let last = v.fit(&eps, 1e-2, 300);
+/// assert!(last < 0.1 * first, "{first} -> {last}");
+/// let pred = v.predict(&eps);
+/// assert_eq!(pred.len(), 5); // one per decision
+/// assert!(pred[0] < pred[2] && pred[2] < pred[4], "{pred:?}");
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ValueBaseline {
     /// The network: input = normalised observation and elapsed fraction.
@@ -179,7 +310,7 @@ pub struct ValueBaseline {
 }
 
 impl ValueBaseline {
-    /// A fresh baseline for `obs_dim` inputs.
+    /// A fresh baseline for `obs_dim` inputs (see the type's example).
     pub fn new(obs_dim: usize, hidden: &[usize], horizon: f64, rng: &mut Rng) -> Self {
         let mut net = Mlp::new(obs_dim + 1, hidden, 1, Activation::Tanh, Head::Linear);
         net.init_orthogonal(1.0, rng);
@@ -206,7 +337,8 @@ impl ValueBaseline {
         (x, rows)
     }
 
-    /// Predicted returns of every decision of `episodes`, in order.
+    /// Predicted returns of every decision of `episodes`, in order (see
+    /// the type's example).
     pub fn predict(&self, episodes: &[SelectorEpisode]) -> Vec<f64> {
         let (x, rows) = self.inputs(episodes);
         let mut tape = Tape::new();
@@ -219,7 +351,8 @@ impl ValueBaseline {
 
     /// Updates the return statistics with `episodes` and takes `epochs`
     /// full-batch Adam steps on the squared error; returns the final loss
-    /// (in standardised units).
+    /// (in standardised units; NaN when `episodes` has no decision). See
+    /// the type's example.
     pub fn fit(&mut self, episodes: &[SelectorEpisode], lr: f64, epochs: usize) -> f64 {
         let targets: Vec<f64> = episodes
             .iter()
@@ -267,6 +400,31 @@ impl ValueBaseline {
 }
 
 /// The baseline's state.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::ReinforceConfig;
+/// use caaps_pg::reinforce::{BaselineState, SelectorEpisode};
+///
+/// let ep = |returns: Vec<f64>| SelectorEpisode {
+///     steps: (0..returns.len()).collect(),
+///     returns,
+///     ..Default::default()
+/// };
+/// let batch = [ep(vec![3.0, 1.0]), ep(vec![5.0, 3.0])];
+/// assert_eq!(BaselineState::None.predict(&batch), [0.0; 4]);
+///
+/// let cfg = ReinforceConfig::default(); // baseline_decay 0.9
+/// let mut mean = BaselineState::Mean(Vec::new());
+/// // before it has seen a step, the batch's own mean at that step stands in
+/// assert_eq!(mean.predict(&batch), [4.0, 2.0, 4.0, 2.0]);
+/// mean.learn(&batch, &cfg);
+/// let next = [ep(vec![14.0, 2.0])];
+/// mean.learn(&next, &cfg); // 0.9 * 4 + 0.1 * 14, 0.9 * 2 + 0.1 * 2
+/// let p = mean.predict(&next);
+/// assert!((p[0] - 5.0).abs() < 1e-12 && (p[1] - 2.0).abs() < 1e-12);
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum BaselineState {
     /// No baseline.
@@ -283,6 +441,32 @@ impl BaselineState {
     /// # Errors
     /// A value baseline builds the task's environment (for its time
     /// limit): that environment's construction error.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// # use std::sync::Arc;
+    /// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+    /// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+    /// # let set = PolicySet::new(vec![
+    /// #     ("+1".into(), constant_policy(&[], 1.0)),
+    /// #     ("-1".into(), constant_policy(&[], -1.0)),
+    /// # ])?;
+    /// # let task = SelectorTask::new(
+    /// #     &sign_registry(), SignEnv::ID, Arc::new(set), &CostModel::Thesis, RolloutSpec::default(), 1, None,
+    /// # )?;
+    /// // `task`: the sign task of `Reinforce`'s example (candidate 0 answers
+    /// // +1, candidate 1 answers -1; reward 1 for the sign of the observation)
+    /// use caaps_core::rng::rng;
+    /// use caaps_pg::reinforce::BaselineState;
+    /// use caaps_pg::{Baseline, ReinforceConfig};
+    ///
+    /// let cfg = ReinforceConfig::default();
+    /// let b = BaselineState::new(Baseline::Value, &cfg, &task, &mut rng(0))?;
+    /// // the time input is scaled by the episode limit, Sign-v0's 20 steps
+    /// assert!(matches!(b, BaselineState::Value(v) if v.horizon == 20.0));
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
     pub fn new(
         kind: Baseline,
         cfg: &ReinforceConfig,
@@ -309,7 +493,8 @@ impl BaselineState {
         })
     }
 
-    /// Baseline values of every decision of `episodes`, in order.
+    /// Baseline values of every decision of `episodes`, in order (see the
+    /// type's example).
     pub fn predict(&self, episodes: &[SelectorEpisode]) -> Vec<f64> {
         match self {
             BaselineState::None => vec![0.0; episodes.iter().map(|e| e.returns.len()).sum()],
@@ -333,7 +518,8 @@ impl BaselineState {
     }
 
     /// Learns from `episodes` (after their advantages were computed);
-    /// returns the value loss for a value baseline.
+    /// returns the value loss for a value baseline, NaN for the others (see
+    /// the type's example).
     pub fn learn(&mut self, episodes: &[SelectorEpisode], cfg: &ReinforceConfig) -> f64 {
         match self {
             BaselineState::None => f64::NAN,
@@ -382,6 +568,31 @@ fn step_means(episodes: &[SelectorEpisode]) -> Vec<Option<f64>> {
 /// parameters (order of [`Mlp::params_flat`]), for decisions with
 /// advantages `adv` (in the order of the episodes' decisions). Returns the
 /// gradient and the mean entropy of the choice distribution.
+///
+/// # Examples
+///
+/// One decision with advantage 1: descending the gradient raises the
+/// chosen candidate's score.
+///
+/// ```
+/// use caaps_core::MlpSelector;
+/// use caaps_pg::reinforce::{SelectorEpisode, selector_gradient};
+///
+/// let sel = MlpSelector::thesis(1, 2); // zero weights: a uniform choice
+/// let ep = SelectorEpisode {
+///     inputs: vec![0.5],
+///     choices: vec![1],
+///     steps: vec![0],
+///     returns: vec![1.0],
+///     ..Default::default()
+/// };
+/// let (g, entropy) = selector_gradient(&sel, &[ep], &[1.0], 1.0, 0.0);
+/// assert_eq!(g.len(), sel.num_params());
+/// assert!((entropy - 2f64.ln()).abs() < 1e-6);
+/// // the output biases come last: d loss / d bias_k = -(1[k chosen] - p_k) = +-0.5
+/// let n = g.len();
+/// assert_eq!((g[n - 2], g[n - 1]), (0.5, -0.5));
+/// ```
 pub fn selector_gradient(
     selector: &MlpSelector,
     episodes: &[SelectorEpisode],
@@ -442,6 +653,29 @@ pub fn selector_gradient(
 /// `A_i = sum_k (gamma lambda)^k delta_(i+k)`,
 /// `delta_i = R_i + gamma^(dt) b_(i+1) - b_i` (an actor-critic estimate:
 /// less variance, some bias).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::reinforce::{SelectorEpisode, advantages};
+///
+/// let ep = SelectorEpisode {
+///     steps: vec![0, 1, 2],
+///     returns: vec![3.0, 2.0, 1.0],
+///     segment_rewards: vec![1.0, 1.0, 1.0],
+///     segment_discounts: vec![1.0, 1.0, 0.0],
+///     ..Default::default()
+/// };
+/// let eps = [ep];
+/// let b = [0.5, -0.2, 0.3];
+/// let mc = advantages(&eps, &b, 1.0, false); // G - b
+/// let want = [2.5, 2.2, 0.7];
+/// assert!(mc.iter().zip(want).all(|(a, w)| (a - w).abs() < 1e-12), "{mc:?}");
+/// let td = advantages(&eps, &b, 0.0, false); // one-step errors R + b' - b
+/// assert!((td[0] - (1.0 - 0.2 - 0.5)).abs() < 1e-12);
+/// let z = advantages(&eps, &b, 1.0, true); // normalised over the batch
+/// assert!(z.iter().sum::<f64>().abs() < 1e-9);
+/// ```
 pub fn advantages(
     episodes: &[SelectorEpisode],
     baseline: &[f64],
@@ -508,6 +742,32 @@ pub(crate) fn apply_gradient(
 }
 
 /// Everything REINFORCE needs to continue a run.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = PolicySet::new(vec![
+/// #     ("+1".into(), constant_policy(&[], 1.0)),
+/// #     ("-1".into(), constant_policy(&[], -1.0)),
+/// # ])?;
+/// # let task = SelectorTask::new(
+/// #     &sign_registry(), SignEnv::ID, Arc::new(set), &CostModel::Thesis, RolloutSpec::default(), 1, None,
+/// # )?;
+/// // `task`: the sign task of `Reinforce`'s example (candidate 0 answers
+/// // +1, candidate 1 answers -1; reward 1 for the sign of the observation)
+/// use caaps_core::Executor;
+/// use caaps_pg::{Reinforce, ReinforceConfig};
+///
+/// let cfg = ReinforceConfig { iterations: 2, ..Default::default() };
+/// let state = Executor::new(Reinforce::new(cfg)?, 0).run(&task)?.state;
+/// assert_eq!((state.iters, state.episodes, state.steps), (2, 16, 16 * 20));
+/// assert_eq!(state.params(), state.selector.params_flat());
+/// assert_eq!(state.params().len(), task.num_params());
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ReinforceState {
     /// The selector being trained.
@@ -525,30 +785,93 @@ pub struct ReinforceState {
 }
 
 impl ReinforceState {
-    /// The selector's flat parameters (for [`caaps_core::SelectorFactory`]).
+    /// The selector's flat parameters (for [`caaps_core::SelectorFactory`];
+    /// see the type's example).
     pub fn params(&self) -> Vec<f64> {
         self.selector.params_flat()
     }
 }
 
 /// The REINFORCE trainer.
+///
+/// Run it with core's [`caaps_core::Executor`] on a [`SelectorTask`]; see
+/// the [module docs](self) for the loss.
+///
+/// # Examples
+///
+/// On the sign task, whose right selection is known: `x ~ U(-1, 1)` is
+/// observed and the reward is 1 when the action has the sign of `x`; one
+/// candidate always answers +1, the other -1.
+///
+/// ```
+/// use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// use caaps_core::{CostModel, Executor, PolicySet, RolloutSpec, SelectMode, SelectorTask};
+/// use caaps_pg::{Reinforce, ReinforceConfig, run_selector_episode};
+/// use std::sync::Arc;
+///
+/// let set = PolicySet::new(vec![
+///     ("+1".into(), constant_policy(&[], 1.0)),
+///     ("-1".into(), constant_policy(&[], -1.0)),
+/// ])?;
+/// let task = SelectorTask::new(
+///     &sign_registry(),
+///     SignEnv::ID,
+///     Arc::new(set),
+///     &CostModel::Thesis,
+///     RolloutSpec::default(),
+///     1,
+///     None,
+/// )?;
+///
+/// let cfg = ReinforceConfig { iterations: 30, ..Default::default() }; // 8 episodes each
+/// let out = Executor::new(Reinforce::new(cfg)?, 0).run(&task)?;
+///
+/// // The deployed (argmax) selector picks the right candidate: the reward
+/// // at nearly every one of the 20 steps.
+/// let mut total = 0.0;
+/// for seed in 0..10 {
+///     total +=
+///         run_selector_episode(&task, &out.state.selector, SelectMode::Argmax, seed)?.task_return;
+/// }
+/// assert!(total / 10.0 >= 18.5, "mean return {}", total / 10.0);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub struct Reinforce {
     cfg: ReinforceConfig,
 }
 
 impl Reinforce {
     /// A trainer; validates `cfg`.
+    ///
+    /// # Errors
+    ///
+    /// Those of [`ReinforceConfig::validate`].
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::SelectMode;
+    /// use caaps_pg::{Reinforce, ReinforceConfig};
+    ///
+    /// let r = Reinforce::new(ReinforceConfig { temperature: 0.5, ..Default::default() })?;
+    /// assert_eq!(r.mode(), SelectMode::Softmax { temperature: 0.5 });
+    /// assert_eq!(r.config().iterations, 100);
+    /// let bad = ReinforceConfig { episodes_per_iter: 0, ..Default::default() };
+    /// assert_eq!(Reinforce::new(bad).err().unwrap().field(), Some("episodes_per_iter"));
+    /// # Ok::<(), caaps_pg::PgError>(())
+    /// ```
     pub fn new(cfg: ReinforceConfig) -> Result<Self> {
         cfg.validate()?;
         Ok(Reinforce { cfg })
     }
 
-    /// The configuration.
+    /// The configuration (see [`Reinforce::new`]'s example).
     pub fn config(&self) -> &ReinforceConfig {
         &self.cfg
     }
 
-    /// The choice mode used in training.
+    /// The choice mode used in training: the softmax of the scores at
+    /// `temperature` (see [`Reinforce::new`]'s example).
     pub fn mode(&self) -> SelectMode {
         SelectMode::Softmax {
             temperature: self.cfg.temperature,
@@ -558,6 +881,33 @@ impl Reinforce {
 
 /// A selector of `task`'s shape, orthogonally initialised with output gain
 /// `gain` (near-uniform choice for a small gain).
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = PolicySet::new(vec![
+/// #     ("+1".into(), constant_policy(&[], 1.0)),
+/// #     ("-1".into(), constant_policy(&[], -1.0)),
+/// # ])?;
+/// # let task = SelectorTask::new(
+/// #     &sign_registry(), SignEnv::ID, Arc::new(set), &CostModel::Thesis, RolloutSpec::default(), 1, None,
+/// # )?;
+/// // `task`: the sign task of `Reinforce`'s example (candidate 0 answers
+/// // +1, candidate 1 answers -1; reward 1 for the sign of the observation)
+/// use caaps_core::rng::rng;
+/// use caaps_core::{ForwardBuf, Selector};
+/// use caaps_pg::reinforce::init_selector;
+///
+/// let sel = init_selector(&task, 0.01, &mut rng(0));
+/// assert_eq!(sel.num_params(), task.num_params());
+/// let mut scores = [0.0f32; 2];
+/// sel.scores(&[0.7], &mut ForwardBuf::default(), &mut scores);
+/// assert!((scores[0] - scores[1]).abs() < 0.1); // near-uniform choice
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn init_selector(task: &SelectorTask, gain: f64, rng: &mut Rng) -> MlpSelector {
     let mut s = task.factory.template.clone();
     s.net_mut().init_orthogonal(gain as f32, rng);

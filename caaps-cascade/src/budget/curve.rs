@@ -17,6 +17,37 @@ use super::task::BudgetTask;
 use crate::error::Result;
 
 /// One point of the budget curve.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 2, None)?;
+/// # use caaps_cascade::{BudgetConfig, train_budget};
+/// # use caaps_cem::CemConfig;
+/// # let cfg = BudgetConfig { budget_min: 0.2, budget_max: 0.8, hidden: Some(vec![4]), count_selector: false, curve_points: 4, ..Default::default() };
+/// # let trained = train_budget(&cfg, &task, &CemConfig::default().samples(8).elites(2).epochs(2), 1, None, None)?;
+/// // `task`, `cfg`: the sign task and budget range [0.2, 0.8] of `train_budget`'s
+/// // example; `trained`: a budget selector trained on them (with a tiny CEM budget)
+/// use caaps_cascade::evaluate_budget_curve;
+///
+/// let curve = evaluate_budget_curve(&trained, &task, &[0.25, 0.5], &[1, 2, 3])?;
+/// let p = &curve.points[1];
+/// assert_eq!(p.budget, 0.5);
+/// assert!((p.relative_gap - (p.realised - 0.5) / 0.5).abs() < 1e-12);
+/// // the realised cost is the policies' FLOPs per step over the dear candidate's
+/// assert!((p.realised - p.policy_flops_per_step / 32.0).abs() < 1e-12); // (count_selector off)
+/// assert!((p.usage.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+/// assert_eq!(p.task_return.n, 3); // one episode per seed
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BudgetPoint {
     /// The requested budget (fraction of the largest candidate's FLOPs).
@@ -39,6 +70,34 @@ pub struct BudgetPoint {
 }
 
 /// Realised cost and return against the requested budget.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_cascade::{BudgetCurve, BudgetPoint};
+/// use caaps_core::Summary;
+///
+/// let point = |budget: f64, realised: f64, ret: f64| BudgetPoint {
+///     budget,
+///     realised,
+///     relative_gap: (realised - budget) / budget,
+///     task_return: Summary::of(&[ret, ret]), // two episodes
+///     policy_flops_per_step: 32.0 * realised,
+///     selector_flops_per_step: 0.0,
+///     usage: vec![1.0 - realised, realised],
+///     switches_per_step: 0.0,
+/// };
+/// let curve = BudgetCurve {
+///     points: vec![point(0.2, 0.21, 10.0), point(0.5, 0.45, 16.0), point(0.8, 0.8, 15.0)],
+/// };
+/// assert!((curve.max_relative_gap() - 0.1).abs() < 1e-12); // 0.45 for 0.5
+/// assert_eq!(curve.max_return_drop(), 1.0); // from 16 at 0.5 to 15 at 0.8
+/// let table = curve.to_markdown(&["cheap".into(), "dear".into()]);
+/// assert!(
+///     table.contains("| 0.500 | 0.450 | -10.0% | 16.0 ± 0.0 | 14 | 0 | cheap 55%, dear 45% |"),
+///     "{table}"
+/// );
+/// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct BudgetCurve {
     /// The points, in the order of the requested budgets.
@@ -46,7 +105,8 @@ pub struct BudgetCurve {
 }
 
 impl BudgetCurve {
-    /// Largest `|realised - budget| / budget` over the points.
+    /// Largest `|realised - budget| / budget` over the points (see the
+    /// type's example).
     pub fn max_relative_gap(&self) -> f64 {
         self.points
             .iter()
@@ -56,7 +116,7 @@ impl BudgetCurve {
 
     /// Largest drop of the mean return from one point to a later one
     /// (0 when the return never decreases as the budget grows; points
-    /// sorted by budget).
+    /// sorted by budget; see the type's example).
     pub fn max_return_drop(&self) -> f64 {
         let mut pts: Vec<&BudgetPoint> = self.points.iter().collect();
         pts.sort_by(|a, b| a.budget.total_cmp(&b.budget));
@@ -69,7 +129,8 @@ impl BudgetCurve {
         drop
     }
 
-    /// A markdown table of the curve.
+    /// A markdown table of the curve, one row per point, with the usage of
+    /// the candidates named `names` (see the type's example).
     pub fn to_markdown(&self, names: &[String]) -> String {
         let mut s = String::from(
             "| budget | realised | gap | return (mean ± 95% CI) | policy FLOPs/step | selector FLOPs/step | usage |\n|---|---|---|---|---|---|---|\n",
@@ -107,6 +168,45 @@ impl BudgetCurve {
 /// Evaluates `trained` on `task` at every budget of `budgets` (argmax
 /// choice, one episode per seed, the same seeds at every budget) with
 /// core's [`evaluate`]. Budgets outside the trained range are an error.
+///
+/// # Errors
+///
+/// Those of [`BudgetTask::new`] for `trained.cfg` on `task`;
+/// [`crate::CascadeError::Core`] with [`caaps_core::CoreError::Dimension`]
+/// for a selector whose shape does not fit `task`;
+/// [`crate::CascadeError::BudgetOutsideRange`] for a budget outside the
+/// trained range; and core's evaluation errors.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 2, None)?;
+/// # use caaps_cascade::{BudgetConfig, train_budget};
+/// # use caaps_cem::CemConfig;
+/// # let cfg = BudgetConfig { budget_min: 0.2, budget_max: 0.8, hidden: Some(vec![4]), count_selector: false, curve_points: 4, ..Default::default() };
+/// # let trained = train_budget(&cfg, &task, &CemConfig::default().samples(8).elites(2).epochs(2), 1, None, None)?;
+/// // `task`, `cfg`: the sign task and budget range [0.2, 0.8] of `train_budget`'s
+/// // example; `trained`: a budget selector trained on them (with a tiny CEM budget)
+/// use caaps_cascade::{CascadeError, evaluate_budget_curve};
+///
+/// let budgets = cfg.curve_budgets(); // 4 points over [0.2, 0.8]
+/// let curve = evaluate_budget_curve(&trained, &task, &budgets, &[1, 2])?;
+/// assert_eq!(curve.points.len(), 4);
+/// // the same seeds at every budget, in order
+/// assert!(curve.points.iter().zip(&budgets).all(|(p, b)| p.budget == *b && p.task_return.n == 2));
+///
+/// let err = evaluate_budget_curve(&trained, &task, &[0.9], &[1]).unwrap_err();
+/// assert!(matches!(err, CascadeError::BudgetOutsideRange { .. }));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn evaluate_budget_curve(
     trained: &TrainedBudget,
     task: &SelectorTask,
@@ -151,6 +251,41 @@ pub fn evaluate_budget_curve(
 
 /// The meta-policy of a trained budget selector at budget `b` over `set`
 /// (for callers that evaluate it themselves).
+///
+/// # Errors
+///
+/// [`crate::CascadeError::BudgetOutsideRange`] for a budget outside the
+/// trained range.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 2, None)?;
+/// # use caaps_cascade::{BudgetConfig, train_budget};
+/// # use caaps_cem::CemConfig;
+/// # let cfg = BudgetConfig { budget_min: 0.2, budget_max: 0.8, hidden: Some(vec![4]), count_selector: false, curve_points: 4, ..Default::default() };
+/// # let trained = train_budget(&cfg, &task, &CemConfig::default().samples(8).elites(2).epochs(2), 1, None, None)?;
+/// // `task`, `cfg`: the sign task and budget range [0.2, 0.8] of `train_budget`'s
+/// // example; `trained`: a budget selector trained on them (with a tiny CEM budget)
+/// use caaps_cascade::budget_agent;
+/// use caaps_core::{Agent, run_episode};
+///
+/// let mut agent = budget_agent(&trained, set.clone(), task.factory.costs.clone(), 0.5)?;
+/// assert_eq!(agent.num_candidates(), 2);
+/// let mut env = (task.maker)()?;
+/// let ep = run_episode(env.as_mut(), &mut agent, 7, &task.spec, None)?;
+/// assert_eq!((ep.length, ep.usage.iter().sum::<u64>()), (20, 20));
+/// assert!(budget_agent(&trained, set, task.factory.costs.clone(), 0.1).is_err());
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn budget_agent(
     trained: &TrainedBudget,
     set: Arc<PolicySet>,
@@ -165,6 +300,42 @@ pub fn budget_agent(
 
 /// Evaluates at one budget with a caller's maker and spec (a thin wrapper
 /// of core's [`evaluate`]).
+///
+/// # Errors
+///
+/// Those of [`budget_agent`], and core's evaluation errors (a spec it
+/// refuses, an environment that fails).
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 2, None)?;
+/// # use caaps_cascade::{BudgetConfig, train_budget};
+/// # use caaps_cem::CemConfig;
+/// # let cfg = BudgetConfig { budget_min: 0.2, budget_max: 0.8, hidden: Some(vec![4]), count_selector: false, curve_points: 4, ..Default::default() };
+/// # let trained = train_budget(&cfg, &task, &CemConfig::default().samples(8).elites(2).epochs(2), 1, None, None)?;
+/// // `task`, `cfg`: the sign task and budget range [0.2, 0.8] of `train_budget`'s
+/// // example; `trained`: a budget selector trained on them (with a tiny CEM budget)
+/// use caaps_cascade::{evaluate_at_budget, evaluate_budget_curve};
+///
+/// let costs = task.factory.costs.clone();
+/// let seeds = [1, 2, 3];
+/// let spec = RolloutSpec { w: 0.0, ..task.spec };
+/// let report = evaluate_at_budget(&trained, &task.maker, set, costs, 0.5, &seeds, &spec)?;
+/// // the point of the curve at that budget, measured the same way
+/// let curve = evaluate_budget_curve(&trained, &task, &[0.5], &seeds)?;
+/// assert_eq!(report.task_return, curve.points[0].task_return);
+/// assert_eq!(report.policy_flops_per_step, curve.points[0].policy_flops_per_step);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn evaluate_at_budget(
     trained: &TrainedBudget,
     maker: &EnvMaker,

@@ -13,6 +13,32 @@ use crate::config::BudgetConfig;
 use crate::error::{CascadeError, Result};
 
 /// A trained budget selector.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 2, None)?;
+/// # use caaps_cascade::{BudgetConfig, train_budget};
+/// # use caaps_cem::CemConfig;
+/// # let cfg = BudgetConfig { budget_min: 0.2, budget_max: 0.8, hidden: Some(vec![4]), count_selector: false, curve_points: 4, ..Default::default() };
+/// # let trained = train_budget(&cfg, &task, &CemConfig::default().samples(8).elites(2).epochs(2), 1, None, None)?;
+/// // `task`, `cfg`: the sign task and budget range [0.2, 0.8] of `train_budget`'s
+/// // example; `trained`: a budget selector trained on them (with a tiny CEM budget)
+/// assert_eq!((trained.iters, trained.cfg.budget_max), (2, 0.8));
+/// assert!(trained.last_metrics.get("best").is_some()); // CEM's last epoch
+/// let s = trained.at(0.3)?; // the selector at one budget of its range
+/// assert_eq!(s.budget(), 0.3);
+/// assert!(trained.at(0.9).is_err()); // outside [0.2, 0.8]
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct TrainedBudget {
     /// The selector (at the middle of its range; set the budget to use it).
@@ -26,7 +52,12 @@ pub struct TrainedBudget {
 }
 
 impl TrainedBudget {
-    /// The selector at budget `b`.
+    /// The selector at budget `b` (see the type's example).
+    ///
+    /// # Errors
+    ///
+    /// [`CascadeError::BudgetOutsideRange`] for a budget outside the
+    /// trained range.
     pub fn at(&self, b: f64) -> Result<BudgetSelector> {
         self.selector.clone().with_budget(b)
     }
@@ -37,6 +68,14 @@ impl TrainedBudget {
     /// `min_dwell`, `gap_penalty`, `tolerance`, and the two parts that are
     /// not weights of the network: `price` (JSON `[theta_a, theta_c]`) and
     /// `flops_frac` (JSON list of `f_k`).
+    ///
+    /// # Errors
+    ///
+    /// [`CascadeError::Core`] when the file cannot be written.
+    ///
+    /// # Examples
+    ///
+    /// See [`load_budget`].
     pub fn save(&self, path: &Path, meta: &ModelMeta) -> Result<()> {
         let mut m = meta.clone();
         let c = &self.cfg;
@@ -68,6 +107,49 @@ impl TrainedBudget {
 }
 
 /// Reads a budget selector written by [`TrainedBudget::save`].
+///
+/// # Errors
+///
+/// [`CascadeError::Core`] for a file that is missing or cannot be read;
+/// [`CascadeError::Model`] for a file that is not a budget selector
+/// (another kind of model, missing or unreadable metadata, a network that
+/// does not fit its FLOPs fractions); the rejections of
+/// [`BudgetConfig::validate`] for the configuration it records.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 2, None)?;
+/// # use caaps_cascade::{BudgetConfig, train_budget};
+/// # use caaps_cem::CemConfig;
+/// # let cfg = BudgetConfig { budget_min: 0.2, budget_max: 0.8, hidden: Some(vec![4]), count_selector: false, curve_points: 4, ..Default::default() };
+/// # let trained = train_budget(&cfg, &task, &CemConfig::default().samples(8).elites(2).epochs(2), 1, None, None)?;
+/// // `task`, `cfg`: the sign task and budget range [0.2, 0.8] of `train_budget`'s
+/// // example; `trained`: a budget selector trained on them (with a tiny CEM budget)
+/// use caaps_cascade::{CascadeError, load_budget};
+/// use caaps_core::model::ModelMeta;
+///
+/// let dir = tempfile::tempdir()?;
+/// let file = dir.path().join("budget.safetensors");
+/// trained.save(&file, &ModelMeta::default())?;
+/// let back = load_budget(&file)?;
+/// assert_eq!(back.selector, trained.selector); // weights, price and pacing
+/// assert_eq!((back.cfg.budget_min, back.cfg.budget_max), (0.2, 0.8));
+///
+/// // A plain selector file is not a budget selector.
+/// let plain = dir.path().join("plain.safetensors");
+/// caaps_core::model::save_selector(&plain, &task.factory.template, &ModelMeta::default())?;
+/// assert!(matches!(load_budget(&plain), Err(CascadeError::Model { .. })));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn load_budget(path: &Path) -> Result<TrainedBudget> {
     let bad = |reason: String| CascadeError::Model {
         path: path.display().to_string(),

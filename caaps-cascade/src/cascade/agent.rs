@@ -20,6 +20,51 @@ use crate::config::CascadeConfig;
 use crate::error::{CascadeError, Result};
 
 /// How a gate's output becomes stop or escalate.
+///
+/// # Examples
+///
+/// A gate of logit -1 never escalates when it is deterministic; when it is
+/// stochastic, it escalates with probability `sigmoid(-1) = 0.27`:
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+/// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+/// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+/// use caaps_cascade::{Cascade, GateMode};
+/// use caaps_core::rng::rng;
+/// use caaps_core::{Activation, Agent, Head, Mlp};
+///
+/// let mut gate = Mlp::new(2, &[], 1, Activation::Tanh, Head::Linear);
+/// gate.layers_mut()[0].b[0] = -1.0; // logit -1: stop
+/// let cascade = |mode| {
+///     Cascade::new(
+///         set.clone(),
+///         vec![0, 1].into(),
+///         vec![gate.clone()].into(),
+///         vec![0.0, 1.0].into(),
+///         0.0,
+///         mode,
+///     )
+/// };
+///
+/// let (mut r, mut a) = (rng(0), [0.0]);
+/// let mut det = cascade(GateMode::Deterministic)?;
+/// assert!((0..100).all(|_| det.act(&[0.5], &mut a, &mut r).candidate == 0));
+///
+/// let mut sto = cascade(GateMode::Stochastic { temperature: 1.0 })?;
+/// let escalated = (0..2000).filter(|_| sto.act(&[0.5], &mut a, &mut r).candidate == 1).count();
+/// let p = escalated as f64 / 2000.0;
+/// assert!((p - 0.269).abs() < 0.04, "{p}"); // sigmoid(-1)
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum GateMode {
@@ -34,6 +79,43 @@ pub enum GateMode {
 }
 
 /// One gate decision of a step, as REINFORCE needs it.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+/// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+/// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+/// use caaps_cascade::{Cascade, GateMode};
+/// use caaps_core::rng::rng;
+/// use caaps_core::{Activation, Head, Mlp};
+///
+/// let mut gate = Mlp::new(2, &[], 1, Activation::Tanh, Head::Linear);
+/// gate.layers_mut()[0].b[0] = 1.0; // always escalate
+/// let mut c = Cascade::new(
+///     set,
+///     vec![0, 1].into(),
+///     vec![gate].into(),
+///     vec![0.0, 1.0].into(),
+///     0.0,
+///     GateMode::Deterministic,
+/// )?;
+/// let (mut trace, mut a) = (Vec::new(), [0.0]);
+/// c.step(&[0.3], &mut a, &mut rng(0), Some(&mut trace));
+/// assert_eq!(trace.len(), 1); // one gate ran
+/// let g = &trace[0];
+/// // the gate saw the observation and the cheap stage's action
+/// assert_eq!((g.gate, g.input.as_slice(), g.escalated), (0, &[0.3, 1.0][..], true));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct GateRecord {
     /// Which gate decided.
@@ -46,6 +128,57 @@ pub struct GateRecord {
 
 /// The cascade as an [`Agent`] (see the [module docs](crate::cascade) for one
 /// step and its accounting).
+///
+/// # Examples
+///
+/// Escalation is not free: a step that reaches the dear stage pays for
+/// both stages and the gate.
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+/// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+/// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+/// use caaps_cascade::{Cascade, GateMode};
+/// use caaps_core::rng::rng;
+/// use caaps_core::{Activation, Agent, Head, Mlp};
+///
+/// // A linear gate on (observation, action) that only has a bias.
+/// let gate = |bias: f32| {
+///     let mut g = Mlp::new(2, &[], 1, Activation::Tanh, Head::Linear);
+///     g.layers_mut()[0].b[0] = bias;
+///     g
+/// };
+/// let costs: Arc<[f64]> = vec![1.0 / 16.0, 1.0].into();
+/// let cascade = |bias| {
+///     Cascade::new(
+///         set.clone(),
+///         vec![0, 1].into(),
+///         vec![gate(bias)].into(),
+///         costs.clone(),
+///         0.05,
+///         GateMode::Deterministic,
+///     )
+/// };
+/// let (mut r, mut a) = (rng(0), [0.0]);
+///
+/// let d = cascade(1.0)?.act(&[0.3], &mut a, &mut r); // the gate escalates
+/// assert_eq!((d.candidate, a[0]), (1, -1.0)); // the dear stage acted
+/// assert_eq!((d.policy_flops, d.selector_flops), (2 + 32, 4));
+/// assert!((d.cost - (1.0 / 16.0 + 1.0 + 0.05)).abs() < 1e-12);
+///
+/// let d = cascade(-1.0)?.act(&[0.3], &mut a, &mut r); // it stops at the cheap stage
+/// assert_eq!((d.candidate, a[0], d.policy_flops), (0, 1.0, 2));
+/// assert!((d.cost - (1.0 / 16.0 + 0.05)).abs() < 1e-12);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct Cascade<P = Mlp> {
     set: Arc<PolicySet<P>>,
@@ -68,6 +201,55 @@ impl<P: Policy> Cascade<P> {
     /// stages; each of input `obs_dim + action_dim` and output 1). `costs`
     /// are the candidates' normalised costs `p`, `gate_cost` the `p`
     /// charged per gate run.
+    ///
+    /// # Errors
+    ///
+    /// [`CascadeError::NoStages`] for no stages,
+    /// [`CascadeError::StageOutOfRange`] for a stage that is not a
+    /// candidate of `set`, and [`CascadeError::Core`] with
+    /// [`caaps_core::CoreError::Dimension`] for a number of gates other
+    /// than `stages - 1`, a gate whose input is not observation + action or
+    /// whose output is not 1, and `costs` of another length than `set`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// # use std::sync::Arc;
+    /// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+    /// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+    /// # let set = Arc::new(PolicySet::new(vec![
+    /// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+    /// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+    /// # ])?);
+    /// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+    /// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+    /// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+    /// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+    /// use caaps_cascade::{Cascade, CascadeError, GateMode};
+    /// use caaps_core::{Activation, Head, Mlp};
+    ///
+    /// let gate = Mlp::new(2, &[], 1, Activation::Tanh, Head::Linear);
+    /// let costs: Arc<[f64]> = vec![0.1, 1.0].into();
+    /// let c = Cascade::new(
+    ///     set.clone(),
+    ///     vec![0, 1].into(),
+    ///     vec![gate.clone()].into(),
+    ///     costs.clone(),
+    ///     0.0,
+    ///     GateMode::Deterministic,
+    /// )?;
+    /// assert_eq!((c.stages(), c.gates().len()), (&[0, 1][..], 1));
+    ///
+    /// // two stages need one gate, not two
+    /// let two = vec![gate.clone(), gate].into();
+    /// let err = Cascade::new(set, vec![0, 1].into(), two, costs, 0.0, GateMode::Deterministic)
+    ///     .unwrap_err();
+    /// assert!(matches!(
+    ///     err,
+    ///     CascadeError::Core(caaps_core::CoreError::Dimension { expected: 1, got: 2, .. })
+    /// ));
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
     pub fn new(
         set: Arc<PolicySet<P>>,
         stages: Arc<[usize]>,
@@ -129,24 +311,63 @@ impl<P: Policy> Cascade<P> {
     }
 
     /// Keeps every exit stage for at least `d` steps (`d <= 1`: off).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// # use std::sync::Arc;
+    /// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+    /// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+    /// # let set = Arc::new(PolicySet::new(vec![
+    /// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+    /// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+    /// # ])?);
+    /// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+    /// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+    /// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+    /// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+    /// use caaps_cascade::{Cascade, GateMode};
+    /// use caaps_core::rng::rng;
+    /// use caaps_core::{Activation, Head, Mlp};
+    ///
+    /// let mut gate = Mlp::new(2, &[], 1, Activation::Tanh, Head::Linear);
+    /// gate.layers_mut()[0].b[0] = 1.0; // always escalate
+    /// let mut c = Cascade::new(
+    ///     set,
+    ///     vec![0, 1].into(),
+    ///     vec![gate].into(),
+    ///     vec![0.0, 1.0].into(),
+    ///     0.0,
+    ///     GateMode::Deterministic,
+    /// )?
+    /// .with_min_dwell(3);
+    /// let (mut r, mut a) = (rng(0), [0.0]);
+    /// let ran: Vec<bool> = (0..6).map(|_| c.step(&[0.5], &mut a, &mut r, None).1).collect();
+    /// // after a switch (here from no stage to the dear one) only the exit
+    /// // stage runs for the rest of the dwell; then the cascade runs again
+    /// assert_eq!(ran, [true, false, false, true, true, true]);
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
     pub fn with_min_dwell(mut self, d: usize) -> Self {
         self.min_dwell = d.max(1);
         self
     }
 
-    /// The stages (candidate indices, cheapest first).
+    /// The stages (candidate indices, cheapest first; see
+    /// [`Cascade::new`]'s example).
     pub fn stages(&self) -> &[usize] {
         &self.stages
     }
 
-    /// The gates.
+    /// The gates (see [`Cascade::new`]'s example).
     pub fn gates(&self) -> &[Mlp] {
         &self.gates
     }
 
     /// One step; gate decisions are appended to `trace` when given.
     /// Returns the decision and whether the cascade ran (false on a step
-    /// held by the dwell).
+    /// held by the dwell). See [`GateRecord`]'s example for the trace and
+    /// [`Cascade::with_min_dwell`]'s for held steps.
     pub fn step(
         &mut self,
         obs: &[f64],
@@ -250,6 +471,38 @@ pub(crate) fn sigmoid(x: f64) -> f64 {
 /// each in [`Mlp::params_flat`] order): the cascade's parameterisation for
 /// black-box trainers, used with
 /// [`RolloutObjective::new`](caaps_core::RolloutObjective::new).
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+/// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+/// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+/// use caaps_cascade::{CascadeConfig, CascadeFactory};
+/// use caaps_core::AgentFactory;
+///
+/// let factory = CascadeFactory::new(&CascadeConfig::default(), &task)?; // [8] gates
+/// assert_eq!((factory.num_gates(), &factory.stages[..]), (1, &[0, 1][..]));
+/// // the gate sees (x, action): 2 x 8 + 8 x 1 multiply-adds
+/// assert_eq!(factory.gate_flops(), 2 * (2 * 8 + 8));
+/// assert_eq!(factory.num_params(), (2 * 8 + 8) + (8 + 1));
+/// // charged as its FLOPs over the largest candidate's (32)
+/// assert_eq!(factory.gate_cost, 48.0 / 32.0);
+///
+/// // Zero gate parameters: logit 0, never escalate.
+/// let c = factory.cascade(&vec![0.0; factory.num_params()])?;
+/// assert_eq!(c.stages(), [0, 1]);
+/// assert!(factory.cascade(&[0.0; 3]).is_err()); // the wrong length
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct CascadeFactory {
     /// The candidates.
@@ -274,6 +527,39 @@ impl CascadeFactory {
     /// the task selector's observation normaliser (the largest candidate's
     /// statistics) extended by the identity on the action. The dwell is the
     /// larger of `cfg.min_dwell` and the task's `factory.min_dwell`.
+    ///
+    /// # Errors
+    ///
+    /// Those of [`CascadeConfig::stages_for`] for `task`'s candidates.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// # use std::sync::Arc;
+    /// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+    /// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+    /// # let set = Arc::new(PolicySet::new(vec![
+    /// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+    /// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+    /// # ])?);
+    /// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+    /// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+    /// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+    /// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+    /// use caaps_cascade::{CascadeConfig, CascadeFactory};
+    ///
+    /// let cfg = CascadeConfig {
+    ///     gate_hidden: vec![],
+    ///     charge_gates: false,
+    ///     min_dwell: 2,
+    ///     ..Default::default()
+    /// };
+    /// let f = CascadeFactory::new(&cfg, &task)?;
+    /// assert_eq!((f.gate_flops(), f.gate_cost, f.min_dwell), (4, 0.0, 2));
+    /// let bad = CascadeConfig { stages: Some(vec![1, 0]), ..cfg };
+    /// assert_eq!(CascadeFactory::new(&bad, &task).unwrap_err().field(), Some("stages"));
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
     pub fn new(cfg: &CascadeConfig, task: &SelectorTask) -> Result<Self> {
         let set = task.factory.set.clone();
         let stages: Arc<[usize]> = cfg.stages_for(&set)?.into();
@@ -308,28 +594,89 @@ impl CascadeFactory {
         })
     }
 
-    /// The same factory with another gate mode.
+    /// The same factory with another gate mode (REINFORCE trains
+    /// stochastic gates; [`GateMode`]'s example shows both).
     pub fn with_mode(mut self, mode: GateMode) -> Self {
         self.mode = mode;
         self
     }
 
-    /// Number of gates (stages - 1).
+    /// Number of gates (stages - 1; see the type's example).
     pub fn num_gates(&self) -> usize {
         self.gate_templates.len()
     }
 
-    /// FLOPs of one gate evaluation.
+    /// FLOPs of one gate evaluation (see the type's example).
     pub fn gate_flops(&self) -> u64 {
         self.gate_templates.first().map_or(0, |g| g.flops())
     }
 
     /// The gates with parameters `params`.
+    ///
+    /// # Errors
+    ///
+    /// [`CascadeError::Core`] with [`caaps_core::CoreError::Dimension`]
+    /// when `params` is not [`AgentFactory::num_params`] long.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// # use std::sync::Arc;
+    /// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+    /// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+    /// # let set = Arc::new(PolicySet::new(vec![
+    /// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+    /// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+    /// # ])?);
+    /// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+    /// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+    /// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+    /// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+    /// use caaps_cascade::{CascadeConfig, CascadeFactory};
+    /// use caaps_core::AgentFactory;
+    ///
+    /// let cfg = CascadeConfig { gate_hidden: vec![], ..Default::default() };
+    /// let f = CascadeFactory::new(&cfg, &task)?;
+    /// let gates = f.gates(&[-10.0, 0.0, 0.0])?; // weights on (x, action), then the bias
+    /// assert_eq!(gates[0].params_flat(), [-10.0, 0.0, 0.0]);
+    /// assert!(f.gates(&vec![0.0; f.num_params() + 1]).is_err());
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
     pub fn gates(&self, params: &[f64]) -> Result<Vec<Mlp>> {
         params::split(&self.gate_templates, params)
     }
 
     /// The cascade with the given gates (already shaped).
+    ///
+    /// # Errors
+    ///
+    /// Those of [`Cascade::new`] (gates of the wrong number or shape).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// # use std::sync::Arc;
+    /// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+    /// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+    /// # let set = Arc::new(PolicySet::new(vec![
+    /// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+    /// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+    /// # ])?);
+    /// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+    /// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+    /// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+    /// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+    /// use caaps_cascade::{CascadeConfig, CascadeFactory};
+    ///
+    /// let f = CascadeFactory::new(
+    ///     &CascadeConfig { gate_hidden: vec![], ..Default::default() },
+    ///     &task,
+    /// )?;
+    /// let c = f.cascade_from_gates(f.gates(&[-10.0, 0.0, 0.0])?)?;
+    /// assert_eq!(c.gates()[0].params_flat(), [-10.0, 0.0, 0.0]);
+    /// assert!(f.cascade_from_gates(vec![]).is_err()); // two stages need one gate
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
     pub fn cascade_from_gates(&self, gates: Vec<Mlp>) -> Result<Cascade> {
         Ok(Cascade::new(
             self.set.clone(),
@@ -342,7 +689,12 @@ impl CascadeFactory {
         .with_min_dwell(self.min_dwell))
     }
 
-    /// The cascade with parameters `params`, as a concrete type.
+    /// The cascade with parameters `params`, as a concrete type (see the
+    /// type's example).
+    ///
+    /// # Errors
+    ///
+    /// Those of [`CascadeFactory::gates`] and [`Cascade::new`].
     pub fn cascade(&self, params: &[f64]) -> Result<Cascade> {
         self.cascade_from_gates(self.gates(params)?)
     }

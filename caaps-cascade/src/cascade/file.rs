@@ -21,6 +21,37 @@ use crate::config::{CascadeConfig, CascadeTrainer};
 use crate::error::{CascadeError, Result};
 
 /// A trained cascade: its shape and gate parameters.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+/// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+/// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+/// use caaps_cascade::{CascadeConfig, CascadeTrainer, train_cascade};
+/// use caaps_cem::CemConfig;
+///
+/// let cfg = CascadeConfig { gate_hidden: vec![], ..Default::default() };
+/// let cem = CascadeTrainer::Cem(CemConfig::default().samples(8).elites(2).epochs(2));
+/// let trained = train_cascade(&cfg, &task, &cem, 0, None, None)?;
+/// assert_eq!((trained.trainer.as_str(), trained.iters), ("cem", 2));
+/// assert_eq!(trained.params.len(), 3); // one linear gate
+/// let cascade = trained.cascade()?; // deterministic gates
+/// assert_eq!(cascade.stages(), [0, 1]);
+/// // Evaluated with core's evaluation: the gate runs at every step.
+/// let report = trained.evaluate(&task.maker, &[1, 2, 3], &task.spec)?;
+/// assert_eq!(report.selector_flops_per_step, 4.0);
+/// assert!(report.policy_flops_per_step >= 2.0); // the cheap stage runs at every step
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct TrainedCascade {
     /// The cascade's parameterisation (deterministic gates).
@@ -36,19 +67,35 @@ pub struct TrainedCascade {
 }
 
 impl TrainedCascade {
-    /// The deterministic cascade, as a concrete agent.
+    /// The deterministic cascade, as a concrete agent (see the type's
+    /// example).
+    ///
+    /// # Errors
+    ///
+    /// Those of [`CascadeFactory::cascade`] (parameters that do not fit
+    /// the factory).
     pub fn cascade(&self) -> Result<Cascade> {
         self.factory.cascade(&self.params)
     }
 
     /// The deterministic cascade as a boxed agent (for
     /// [`caaps_core::evaluate`]).
+    ///
+    /// # Errors
+    ///
+    /// As [`TrainedCascade::cascade`] (see the type's example, whose
+    /// `evaluate` uses it).
     pub fn agent(&self) -> Result<Box<dyn Agent>> {
         Ok(Box::new(self.cascade()?))
     }
 
     /// Evaluates the deterministic cascade on one episode per seed with
-    /// core's [`caaps_core::evaluate`].
+    /// core's [`caaps_core::evaluate`] (see the type's example).
+    ///
+    /// # Errors
+    ///
+    /// As [`TrainedCascade::cascade`], and [`CascadeError::Core`] for a
+    /// spec core refuses or an environment that fails.
     pub fn evaluate(
         &self,
         maker: &EnvMaker,
@@ -67,6 +114,15 @@ impl TrainedCascade {
     /// ([`ModelKind::Selector`], output 1), with `meta` plus, in `extra`:
     /// `variant = "cascade_gate"`, `gate`, `num_gates`, `stages` (JSON list
     /// of candidate indices), `gate_cost`, `min_dwell`, `trainer`.
+    ///
+    /// # Errors
+    ///
+    /// [`CascadeError::Core`] when `dir` cannot be created or a file cannot
+    /// be written.
+    ///
+    /// # Examples
+    ///
+    /// See [`load_cascade`].
     pub fn save(&self, dir: &Path, meta: &ModelMeta) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|e| caaps_core::CoreError::io(dir, e))?;
         let gates = self.factory.gates(&self.params)?;
@@ -93,6 +149,13 @@ impl TrainedCascade {
 }
 
 /// The file of gate `k` in a cascade folder.
+///
+/// # Examples
+///
+/// ```
+/// let p = caaps_cascade::gate_path(std::path::Path::new("runs/cascade"), 1);
+/// assert_eq!(p, std::path::Path::new("runs/cascade/gate_1.safetensors"));
+/// ```
 pub fn gate_path(dir: &Path, k: usize) -> std::path::PathBuf {
     dir.join(format!("gate_{k}.safetensors"))
 }
@@ -100,6 +163,59 @@ pub fn gate_path(dir: &Path, k: usize) -> std::path::PathBuf {
 /// Reads a cascade written by [`TrainedCascade::save`] for `task`'s
 /// candidates: stages, gate cost and dwell come from the files, and every
 /// gate's shape is checked against the task.
+///
+/// # Errors
+///
+/// [`CascadeError::Core`] for a gate file that is missing or cannot be
+/// read; [`CascadeError::Model`] for a file that is not a cascade gate
+/// (another kind, missing or unreadable metadata, stages that do not fit
+/// the gates) or gates whose shape does not fit `task`; and the stage
+/// checks of [`CascadeFactory::new`] for `task`'s candidates.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+/// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+/// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+/// use caaps_cascade::{CascadeConfig, CascadeTrainer, train_cascade};
+/// use caaps_cem::CemConfig;
+///
+/// let cfg = CascadeConfig { gate_hidden: vec![], ..Default::default() };
+/// let cem = CascadeTrainer::Cem(CemConfig::default().samples(8).elites(2).epochs(2));
+/// let trained = train_cascade(&cfg, &task, &cem, 0, None, None)?;
+/// use caaps_cascade::{CascadeError, gate_path, load_cascade};
+/// use caaps_core::model::ModelMeta;
+///
+/// let dir = tempfile::tempdir()?;
+/// trained.save(dir.path(), &ModelMeta::default())?;
+/// assert!(gate_path(dir.path(), 0).exists());
+/// let back = load_cascade(dir.path(), &task)?;
+/// assert_eq!((back.params.as_slice(), back.trainer.as_str()), (trained.params.as_slice(), "cem"));
+/// let seeds = [4, 5];
+/// assert_eq!(
+///     back.evaluate(&task.maker, &seeds, &spec)?.task_return,
+///     trained.evaluate(&task.maker, &seeds, &spec)?.task_return
+/// );
+///
+/// // A plain selector file is not a cascade gate.
+/// let other = tempfile::tempdir()?;
+/// caaps_core::model::save_selector(
+///     &gate_path(other.path(), 0),
+///     &task.factory.template,
+///     &ModelMeta::default(),
+/// )?;
+/// assert!(matches!(load_cascade(other.path(), &task), Err(CascadeError::Model { .. })));
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn load_cascade(dir: &Path, task: &SelectorTask) -> Result<TrainedCascade> {
     let bad = |reason: String| CascadeError::Model {
         path: dir.display().to_string(),
@@ -177,6 +293,68 @@ pub fn load_cascade(dir: &Path, task: &SelectorTask) -> Result<TrainedCascade> {
 ///
 /// CEM evaluates its population with rayon's global pool; results depend
 /// on the seed only.
+///
+/// # Errors
+///
+/// The rejections of [`CascadeConfig::validate`] and
+/// [`CascadeTrainer::validate`] (each naming its field,
+/// [`CascadeError::field`]) and of the stages for `task`'s candidates
+/// ([`CascadeConfig::stages_for`]), before anything runs; then the
+/// trainer's errors ([`CascadeError::Cem`], or the cascade REINFORCE's
+/// own), and core's from the run (a checkpoint of another trainer,
+/// configuration or seed, a stop request, a diverged iteration, a file that
+/// cannot be written).
+///
+/// # Examples
+///
+/// On the sign task, whose right cascade is known: `x ~ U(-1, 1)` is
+/// observed, the reward is 1 when the action has the sign of `x`; the
+/// cheap stage always answers +1, the dear one -1. The right cascade runs
+/// the cheap stage and escalates exactly when `x < 0`.
+///
+/// ```
+/// use caaps_cascade::{CascadeConfig, CascadeTrainer, train_cascade};
+/// use caaps_cem::CemConfig;
+/// use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// use std::sync::Arc;
+///
+/// let set = Arc::new(PolicySet::new(vec![
+///     ("cheap+1".into(), constant_policy(&[], 1.0)), // 2 FLOPs
+///     ("dear-1".into(), constant_policy(&[8], -1.0)), // 32 FLOPs
+/// ])?);
+/// let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// let task = SelectorTask::new(
+///     &sign_registry(),
+///     SignEnv::ID,
+///     set.clone(),
+///     &CostModel::Linear,
+///     spec,
+///     4,
+///     None,
+/// )?;
+///
+/// let cfg = CascadeConfig { gate_hidden: vec![], ..Default::default() }; // one linear gate
+/// let cem =
+///     CascadeTrainer::Cem(CemConfig::default().samples(30).elites(6).epochs(8).init_var(1.0));
+/// let trained = train_cascade(&cfg, &task, &cem, 3, None, None)?;
+///
+/// let seeds: Vec<u64> = (0..50).collect();
+/// let report = trained.evaluate(&task.maker, &seeds, &spec)?;
+/// assert!(report.task_return.mean >= 19.0, "{}", report.task_return.mean); // of 20
+/// // it escalates about half of the time, and pays for both stages then
+/// assert!((report.usage[1] - 0.5).abs() < 0.1, "{:?}", report.usage);
+/// assert!((report.policy_flops_per_step - (2.0 + 0.5 * 32.0)).abs() < 3.0);
+/// assert_eq!(report.selector_flops_per_step, 4.0); // the gate, at every step
+///
+/// // Bad values are refused before anything runs, naming their field.
+/// let bad = CascadeConfig { stages: Some(vec![1, 0]), ..cfg };
+/// assert_eq!(
+///     train_cascade(&bad, &task, &cem, 3, None, None).unwrap_err().field(),
+///     Some("stages")
+/// );
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn train_cascade(
     cfg: &CascadeConfig,
     task: &SelectorTask,

@@ -24,6 +24,36 @@ use caaps_core::streams::{CASCADE_AGENT as STREAM_AGENT, CASCADE_ENV as STREAM_E
 
 /// What the cascade trainers work on: the task (environment, candidates,
 /// costs, reward weighting, rollouts) and the cascade's shape.
+///
+/// # Examples
+///
+/// The objective CEM maximises prefers the gate that escalates exactly
+/// when the cheap stage is wrong (`x < 0`) to one that never escalates:
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+/// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+/// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+/// use caaps_cascade::{CascadeConfig, CascadeTask};
+/// use caaps_core::Objective;
+///
+/// let cfg = CascadeConfig { gate_hidden: vec![], ..Default::default() }; // a linear gate
+/// let problem = CascadeTask::new(&cfg, &task)?;
+/// let objective = problem.objective()?;
+/// assert_eq!(objective.dim(), 3); // weights on (x, action) and a bias
+/// let oracle = objective.fitness(&[-10.0, 0.0, 0.0], 1)?; // escalate when x < 0
+/// let never = objective.fitness(&[0.0, 0.0, -1.0], 1)?;
+/// assert!(oracle > never + 5.0, "{oracle} vs {never}");
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone)]
 pub struct CascadeTask {
     /// The selector task it derives from.
@@ -33,7 +63,11 @@ pub struct CascadeTask {
 }
 
 impl CascadeTask {
-    /// The cascade of `cfg` over `task`.
+    /// The cascade of `cfg` over `task` (see the type's example).
+    ///
+    /// # Errors
+    ///
+    /// Those of [`CascadeFactory::new`].
     pub fn new(cfg: &CascadeConfig, task: &SelectorTask) -> Result<Self> {
         Ok(CascadeTask {
             task: task.clone(),
@@ -42,7 +76,13 @@ impl CascadeTask {
     }
 
     /// The black-box objective (deterministic gates): the mean discounted
-    /// augmented return of core's [`RolloutObjective`].
+    /// augmented return of core's [`RolloutObjective`] (see the type's
+    /// example).
+    ///
+    /// # Errors
+    ///
+    /// [`CascadeError::Core`] for a task spec or rollout count that core
+    /// refuses.
     pub fn objective(&self) -> Result<RolloutObjective> {
         let f = self.factory.clone().with_mode(GateMode::Deterministic);
         Ok(RolloutObjective::new(
@@ -55,6 +95,37 @@ impl CascadeTask {
 }
 
 /// One recorded episode of the stochastic cascade.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+/// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+/// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+/// use caaps_cascade::{CascadeConfig, CascadeFactory, run_cascade_episode};
+///
+/// let f =
+///     CascadeFactory::new(&CascadeConfig { gate_hidden: vec![], ..Default::default() }, &task)?;
+/// let ep = run_cascade_episode(&task, &mut f.cascade(&[-10.0, 0.0, 0.0])?, 3)?;
+/// let d = &ep.decisions;
+/// // one decision row per step, one gate decision per row (two stages, one gate)
+/// assert_eq!((d.steps.len(), ep.gates.len()), (20, 20));
+/// // the dear stage acted exactly where the gate escalated
+/// let escalated = ep.gates.iter().filter(|(_, g)| g.escalated).count() as u64;
+/// assert_eq!(d.usage[1], escalated);
+/// for (row, g) in &ep.gates {
+///     assert_eq!(d.choices[*row], usize::from(g.escalated)); // the exit stage
+/// }
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, Default)]
 pub struct CascadeEpisode {
     /// The decisions as caaps-pg's baselines read them: one row per step at
@@ -69,6 +140,40 @@ pub struct CascadeEpisode {
 /// Runs one episode of `cascade` (any mode) on `task`, recording gate
 /// decisions; every draw derives from `seed`. The augmented reward is the
 /// task's: `r - w cost - s [switched]`.
+///
+/// # Errors
+///
+/// [`CascadeError::Core`] for an environment that cannot be made or
+/// refuses a step.
+///
+/// # Examples
+///
+/// A gate that escalates exactly when `x < 0` is right at every step:
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+/// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+/// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+/// use caaps_cascade::{CascadeConfig, CascadeFactory, run_cascade_episode};
+///
+/// let f =
+///     CascadeFactory::new(&CascadeConfig { gate_hidden: vec![], ..Default::default() }, &task)?;
+/// let mut oracle = f.cascade(&[-10.0, 0.0, 0.0])?; // logit -10 x
+/// let ep = run_cascade_episode(&task, &mut oracle, 5)?;
+/// assert_eq!((ep.decisions.length, ep.decisions.task_return), (20, 20.0));
+/// for (row, g) in &ep.gates {
+///     assert_eq!(g.escalated, ep.decisions.inputs[*row] < 0.0); // the row's x
+/// }
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn run_cascade_episode(
     task: &SelectorTask,
     cascade: &mut Cascade,
@@ -119,6 +224,33 @@ pub fn run_cascade_episode(
 }
 
 /// Everything cascade REINFORCE needs to continue a run.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 4, None)?;
+/// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+/// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+/// use caaps_cascade::{CascadeConfig, CascadeReinforce, CascadeTask};
+/// use caaps_core::Executor;
+/// use caaps_pg::ReinforceConfig;
+///
+/// let problem = CascadeTask::new(&CascadeConfig::default(), &task)?;
+/// let cfg = ReinforceConfig { iterations: 2, ..Default::default() };
+/// let state = Executor::new(CascadeReinforce::new(cfg)?, 0).run(&problem)?.state;
+/// assert_eq!((state.iters, state.episodes, state.steps), (2, 16, 16 * 20));
+/// assert_eq!(state.gates.len(), 1);
+/// assert_eq!(state.params().len(), (2 * 8 + 8) + (8 + 1)); // the [8] gate's
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CascadeReinforceState {
     /// The gates being trained.
@@ -136,7 +268,8 @@ pub struct CascadeReinforceState {
 }
 
 impl CascadeReinforceState {
-    /// The flat gate parameters (for [`CascadeFactory::cascade`]).
+    /// The flat gate parameters (for [`CascadeFactory::cascade`]; see the
+    /// type's example).
     pub fn params(&self) -> Vec<f64> {
         params::join(&self.gates)
     }
@@ -160,18 +293,75 @@ impl CascadeReinforceState {
 /// normalisation, GAE option, clipping and Adam are caaps-pg's
 /// ([`ReinforceConfig`], the same configuration as the selector's
 /// REINFORCE).
+///
+/// # Examples
+///
+/// On the sign task of [`crate::train_cascade`]'s example the gates learn
+/// to escalate exactly when the cheap stage is wrong:
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = Arc::new(PolicySet::new(vec![
+/// #     ("cheap+1".into(), constant_policy(&[], 1.0)),
+/// #     ("dear-1".into(), constant_policy(&[8], -1.0)),
+/// # ])?);
+/// # let spec = RolloutSpec { w: 0.1, ..Default::default() };
+/// # let task = SelectorTask::new(&sign_registry(), SignEnv::ID, set.clone(), &CostModel::Linear, spec, 1, None)?;
+/// // `task`: the sign task of `train_cascade`'s example: the cheap stage
+/// // (2 FLOPs) answers +1, the dear one (32 FLOPs) -1; reward 1 for the sign of x
+/// use caaps_cascade::{CascadeConfig, CascadeReinforce, CascadeTask, run_cascade_episode};
+/// use caaps_core::Executor;
+/// use caaps_pg::ReinforceConfig;
+///
+/// let cfg = CascadeConfig { gate_hidden: vec![], ..Default::default() };
+/// let problem = CascadeTask::new(&cfg, &task)?;
+/// let reinforce = ReinforceConfig { iterations: 80, learning_rate: 0.05, ..Default::default() };
+/// let out = Executor::new(CascadeReinforce::new(reinforce)?, 3).run(&problem)?;
+/// assert!(out.last_metrics.get("escalation_rate").is_some());
+///
+/// // The deterministic cascade of the trained gates, on fresh episodes.
+/// let mut cascade = problem.factory.cascade(&out.state.params())?;
+/// let mut total = 0.0;
+/// for seed in 100..110 {
+///     total += run_cascade_episode(&task, &mut cascade, seed)?.decisions.task_return;
+/// }
+/// assert!(total / 10.0 >= 18.0, "mean return {}", total / 10.0); // of 20
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub struct CascadeReinforce {
     cfg: ReinforceConfig,
 }
 
 impl CascadeReinforce {
     /// A trainer; validates `cfg`.
+    ///
+    /// # Errors
+    ///
+    /// [`CascadeError::Pg`] with the rejections of
+    /// [`ReinforceConfig::validate`] (the field is named by
+    /// [`CascadeError::field`]).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_cascade::{CascadeReinforce, GateMode};
+    /// use caaps_pg::ReinforceConfig;
+    ///
+    /// let r = CascadeReinforce::new(ReinforceConfig { temperature: 2.0, ..Default::default() })?;
+    /// assert_eq!(r.mode(), GateMode::Stochastic { temperature: 2.0 });
+    /// let bad = ReinforceConfig { learning_rate: 0.0, ..Default::default() };
+    /// assert_eq!(CascadeReinforce::new(bad).err().unwrap().field(), Some("learning_rate"));
+    /// # Ok::<(), caaps_cascade::CascadeError>(())
+    /// ```
     pub fn new(cfg: ReinforceConfig) -> Result<Self> {
         cfg.validate()?;
         Ok(CascadeReinforce { cfg })
     }
 
-    /// The training gate mode.
+    /// The training gate mode: Bernoulli gates at `temperature` (see
+    /// [`CascadeReinforce::new`]'s example).
     pub fn mode(&self) -> GateMode {
         GateMode::Stochastic {
             temperature: self.cfg.temperature,
@@ -299,6 +489,29 @@ impl Trainer for CascadeReinforce {
 /// (gate 0 first), for the gate decisions of `episodes` whose decision rows
 /// have advantages `adv`. Returns the gradient, the mean Bernoulli entropy
 /// and the fraction of gate decisions that escalated.
+///
+/// # Examples
+///
+/// One escalation with advantage 1: descending the gradient raises the
+/// gate's logit for that input.
+///
+/// ```
+/// use caaps_cascade::{CascadeEpisode, GateRecord, gate_gradient};
+/// use caaps_core::{Activation, Head, Mlp};
+///
+/// let gate = Mlp::new(2, &[], 1, Activation::Tanh, Head::Linear); // logit 0: p = 0.5
+/// let mut ep = CascadeEpisode::default();
+/// ep.decisions.returns = vec![0.0]; // one decision row
+/// ep.gates.push((0, GateRecord { gate: 0, input: vec![0.2, 1.0], escalated: true }));
+/// let (g, entropy, escalation) = gate_gradient(&[gate], &[ep], &[1.0], 1.0, 0.0);
+/// // d loss / d logit = -(1 - p) = -0.5, times the input for the weights
+/// assert!(
+///     (g[0] + 0.1).abs() < 1e-6 && (g[1] + 0.5).abs() < 1e-6 && (g[2] + 0.5).abs() < 1e-6,
+///     "{g:?}"
+/// );
+/// assert!((entropy - 2f64.ln()).abs() < 1e-9);
+/// assert_eq!(escalation, 1.0);
+/// ```
 pub fn gate_gradient(
     gates: &[Mlp],
     episodes: &[CascadeEpisode],
