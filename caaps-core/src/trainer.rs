@@ -1089,14 +1089,12 @@ impl<T: Trainer> Executor<T> {
             self = self.observe(JsonlObserver::new(path));
         }
         let progress = match record.progress {
-            Progress::Auto { every } if rayon::current_num_threads() == 1 => {
-                let _ = every;
-                Progress::Bar
-            }
+            Progress::Auto { .. } if rayon::current_num_threads() == 1 => Progress::Bar,
             Progress::Auto { every } => Progress::Log { every },
             p => p,
         };
         match progress {
+            // `Auto` was resolved above.
             Progress::Quiet | Progress::Auto { .. } => self,
             Progress::Bar => self.observe(ProgressObserver::new(&record.label)),
             Progress::Log { every } => self.observe(LogObserver::new(&record.label, every)),
