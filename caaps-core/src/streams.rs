@@ -141,7 +141,7 @@ mod tests {
 
     #[test]
     fn the_registry_lists_every_stream_once() {
-        // 28 streams and ranges (a new one must be added to `ALL`).
+        // 27 streams and 2 reserved ranges (a new one must be added to `ALL`).
         assert_eq!(ALL.len(), 29);
         let mut names: Vec<_> = ALL.iter().map(|(n, ..)| *n).collect();
         names.sort_unstable();
