@@ -56,7 +56,10 @@ fn exercise_mlp(m: &Mlp) {
 /// The study config parser with its validation
 /// (`caaps::experiment::ExperimentConfig::from_toml`), then what a study
 /// derives from an accepted config before it touches the disk: the seeds
-/// of both episode sets, the training seeds and the output folder.
+/// of both episode sets, the training seeds, the output folder, and the
+/// [`caaps::experiment::Study`] itself (`Study::new` checks the environment
+/// id and the memory estimate and writes nothing), with its per-seed
+/// studies.
 pub fn study_config(data: &[u8]) -> bool {
     let Ok(text) = std::str::from_utf8(data) else {
         return false;
@@ -69,6 +72,9 @@ pub fn study_config(data: &[u8]) -> bool {
     let _ = cfg.training_seeds();
     let _ = cfg.out_dir();
     let _ = toml::to_string(&cfg);
+    if let Ok(study) = caaps::experiment::Study::new(cfg, false) {
+        let _ = study.seed_studies().len();
+    }
     true
 }
 
