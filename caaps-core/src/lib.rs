@@ -54,7 +54,7 @@ pub use cost::{CostModel, Costs};
 pub use env::{Env, EnvMaker, EnvRegistry, EnvSpec, Step};
 pub use error::{CoreError, Result, TrainerError};
 pub use math::Summary;
-pub use mlp::{Activation, ForwardBuf, Head, Layer, Mlp};
+pub use mlp::{Activation, BatchBuf, ForwardBuf, Head, Layer, Mlp};
 pub use model::{ModelKind, ModelMeta};
 pub use normalizer::RunningNorm;
 pub use objective::{

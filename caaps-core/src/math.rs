@@ -1,5 +1,6 @@
 //! Small numeric kernels used on the hot path: a vectorisable `tanh`, dense
-//! layer application and summary statistics.
+//! layer application (one input, [`dense`], or a batch of them,
+//! [`dense_batch`], bit-identical row by row) and summary statistics.
 //!
 //! `f32::tanh` calls libm one element at a time; a `[64, 64, 64]` policy
 //! needs 192 of them per step, which would cost more than the matrix
@@ -71,7 +72,21 @@ pub fn fast_tanh(x: f32) -> f32 {
 /// ```
 #[inline]
 pub fn tanh_inplace(x: &mut [f32]) {
-    for v in x.iter_mut() {
+    // Blocks of 32 (four 8-lane vectors side by side): each element's
+    // arithmetic is that of `fast_tanh`, to the bit (tested), but the four
+    // vectors' long dependency chains (two Horner polynomials and a
+    // division) can overlap; measured 7% faster than one vector at a time
+    // (docs/RESULTS.md, "Batched forward: the roofline").
+    let mut blocks = x.chunks_exact_mut(32);
+    for blk in &mut blocks {
+        let blk: &mut [f32; 32] = blk.try_into().expect("block of 32");
+        let mut t = *blk;
+        for v in t.iter_mut() {
+            *v = fast_tanh(*v);
+        }
+        *blk = t;
+    }
+    for v in blocks.into_remainder() {
         *v = fast_tanh(*v);
     }
 }
@@ -157,6 +172,221 @@ fn dense_block<const B: usize>(
         }
     }
     y[o0..o0 + B].copy_from_slice(&acc);
+}
+
+/// Batched [`dense`]: `Y = 1 b + X W` for a batch of inputs, the rows of
+/// `x` (row-major, `batch x fan_in`) giving the rows of `y` (row-major,
+/// `batch x out`), with `out = b.len()`, `fan_in = w.len() / out` and
+/// `batch = y.len() / out`.
+///
+/// Every output is **bit-identical** to what [`dense`] gives for that row:
+/// each `(row, output)` pair goes through exactly the FMAs of [`dense`], in
+/// the same order, and the same final combination (the sequential chain
+/// from the bias for the first `out / 8 * 8` outputs; for the others, the
+/// eight partial sums over inputs and their fixed tree). What changes is how
+/// the pairs are scheduled: the chains run in register tiles of
+/// [`BATCH_TILE_ROWS`] rows by 16 outputs, so every load of `W` serves six
+/// rows and twelve independent 8-lane accumulators hide the FMA latency;
+/// the remaining outputs run eight rows at a time, each `W` chunk gathered
+/// once for the eight.
+///
+/// Written in plain Rust over fixed-size arrays (the crate forbids `unsafe`),
+/// which LLVM vectorises on x86-64-v3 (AVX2 + FMA, `.cargo/config.toml`) and
+/// compiles, slower, anywhere else.
+///
+/// # Panics
+///
+/// If `w.len()` is not a multiple of `b.len()`, `y.len()` not a multiple of
+/// `b.len()`, or `x.len()` not `batch * fan_in` (nothing is checked, and
+/// nothing written, when `b` is empty).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::math::{dense, dense_batch};
+/// // Two inputs, three outputs (w[i * 3 + o]), three rows.
+/// let w = [1.0, 0.0, 2.0, /* input 1: */ 0.0, 1.0, -1.0];
+/// let b = [0.5, 0.5, 0.5];
+/// let x = [3.0, 4.0, /* row 1: */ 0.0, 1.0, /* row 2: */ -1.0, 0.25];
+/// let mut y = [0.0f32; 9];
+/// dense_batch(&w, &b, &x, &mut y);
+/// assert_eq!(y[..3], [3.5, 4.5, 2.5]);
+/// for r in 0..3 {
+///     let mut one = [0.0f32; 3];
+///     dense(&w, &b, &x[r * 2..r * 2 + 2], &mut one);
+///     assert_eq!(y[r * 3..r * 3 + 3], one); // row by row, to the bit
+/// }
+/// ```
+#[inline]
+pub fn dense_batch(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let out = b.len();
+    if out == 0 {
+        return;
+    }
+    let fan_in = w.len() / out;
+    assert_eq!(w.len(), fan_in * out, "dense_batch: w is not fan_in x out");
+    assert_eq!(y.len() % out, 0, "dense_batch: y is not batch x out");
+    let batch = y.len() / out;
+    assert_eq!(
+        x.len(),
+        batch * fan_in,
+        "dense_batch: x is not batch x fan_in"
+    );
+    let out8 = out / 8 * 8;
+    let shape = Shape { fan_in, out, out8 };
+    if out8 > 0 {
+        let mut r0 = 0;
+        while r0 + BATCH_TILE_ROWS <= batch {
+            chain_rows::<BATCH_TILE_ROWS>(w, b, x, y, r0, shape);
+            r0 += BATCH_TILE_ROWS;
+        }
+        match batch - r0 {
+            0 => {}
+            1 => chain_rows::<1>(w, b, x, y, r0, shape),
+            2 => chain_rows::<2>(w, b, x, y, r0, shape),
+            3 => chain_rows::<3>(w, b, x, y, r0, shape),
+            4 => chain_rows::<4>(w, b, x, y, r0, shape),
+            _ => chain_rows::<5>(w, b, x, y, r0, shape),
+        }
+    }
+    if out8 < out {
+        let mut r0 = 0;
+        while r0 + 8 <= batch {
+            partial_rows::<8>(w, b, x, y, r0, shape);
+            r0 += 8;
+        }
+        for r in r0..batch {
+            partial_rows::<1>(w, b, x, y, r, shape);
+        }
+    }
+}
+
+/// Rows per register tile of [`dense_batch`]'s chained outputs: six rows by
+/// sixteen outputs is twelve 8-lane accumulators, with two registers for the
+/// row of `W` and one for the broadcast input (AVX2 has sixteen). A batch
+/// need not be a multiple of it: the last rows take a smaller tile.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::math::{BATCH_TILE_ROWS, dense, dense_batch};
+/// let (fan_in, out, batch) = (5, 16, BATCH_TILE_ROWS + 1);
+/// let w: Vec<f32> = (0..fan_in * out).map(|k| (k as f32).cos()).collect();
+/// let b = vec![0.25f32; out];
+/// let x: Vec<f32> = (0..batch * fan_in).map(|k| (k as f32).sin()).collect();
+/// let mut y = vec![0.0f32; batch * out];
+/// dense_batch(&w, &b, &x, &mut y);
+/// let mut last = vec![0.0f32; out];
+/// dense(&w, &b, &x[(batch - 1) * fan_in..], &mut last);
+/// assert_eq!(y[(batch - 1) * out..], last[..]); // the odd row out, too
+/// ```
+pub const BATCH_TILE_ROWS: usize = 6;
+
+/// The widths [`dense_batch`]'s sub-kernels need.
+#[derive(Clone, Copy)]
+struct Shape {
+    fan_in: usize,
+    out: usize,
+    /// Outputs computed as chains from the bias: `out / 8 * 8`.
+    out8: usize,
+}
+
+/// Outputs `0..out8` of rows `r0..r0 + R`: tiles of 16 outputs, then 8;
+/// one or two rows (a small batch's remainder) take wider tiles first, 64 or
+/// 32 outputs, so that they too keep eight accumulators in flight.
+#[inline(always)]
+fn chain_rows<const R: usize>(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32], r0: usize, s: Shape) {
+    let xs = &x[r0 * s.fan_in..(r0 + R) * s.fan_in];
+    let ys = &mut y[r0 * s.out..(r0 + R) * s.out];
+    let mut o0 = 0;
+    if R == 1 {
+        while o0 + 64 <= s.out8 {
+            chain_tile::<R, 64>(w, b, xs, ys, o0, s);
+            o0 += 64;
+        }
+    }
+    if R <= 2 {
+        while o0 + 32 <= s.out8 {
+            chain_tile::<R, 32>(w, b, xs, ys, o0, s);
+            o0 += 32;
+        }
+    }
+    while o0 + 16 <= s.out8 {
+        chain_tile::<R, 16>(w, b, xs, ys, o0, s);
+        o0 += 16;
+    }
+    if o0 < s.out8 {
+        chain_tile::<R, 8>(w, b, xs, ys, o0, s);
+    }
+}
+
+/// One register tile: `R` rows by `C` outputs starting at `o0`, each a
+/// chain `acc = w[i][o] * x[r][i] + acc` from the bias, inputs in order
+/// (as [`dense`]'s blocks).
+#[inline(always)]
+fn chain_tile<const R: usize, const C: usize>(
+    w: &[f32],
+    b: &[f32],
+    xs: &[f32],
+    ys: &mut [f32],
+    o0: usize,
+    s: Shape,
+) {
+    let bias: &[f32; C] = b[o0..o0 + C].try_into().expect("tile in range");
+    let mut acc = [*bias; R];
+    // Slices of exactly `fan_in`, so that indexing them by `i < fan_in`
+    // needs no bounds check in the loop.
+    let xr: [&[f32]; R] = std::array::from_fn(|r| &xs[r * s.fan_in..][..s.fan_in]);
+    for (i, wrow) in w.chunks_exact(s.out).take(s.fan_in).enumerate() {
+        let row: &[f32; C] = wrow[o0..o0 + C].try_into().expect("tile in range");
+        for (a, x) in acc.iter_mut().zip(&xr) {
+            let xi = x[i];
+            for j in 0..C {
+                a[j] = row[j].mul_add(xi, a[j]);
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        ys[r * s.out + o0..r * s.out + o0 + C].copy_from_slice(a);
+    }
+}
+
+/// Outputs `out8..out` of rows `r0..r0 + R`, as [`dense`]'s remainder:
+/// eight partial sums (input `i0 + j` into partial `j`), the inputs past the
+/// last multiple of eight chained from the bias, then the fixed tree.
+#[inline(always)]
+fn partial_rows<const R: usize>(
+    w: &[f32],
+    b: &[f32],
+    x: &[f32],
+    y: &mut [f32],
+    r0: usize,
+    s: Shape,
+) {
+    let full = s.fan_in / 8 * 8;
+    let xs = &x[r0 * s.fan_in..(r0 + R) * s.fan_in];
+    for o in s.out8..s.out {
+        let mut part = [[0.0f32; 8]; R];
+        for i0 in (0..full).step_by(8) {
+            let wc: [f32; 8] = std::array::from_fn(|j| w[(i0 + j) * s.out + o]);
+            for (r, p) in part.iter_mut().enumerate() {
+                let xc: &[f32; 8] = xs[r * s.fan_in + i0..r * s.fan_in + i0 + 8]
+                    .try_into()
+                    .expect("chunk in range");
+                for j in 0..8 {
+                    p[j] = wc[j].mul_add(xc[j], p[j]);
+                }
+            }
+        }
+        for (r, p) in part.iter().enumerate() {
+            let mut acc = b[o];
+            for i in full..s.fan_in {
+                acc = w[i * s.out + o].mul_add(xs[r * s.fan_in + i], acc);
+            }
+            y[(r0 + r) * s.out + o] =
+                acc + ((p[0] + p[4]) + (p[1] + p[5])) + ((p[2] + p[6]) + (p[3] + p[7]));
+        }
+    }
 }
 
 /// Index of the largest element (the first one on ties). NaN never wins.
@@ -328,6 +558,31 @@ mod tests {
     }
 
     #[test]
+    fn tanh_inplace_is_fast_tanh_elementwise() {
+        // Blocks of 32 and the remainder alike, to the bit (NaN included).
+        let mut x: Vec<f32> = (0..1000).map(|k| (k as f32 - 500.0) * 0.013).collect();
+        x[7] = f32::NAN;
+        x[40] = -0.0;
+        x[999] = f32::INFINITY;
+        let want: Vec<u32> = x.iter().map(|v| fast_tanh(*v).to_bits()).collect();
+        for len in [0, 1, 31, 32, 33, 64, 100, 1000] {
+            let mut y = x[..len].to_vec();
+            tanh_inplace(&mut y);
+            let got: Vec<u32> = y.iter().map(|v| v.to_bits()).collect();
+            assert_eq!(got, want[..len], "length {len}");
+        }
+        // Every 97th bit pattern: both signs, every exponent, NaNs, infinities.
+        let xs: Vec<f32> = (0..=u32::MAX / 97)
+            .map(|k| f32::from_bits(k * 97))
+            .collect();
+        let mut got = xs.clone();
+        tanh_inplace(&mut got);
+        for (x, g) in xs.iter().zip(&got) {
+            assert_eq!(g.to_bits(), fast_tanh(*x).to_bits(), "at {x:e}");
+        }
+    }
+
+    #[test]
     fn dense_matches_naive() {
         let (i, o) = (5, 7);
         let w: Vec<f32> = (0..i * o).map(|k| (k as f32 * 0.37).sin()).collect();
@@ -341,6 +596,66 @@ mod tests {
                 s += w[ii * o + oo] as f64 * x[ii] as f64;
             }
             assert!((s - y[oo] as f64).abs() < 1e-5);
+        }
+    }
+
+    /// `dense_batch` against `dense` row by row, compared as bits.
+    fn check_dense_batch(fan_in: usize, out: usize, batch: usize, seed: u64) {
+        let val = |k: usize, salt: u64| {
+            // splitmix64 of (k, salt, seed): values in [-3, 3] on a 3e-4 grid.
+            let mut h = (k as u64).wrapping_add(seed.wrapping_mul(salt) ^ salt << 32);
+            h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            h = (h ^ (h >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            h ^= h >> 31;
+            ((h % 20_001) as f32 - 10_000.0) * 3e-4
+        };
+        let w: Vec<f32> = (0..fan_in * out).map(|k| val(k, 3)).collect();
+        let b: Vec<f32> = (0..out).map(|k| val(k, 5)).collect();
+        let x: Vec<f32> = (0..batch * fan_in).map(|k| val(k, 7)).collect();
+        let mut y = vec![f32::NAN; batch * out];
+        dense_batch(&w, &b, &x, &mut y);
+        let mut one = vec![0.0f32; out];
+        for r in 0..batch {
+            dense(&w, &b, &x[r * fan_in..(r + 1) * fan_in], &mut one);
+            for o in 0..out {
+                assert_eq!(
+                    y[r * out + o].to_bits(),
+                    one[o].to_bits(),
+                    "fan_in {fan_in} out {out} batch {batch}: row {r} output {o}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn dense_batch_edge_shapes() {
+        for (fan_in, out) in [(0, 3), (0, 16), (3, 64), (64, 1), (16, 4), (1, 1), (9, 23)] {
+            for batch in [0, 1, 5, 6, 7, 8, 13] {
+                check_dense_batch(fan_in, out, batch, 11);
+            }
+        }
+        // Nothing to do without outputs, whatever the rest.
+        dense_batch(&[], &[], &[1.0, 2.0], &mut []);
+        // A bias of -0.0 comes out of the remainder path as +0.0, in both.
+        let mut y = [1.0f32; 2];
+        dense_batch(&[], &[-0.0], &[], &mut y);
+        let mut one = [1.0f32];
+        dense(&[], &[-0.0], &[], &mut one);
+        assert_eq!(
+            (y[0].to_bits(), y[1].to_bits()),
+            (one[0].to_bits(), one[0].to_bits())
+        );
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn dense_batch_is_dense_row_by_row(
+            fan_in in 0usize..80,
+            out in 1usize..80,
+            batch in 0usize..40,
+            seed in proptest::prelude::any::<u64>(),
+        ) {
+            check_dense_batch(fan_in, out, batch, seed);
         }
     }
 

@@ -6,7 +6,9 @@
 //! becomes an action. Weights are `f32` (as in PyTorch) and stored
 //! input-major (`w[i * fan_out + o]`), so the forward pass is a sequence of
 //! vectorised axpys; model files use PyTorch's `[out, in]` layout and are
-//! transposed on load.
+//! transposed on load. [`Mlp::forward_batch`] runs a whole batch of
+//! observations at once (each layer one [`dense_batch`]), bit-identical to
+//! [`Mlp::forward`] row by row.
 //!
 //! FLOPs of one forward pass follow the thesis
 //! (`docs/THESIS.md#candidates-and-their-cost`): `2 x sum fan_in x fan_out`
@@ -18,7 +20,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CoreError, Result};
-use crate::math::{argmax, dense};
+use crate::math::{argmax, dense, dense_batch};
 use crate::normalizer::RunningNorm;
 use crate::rng::Rng;
 
@@ -199,6 +201,52 @@ impl ForwardBuf {
         self.ensure_hidden(mlp);
         if self.input.len() < mlp.obs_dim() {
             self.input.resize(mlp.obs_dim(), 0.0);
+        }
+    }
+}
+
+/// Scratch buffers for [`Mlp::forward_batch`]: the normalised inputs and
+/// two hidden activations, each a whole batch wide. Reused across calls, they
+/// grow to the largest batch seen and never shrink.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, BatchBuf, ForwardBuf, Head, Mlp, rng::rng};
+/// let mut net = Mlp::new(3, &[64, 64], 1, Activation::Tanh, Head::Gaussian);
+/// net.init_normal(&mut rng(0));
+/// // Room for 256 rows up front; `BatchBuf::default()` grows on first use instead.
+/// let mut buf = BatchBuf::for_mlp(&net, 256);
+/// let obs: Vec<f64> = (0..256 * 3).map(|k| (k as f64 * 0.1).sin()).collect();
+/// let mut out = vec![0.0f32; 256]; // one output per row
+/// net.forward_batch(&obs, &mut buf, &mut out); // no allocation
+/// let mut one = [0.0f32];
+/// net.forward(&obs[3 * 17..3 * 18], &mut ForwardBuf::default(), &mut one);
+/// assert_eq!(out[17].to_bits(), one[0].to_bits()); // row 17, to the bit
+/// ```
+#[derive(Clone, Debug, Default)]
+pub struct BatchBuf {
+    input: Vec<f32>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+impl BatchBuf {
+    /// Buffers large enough for `batch` rows of `mlp`.
+    pub fn for_mlp(mlp: &Mlp, batch: usize) -> Self {
+        let w = mlp.max_width() * batch;
+        BatchBuf {
+            input: vec![0.0; mlp.obs_dim() * batch],
+            a: vec![0.0; w],
+            b: vec![0.0; w],
+        }
+    }
+
+    fn ensure_hidden(&mut self, mlp: &Mlp, batch: usize) {
+        let w = mlp.max_width() * batch;
+        if self.a.len() < w {
+            self.a.resize(w, 0.0);
+            self.b.resize(w, 0.0);
         }
     }
 }
@@ -687,6 +735,128 @@ impl Mlp {
         buf.input = input;
     }
 
+    /// Forward pass of a batch of already normalised `f32` inputs: `x` is
+    /// `batch x obs_dim` and `out` is `batch x out_dim`, both row-major, with
+    /// `batch = out.len() / out_dim`. Row `r` of `out` is bit-identical to
+    /// [`Mlp::forward_f32`] of row `r` of `x`: every layer is one
+    /// [`dense_batch`] over the batch and the activation is applied
+    /// element-wise with the same function.
+    ///
+    /// # Panics
+    ///
+    /// If `out` is not a whole number of rows, or `x` is not `batch x
+    /// obs_dim`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{Activation, BatchBuf, ForwardBuf, Head, Mlp, rng::rng};
+    /// let mut net = Mlp::new(2, &[8], 4, Activation::Tanh, Head::Linear);
+    /// net.init_normal(&mut rng(1));
+    /// let x = [0.5f32, -1.0, /* row 1: */ 2.0, 0.25];
+    /// let mut out = [0.0f32; 8];
+    /// net.forward_batch_f32(&x, &mut BatchBuf::default(), &mut out);
+    /// let mut row1 = [0.0f32; 4];
+    /// net.forward_f32(&x[2..], &mut ForwardBuf::default(), &mut row1);
+    /// assert_eq!(out[4..], row1);
+    /// ```
+    pub fn forward_batch_f32(&self, x: &[f32], buf: &mut BatchBuf, out: &mut [f32]) {
+        if self.out_dim == 0 {
+            return;
+        }
+        assert_eq!(
+            out.len() % self.out_dim,
+            0,
+            "forward_batch: out is not batch x out_dim"
+        );
+        let batch = out.len() / self.out_dim;
+        assert_eq!(
+            x.len(),
+            batch * self.obs_dim,
+            "forward_batch: x is not batch x obs_dim"
+        );
+        buf.ensure_hidden(self, batch);
+        let n = self.layers.len();
+        if n == 1 {
+            dense_batch(&self.layers[0].w, &self.layers[0].b, x, out);
+            return;
+        }
+        let BatchBuf { a, b, .. } = buf;
+        let l0 = &self.layers[0];
+        dense_batch(&l0.w, &l0.b, x, &mut a[..batch * l0.fan_out]);
+        self.activation.apply(&mut a[..batch * l0.fan_out]);
+        let (mut cur, mut nxt) = (a, b);
+        for l in &self.layers[1..n - 1] {
+            dense_batch(
+                &l.w,
+                &l.b,
+                &cur[..batch * l.fan_in],
+                &mut nxt[..batch * l.fan_out],
+            );
+            self.activation.apply(&mut nxt[..batch * l.fan_out]);
+            std::mem::swap(&mut cur, &mut nxt);
+        }
+        let last = &self.layers[n - 1];
+        dense_batch(&last.w, &last.b, &cur[..batch * last.fan_in], out);
+    }
+
+    /// Full forward pass of a batch of raw observations (`obs` row-major,
+    /// `batch x obs_dim`, with `batch = out.len() / out_dim`): each row
+    /// through [`Mlp::prepare_input`], then [`Mlp::forward_batch_f32`]. Row
+    /// `r` of `out` is bit-identical to [`Mlp::forward`] of row `r`.
+    ///
+    /// # Panics
+    ///
+    /// If `out` is not a whole number of rows, or `obs` is not `batch x
+    /// obs_dim`.
+    ///
+    /// # Examples
+    ///
+    /// With a normaliser and a categorical head (four logits per row):
+    ///
+    /// ```
+    /// use caaps_core::{Activation, BatchBuf, ForwardBuf, Head, Mlp, RunningNorm, rng::rng};
+    /// let mut net = Mlp::new(2, &[16], 4, Activation::Tanh, Head::Categorical);
+    /// net.init_normal(&mut rng(3));
+    /// net.norm = Some(RunningNorm::from_stats(vec![1.0, -1.0], vec![4.0, 0.25], 50.0));
+    /// let obs = [0.5, 2.0, /* row 1: */ -3.0, 0.0, /* row 2: */ 1.0, -1.0];
+    /// let mut logits = [0.0f32; 3 * 4];
+    /// net.forward_batch(&obs, &mut BatchBuf::default(), &mut logits);
+    /// let mut one = [0.0f32; 4];
+    /// for r in 0..3 {
+    ///     net.forward(&obs[2 * r..2 * r + 2], &mut ForwardBuf::default(), &mut one);
+    ///     assert_eq!(logits[4 * r..4 * r + 4], one);
+    /// }
+    /// ```
+    pub fn forward_batch(&self, obs: &[f64], buf: &mut BatchBuf, out: &mut [f32]) {
+        if self.out_dim == 0 {
+            return;
+        }
+        assert_eq!(
+            out.len() % self.out_dim,
+            0,
+            "forward_batch: out is not batch x out_dim"
+        );
+        let batch = out.len() / self.out_dim;
+        assert_eq!(
+            obs.len(),
+            batch * self.obs_dim,
+            "forward_batch: obs is not batch x obs_dim"
+        );
+        let d = self.obs_dim;
+        let mut input = std::mem::take(&mut buf.input);
+        if input.len() < batch * d {
+            input.resize(batch * d, 0.0);
+        }
+        if d > 0 {
+            for (o, i) in obs.chunks_exact(d).zip(input.chunks_exact_mut(d)) {
+                self.prepare_input(o, i);
+            }
+        }
+        self.forward_batch_f32(&input[..batch * d], buf, out);
+        buf.input = input;
+    }
+
     /// The deterministic action for `obs` (Gaussian mean, argmax of the
     /// logits, or raw outputs), written to `action` as `f64`. `out` is a
     /// scratch of `out_dim` floats.
@@ -761,6 +931,102 @@ fn orthogonal(rows: usize, cols: usize, rng: &mut Rng) -> Vec<f32> {
 mod tests {
     use super::*;
     use crate::rng::rng;
+
+    /// A network of the given shape with random weights and biases (weights
+    /// scaled up so that the tanh sees its whole range) and, optionally, a
+    /// normaliser; and a batch of observations for it.
+    fn random_case(
+        obs_dim: usize,
+        hidden: &[usize],
+        out_dim: usize,
+        activation: Activation,
+        norm: bool,
+        batch: usize,
+        seed: u64,
+    ) -> (Mlp, Vec<f64>) {
+        use rand::RngExt;
+        let mut r = rng(seed);
+        let mut m = Mlp::new(obs_dim, hidden, out_dim, activation, Head::Gaussian);
+        m.init_normal(&mut r);
+        for l in m.layers_mut() {
+            l.w.iter_mut().for_each(|w| *w *= 2.0);
+            l.b.iter_mut().for_each(|b| *b = r.random_range(-1.0..1.0));
+        }
+        if norm {
+            let mean = (0..obs_dim).map(|_| r.random_range(-1.0..1.0)).collect();
+            let var = (0..obs_dim).map(|_| r.random_range(0.01..4.0)).collect();
+            m.norm = Some(RunningNorm::from_stats(mean, var, 100.0));
+        }
+        let obs = (0..batch * obs_dim)
+            .map(|_| r.random_range(-4.0..4.0))
+            .collect();
+        (m, obs)
+    }
+
+    /// `forward_batch` against `forward` row by row, compared as bits.
+    fn check_forward_batch(m: &Mlp, obs: &[f64], buf: &mut BatchBuf) {
+        let (d, k) = (m.obs_dim(), m.out_dim());
+        // Without inputs the batch is whatever `obs` cannot say: take 5.
+        let batch = obs.len().checked_div(d).unwrap_or(5);
+        let mut out = vec![f32::NAN; batch * k];
+        m.forward_batch(obs, buf, &mut out);
+        let mut one = vec![0.0f32; k];
+        let mut fbuf = ForwardBuf::default();
+        for r in 0..batch {
+            m.forward(&obs[r * d..(r + 1) * d], &mut fbuf, &mut one);
+            for o in 0..k {
+                assert_eq!(
+                    out[r * k + o].to_bits(),
+                    one[o].to_bits(),
+                    "hidden {:?}, obs {d}, out {k}, batch {batch}: row {r} output {o}",
+                    m.hidden()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn forward_batch_thesis_shapes() {
+        let mut buf = BatchBuf::default(); // reused across shapes and batches
+        let shapes: [&[usize]; 6] = [&[], &[64], &[64, 64], &[64, 64, 64], &[8], &[16]];
+        for (s, h) in shapes.iter().enumerate() {
+            for (obs, out) in [(3, 1), (15, 3), (3, 4)] {
+                for batch in [1, 7, 16, 64, 256, 300] {
+                    for norm in [false, true] {
+                        let seed = (s * 1000 + batch * 2 + norm as usize) as u64;
+                        let (m, x) = random_case(obs, h, out, Activation::Tanh, norm, batch, seed);
+                        check_forward_batch(&m, &x, &mut buf);
+                    }
+                }
+            }
+        }
+        // No inputs at all: every row is the network of a zero input.
+        let (m, _) = random_case(0, &[5], 2, Activation::Tanh, false, 0, 1);
+        check_forward_batch(&m, &[], &mut buf);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+        #[test]
+        fn forward_batch_is_forward_row_by_row(
+            obs_dim in 1usize..20,
+            hidden in proptest::prop_oneof![
+                proptest::collection::vec(1usize..80, 0..4),
+                proptest::sample::select(vec![
+                    vec![], vec![64], vec![64, 64], vec![64, 64, 64], vec![8], vec![16],
+                ]),
+            ],
+            out_dim in 1usize..12,
+            relu in proptest::prelude::any::<bool>(),
+            norm in proptest::prelude::any::<bool>(),
+            batch in 1usize..300,
+            seed in proptest::prelude::any::<u64>(),
+        ) {
+            let act = if relu { Activation::Relu } else { Activation::Tanh };
+            let (m, x) = random_case(obs_dim, &hidden, out_dim, act, norm, batch, seed);
+            check_forward_batch(&m, &x, &mut BatchBuf::default());
+        }
+    }
 
     #[test]
     fn thesis_flops() {
