@@ -64,7 +64,10 @@ pub use objective::{
 pub use policy::Policy;
 pub use policy_set::PolicySet;
 pub use rng::{Rng, derive_seed};
-pub use rollout::{EpisodeStats, EvalReport, RolloutSpec, StepRecord, evaluate, run_episode};
+pub use rollout::{
+    EpisodeRecorder, EpisodeStats, EvalReport, RecordedStep, RolloutSpec, StepRecord, evaluate,
+    run_episode,
+};
 pub use selector::{MlpSelector, SelectMode, Selector};
 pub use space::Space;
 pub use trainer::{

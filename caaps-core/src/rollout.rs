@@ -10,7 +10,7 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::agent::Agent;
+use crate::agent::{Agent, Decision};
 use crate::env::{Env, EnvMaker};
 use crate::error::{CoreError, Result};
 use crate::math::Summary;
@@ -147,6 +147,120 @@ pub struct EpisodeStats {
     pub switches: u64,
 }
 
+/// What [`EpisodeRecorder::step`] made of one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecordedStep {
+    /// The augmented reward `r - w p - s [switched]`
+    /// ([`RolloutSpec::augmented_reward`]).
+    pub augmented: f64,
+    /// Whether the candidate differs from the previous step's.
+    pub switched: bool,
+}
+
+/// The bookkeeping every episode loop shares: how often each candidate
+/// acted, the switches against the previous step's candidate, the
+/// augmented reward of each step, the discounted augmented return (summed
+/// forwards, `gamma^t` times the step's augmented reward), the task return,
+/// the length and the FLOPs. [`run_episode`] is built on it, and so are the
+/// loops that keep more of each step than [`EpisodeStats`] does
+/// (REINFORCE's decisions, the cascade's gate decisions, DAgger's
+/// collection); each keeps its own extra data.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Decision, EpisodeRecorder, RolloutSpec};
+/// let spec = RolloutSpec { w: 1.0, gamma: 0.5, switch_penalty: 0.25, max_steps: Some(3) };
+/// let mut rec = EpisodeRecorder::new(&spec, 2);
+/// let step = |c: usize, cost: f64| Decision { candidate: c, cost, policy_flops: 10, ..Decision::default() };
+/// assert_eq!(rec.step(&step(0, 0.5), 1.0).augmented, 0.5); // 1 - 0.5
+/// let s = rec.step(&step(1, 0.0), 1.0); // a switch
+/// assert_eq!((s.augmented, s.switched), (0.75, true));
+/// rec.step(&step(1, 0.0), 1.0);
+/// assert!(!rec.within_limit()); // max_steps reached
+/// let ep = rec.finish(false);
+/// assert_eq!((ep.length, ep.task_return, ep.switches), (3, 3.0, 1));
+/// assert_eq!(ep.usage, [1, 2]);
+/// assert_eq!(ep.augmented_return, 0.5 + 0.5 * 0.75 + 0.25 * 1.0);
+/// assert_eq!(ep.policy_flops, 30.0);
+/// ```
+#[derive(Clone, Debug)]
+pub struct EpisodeRecorder {
+    spec: RolloutSpec,
+    stats: EpisodeStats,
+    prev: Option<usize>,
+    discount: f64,
+}
+
+impl EpisodeRecorder {
+    /// An empty episode scored by `spec` (not validated here), with usage
+    /// counts for `candidates` candidates (more are added if a larger
+    /// index acts).
+    pub fn new(spec: &RolloutSpec, candidates: usize) -> Self {
+        EpisodeRecorder {
+            spec: *spec,
+            stats: EpisodeStats {
+                usage: vec![0; candidates],
+                ..EpisodeStats::default()
+            },
+            prev: None,
+            discount: 1.0,
+        }
+    }
+
+    /// Whether another step may be taken under the spec's `max_steps`
+    /// (the environment's own limit is its `truncated` flag).
+    pub fn within_limit(&self) -> bool {
+        self.stats.length < self.spec.max_steps.unwrap_or(usize::MAX)
+    }
+
+    /// Steps recorded so far.
+    pub fn length(&self) -> usize {
+        self.stats.length
+    }
+
+    /// Records one step: candidate `d.candidate` acted at cost `d.cost`
+    /// with the FLOPs of `d`, and the environment gave `reward`. Returns
+    /// the step's augmented reward and whether it switched.
+    pub fn step(&mut self, d: &Decision, reward: f64) -> RecordedStep {
+        let st = &mut self.stats;
+        if d.candidate >= st.usage.len() {
+            st.usage.resize(d.candidate + 1, 0);
+        }
+        st.usage[d.candidate] += 1;
+        let switched = self.prev.is_some_and(|p| p != d.candidate);
+        if switched {
+            st.switches += 1;
+        }
+        self.prev = Some(d.candidate);
+        st.policy_flops += d.policy_flops as f64;
+        st.selector_flops += d.selector_flops as f64;
+        let augmented = self.spec.augmented_reward(reward, d.cost, switched);
+        st.task_return += reward;
+        st.augmented_return += self.discount * augmented;
+        self.discount *= self.spec.gamma;
+        st.length += 1;
+        RecordedStep {
+            augmented,
+            switched,
+        }
+    }
+
+    /// The episode so far.
+    pub fn stats(&self) -> &EpisodeStats {
+        &self.stats
+    }
+
+    /// The episode's statistics; `terminated`: whether it ended in a
+    /// terminal state (not by a time limit).
+    pub fn finish(self, terminated: bool) -> EpisodeStats {
+        EpisodeStats {
+            terminated,
+            ..self.stats
+        }
+    }
+}
+
 /// One step of a recorded episode (for plots of which candidate acted).
 ///
 /// # Examples
@@ -219,54 +333,33 @@ pub fn run_episode(
     mut record: Option<&mut Vec<StepRecord>>,
 ) -> Result<EpisodeStats> {
     let mut agent_rng = rng(derive_seed(seed, STREAM_AGENT, 0));
-    let k = agent.num_candidates();
-    let mut st = EpisodeStats {
-        usage: vec![0; k],
-        ..Default::default()
-    };
+    let mut rec = EpisodeRecorder::new(spec, agent.num_candidates());
     let mut action = vec![0.0; env.action_space().flat_dim()];
     let mut obs = env.reset(Some(seed)).to_vec();
     agent.begin_episode(&mut agent_rng);
-    let mut discount = 1.0;
-    let mut prev: Option<usize> = None;
-    let limit = spec.max_steps.unwrap_or(usize::MAX);
-    while st.length < limit {
+    let mut terminated = false;
+    while rec.within_limit() {
         let d = agent.act(&obs, &mut action, &mut agent_rng);
-        if d.candidate >= st.usage.len() {
-            st.usage.resize(d.candidate + 1, 0);
-        }
-        st.usage[d.candidate] += 1;
-        let switched = prev.is_some_and(|p| p != d.candidate);
-        if switched {
-            st.switches += 1;
-        }
-        prev = Some(d.candidate);
-        st.policy_flops += d.policy_flops as f64;
-        st.selector_flops += d.selector_flops as f64;
         let step = env.step(&action)?;
-        if let Some(rec) = record.as_deref_mut() {
-            rec.push(StepRecord {
+        if let Some(steps) = record.as_deref_mut() {
+            steps.push(StepRecord {
                 obs: obs.clone(),
                 action: action.clone(),
                 candidate: d.candidate,
                 reward: step.reward,
             });
         }
-        let aug = spec.augmented_reward(step.reward, d.cost, switched);
-        st.task_return += step.reward;
-        st.augmented_return += discount * aug;
-        discount *= spec.gamma;
-        st.length += 1;
+        rec.step(&d, step.reward);
         obs.copy_from_slice(step.obs);
         if step.terminated {
-            st.terminated = true;
+            terminated = true;
             break;
         }
         if step.truncated {
             break;
         }
     }
-    Ok(st)
+    Ok(rec.finish(terminated))
 }
 
 /// Aggregate statistics of many episodes.

@@ -13,12 +13,19 @@
 //! and fits the student to the aggregated data by mean squared error with
 //! Adam. The student keeps the teacher's observation normaliser, so it
 //! sees the inputs the teacher sees.
+//!
+//! [`Dagger`] is the core [`Trainer`] (one round per iteration, run by the
+//! [`Executor`] with its checkpoints and resume); [`distill()`] runs it to
+//! the end.
 
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
-use caaps_core::rng::{derive_seed, rng};
-use caaps_core::{Activation, EnvMaker, ForwardBuf, Mlp, Policy};
+use caaps_core::rng::{Rng, derive_seed, rng};
+use caaps_core::{
+    Activation, CoreError, Decision, Env, EnvMaker, EpisodeRecorder, Executor, ForwardBuf, Metrics,
+    Mlp, Policy, RolloutSpec, Trainer,
+};
 
 use crate::config::PpoConfig;
 use crate::error::{PgError, Result};
@@ -465,8 +472,369 @@ pub struct DistillReport {
     pub states: usize,
 }
 
+/// What a [`Dagger`] run distils from: the teacher and its environments.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, Head, Mlp};
+/// use caaps_pg::DaggerTask;
+///
+/// let maker = caaps_envs::registry().maker("Pendulum-v1")?;
+/// let teacher = Mlp::new(3, &[8], 1, Activation::Tanh, Head::Gaussian);
+/// let task = DaggerTask { teacher, maker };
+/// assert_eq!(task.teacher.obs_dim(), 3);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Clone)]
+pub struct DaggerTask {
+    /// The policy the student copies (its outputs label every state).
+    pub teacher: Mlp,
+    /// The teacher's environment.
+    pub maker: EnvMaker,
+}
+
+/// What a [`Dagger`] run carries from round to round (and what its
+/// checkpoints hold): the student, Adam's moments, the aggregated data set
+/// (every state collected so far with the teacher's output; a checkpoint
+/// grows with it) and the report so far.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, Executor, Head, Mlp};
+/// use caaps_pg::{Dagger, DaggerTask, DistillConfig};
+///
+/// let maker = caaps_envs::registry().maker("Pendulum-v1")?;
+/// let teacher = Mlp::new(3, &[8], 1, Activation::Tanh, Head::Gaussian);
+/// let cfg = DistillConfig { rounds: 2, episodes_per_round: 1, epochs: 1, ..Default::default() };
+/// let state = Executor::new(Dagger::new(&cfg, &[4], 0)?, 0)
+///     .run(&DaggerTask { teacher, maker })?
+///     .state;
+/// assert_eq!((state.round, state.report.mse.len()), (2, 2));
+/// assert_eq!(state.inputs.len(), 2 * 200 * 3); // two Pendulum episodes of 3 inputs a step
+/// assert_eq!(state.student.hidden(), &[4]);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DaggerState {
+    /// The student as the last round left it.
+    pub student: Mlp,
+    /// Adam's moments and step count over the student's parameters.
+    pub adam: Adam,
+    /// The teacher-prepared (normalised) inputs of every collected state,
+    /// `obs_dim` per state.
+    pub inputs: Vec<f32>,
+    /// The teacher's output on every collected state, `out_dim` per state.
+    pub targets: Vec<f32>,
+    /// Rounds done.
+    pub round: usize,
+    /// The report so far.
+    pub report: DistillReport,
+}
+
+/// DAgger as a core [`Trainer`] (name `"distill"`, one round of
+/// collect-and-fit per iteration, [`DistillConfig::rounds`] of them), run
+/// by [`caaps_core::Executor`] like every other trainer (observers,
+/// checkpoints and resume, the stop flag). [`distill()`] runs it to the end.
+///
+/// Metrics per round: `mse` (the student's error on the data it was fitted
+/// to, after the fit), `states` (the size of the data set), `beta` (the
+/// teacher's probability of acting), `teacher_share` (the fraction of the
+/// round's steps at which the teacher acted) and `task_return` (the mean
+/// return of the round's episodes under the mixture).
+///
+/// Every draw derives from the trainer's own `seed` (the student's initial
+/// weights, each round's mixture draws, resets and minibatch shuffles), not
+/// from the executor's generator: the streams distillation has always used,
+/// so students stay the same; a resumed run continues exactly.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{Activation, Executor, Head, Mlp, rng::rng};
+/// use caaps_pg::{Dagger, DaggerTask, DistillConfig, distill};
+///
+/// let maker = caaps_envs::registry().maker("Pendulum-v1")?;
+/// let mut teacher = Mlp::new(3, &[16], 1, Activation::Tanh, Head::Gaussian);
+/// teacher.init_orthogonal(1.0, &mut rng(0));
+/// let cfg = DistillConfig { rounds: 2, episodes_per_round: 2, epochs: 5, ..Default::default() };
+/// let task = DaggerTask { teacher: teacher.clone(), maker: maker.clone() };
+/// let run = Executor::new(Dagger::new(&cfg, &[8], 1)?, 0).run(&task)?;
+/// assert_eq!(run.last_metrics.get("states"), Some(2.0 * 2.0 * 200.0));
+/// assert_eq!(run.last_metrics.get("beta"), Some(0.0)); // the last round: the student acts
+/// // `distill` is this run.
+/// assert_eq!(distill(&cfg, &teacher, &[8], &maker, 1)?.0, run.state.student);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub struct Dagger {
+    /// The settings that shape this student (its own `keep`, no lists).
+    cfg: DistillConfig,
+    hidden: Vec<usize>,
+    seed: u64,
+    adam: AdamConfig,
+    env: Option<Box<dyn Env>>,
+    buf: ForwardBuf,
+    tape: Tape,
+    flat: Vec<f32>,
+}
+
+impl Dagger {
+    /// A DAgger run of `cfg` training a student of hidden widths `hidden`,
+    /// every draw derived from `seed`.
+    ///
+    /// # Errors
+    ///
+    /// Those of [`DistillConfig::validate`] (see the type's example for a
+    /// run).
+    pub fn new(cfg: &DistillConfig, hidden: &[usize], seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        let cfg = DistillConfig {
+            keep: cfg.keep_for(hidden),
+            students: None,
+            student_keep: None,
+            teacher: None,
+            finetune: None,
+            ..cfg.clone()
+        };
+        Ok(Dagger {
+            adam: AdamConfig {
+                lr: cfg.learning_rate,
+                ..AdamConfig::default()
+            },
+            cfg,
+            hidden: hidden.to_vec(),
+            seed,
+            env: None,
+            buf: ForwardBuf::default(),
+            tape: Tape::new(),
+            flat: Vec::new(),
+        })
+    }
+
+    /// Whether `state` fits the teacher of `task` and this student's shape.
+    fn check(&self, task: &DaggerTask, state: &DaggerState) -> caaps_core::Result<()> {
+        let t = &task.teacher;
+        let s = &state.student;
+        let dim = |what: &str, expected: usize, got: usize| {
+            if expected == got {
+                Ok(())
+            } else {
+                Err(CoreError::Dimension {
+                    what: what.into(),
+                    expected,
+                    got,
+                })
+            }
+        };
+        dim("distill student inputs", t.obs_dim(), s.obs_dim())?;
+        dim("distill student outputs", t.out_dim(), s.out_dim())?;
+        dim(
+            "distill student layers",
+            self.hidden.len(),
+            s.hidden().len(),
+        )?;
+        for (h, g) in self.hidden.iter().zip(s.hidden()) {
+            dim("distill student width", *h, *g)?;
+        }
+        dim("distill Adam moments", s.num_params(), state.adam.m.len())?;
+        let n = state.inputs.len() / t.obs_dim().max(1);
+        dim("distill inputs", n * t.obs_dim(), state.inputs.len())?;
+        dim("distill targets", n * t.out_dim(), state.targets.len())?;
+        Ok(())
+    }
+}
+
+impl Trainer for Dagger {
+    type Problem = DaggerTask;
+    type State = DaggerState;
+    type Error = PgError;
+
+    fn name(&self) -> &'static str {
+        "distill"
+    }
+
+    /// The student's settings (rounds included: the mixture's schedule
+    /// depends on them), its shape and the seed.
+    fn fingerprint(&self) -> String {
+        serde_json::to_string(&(&self.cfg, &self.hidden, self.seed)).unwrap_or_default()
+    }
+
+    fn max_iters(&self) -> usize {
+        self.cfg.rounds
+    }
+
+    fn init(&mut self, task: &DaggerTask, _rng: &mut Rng) -> Result<DaggerState> {
+        let teacher = &task.teacher;
+        let (od, outd) = (teacher.obs_dim(), teacher.out_dim());
+        let mut student = Mlp::new(od, &self.hidden, outd, Activation::Tanh, teacher.head());
+        student.init_orthogonal(1.0, &mut rng(derive_seed(self.seed, STREAM_INIT, 0)));
+        student.log_std = teacher.log_std.clone();
+        student.norm = teacher.norm.clone();
+        Ok(DaggerState {
+            adam: Adam::new(student.num_params()),
+            student,
+            inputs: Vec::new(),
+            targets: Vec::new(),
+            round: 0,
+            report: DistillReport::default(),
+        })
+    }
+
+    fn next_iter(
+        &mut self,
+        task: &DaggerTask,
+        state: &mut DaggerState,
+        _rng: &mut Rng,
+    ) -> Result<Metrics> {
+        self.check(task, state)?;
+        let env = match self.env.take() {
+            Some(env) => env,
+            None => (task.maker)()?,
+        };
+        let env = self.env.insert(env);
+        let cfg = &self.cfg;
+        let (seed, round) = (self.seed, state.round);
+        let teacher = &task.teacher;
+        let DaggerState {
+            student,
+            adam,
+            inputs: xs,
+            targets: ys,
+            report,
+            ..
+        } = state;
+        let (od, outd) = (teacher.obs_dim(), teacher.out_dim());
+        let np = student.num_params();
+        let mut params = vec![0.0f32; np];
+        read_params(student, &mut params);
+        self.flat.resize(np, 0.0);
+        let (buf, tape, flat) = (&mut self.buf, &mut self.tape, &mut self.flat);
+        let mut grad = MlpGrad::zeros_like(student);
+        let (mut out, mut input) = (vec![0.0f32; outd], vec![0.0f32; od]);
+        let mut action = vec![0.0; env.action_space().flat_dim()];
+        let beta = if cfg.rounds > 1 {
+            let f = round as f64 / (cfg.rounds - 1) as f64;
+            cfg.beta0 + (cfg.beta_min - cfg.beta0) * f
+        } else {
+            cfg.beta0
+        };
+        // Candidate 0 is the teacher, 1 the student.
+        let acting = [
+            Decision {
+                candidate: 0,
+                policy_flops: teacher.flops(),
+                ..Decision::default()
+            },
+            Decision {
+                candidate: 1,
+                policy_flops: student.flops(),
+                ..Decision::default()
+            },
+        ];
+        let (mut teacher_steps, mut steps, mut returns) = (0u64, 0usize, 0.0f64);
+        let mut r = rng(derive_seed(seed, STREAM_EPISODE, round as u64));
+        for e in 0..cfg.episodes_per_round {
+            let mut obs = env
+                .reset(Some(derive_seed(
+                    seed,
+                    STREAM_EPISODE,
+                    (round * cfg.episodes_per_round + e) as u64 + 1_000_000,
+                )))
+                .to_vec();
+            let mut rec = EpisodeRecorder::new(&RolloutSpec::default(), 2);
+            loop {
+                teacher.prepare_input(&obs, &mut input);
+                teacher.forward_f32(&input, buf, &mut out);
+                xs.extend_from_slice(&input);
+                ys.extend_from_slice(&out);
+                let by_teacher = r.random::<f64>() < beta;
+                if by_teacher {
+                    teacher.act(&obs, &mut action);
+                } else {
+                    student.act(&obs, &mut action);
+                }
+                let st = env.step(&action).map_err(PgError::from)?;
+                rec.step(&acting[usize::from(!by_teacher)], st.reward);
+                let done = st.terminated || st.truncated;
+                obs.copy_from_slice(st.obs);
+                if done {
+                    break;
+                }
+            }
+            let ep = rec.finish(false);
+            teacher_steps += ep.usage[0];
+            steps += ep.length;
+            returns += ep.task_return;
+        }
+        let n = xs.len() / od;
+        let mut order: Vec<usize> = (0..n).collect();
+        if cfg.keep < 1.0 && round > 0 {
+            let pred = forward(student, xs, n, tape);
+            let err: Vec<f32> = (0..n)
+                .map(|i| {
+                    (0..outd)
+                        .map(|o| (pred[i * outd + o] - ys[i * outd + o]).powi(2))
+                        .sum()
+                })
+                .collect();
+            order.sort_by(|a, b| err[*a].total_cmp(&err[*b]).then(a.cmp(b)));
+            order.truncate(((n as f64 * cfg.keep).ceil() as usize).max(1));
+            order.sort_unstable();
+        }
+        let m = order.len();
+        let mut tr = rng(derive_seed(seed, STREAM_TRAIN, round as u64));
+        let (mut bx, mut by) = (Vec::new(), Vec::new());
+        for _ in 0..cfg.epochs {
+            for i in (1..m).rev() {
+                order.swap(i, tr.random_range(0..=i));
+            }
+            for chunk in order.chunks(cfg.batch_size) {
+                bx.clear();
+                by.clear();
+                for &i in chunk {
+                    bx.extend_from_slice(&xs[i * od..(i + 1) * od]);
+                    by.extend_from_slice(&ys[i * outd..(i + 1) * outd]);
+                }
+                let rows = chunk.len();
+                let pred = forward(student, &bx, rows, tape);
+                let scale = 2.0 / (rows * outd) as f32;
+                let dout: Vec<f32> = pred.iter().zip(&by).map(|(p, y)| scale * (p - y)).collect();
+                grad.zero();
+                backward(student, tape, &dout, &mut grad);
+                grad.write_flat(flat);
+                adam.step(&self.adam, cfg.learning_rate, &mut params, flat);
+                write_params(student, &params);
+            }
+        }
+        let pred = forward(student, xs, n, tape);
+        let mse = order
+            .iter()
+            .map(|i| {
+                (0..outd)
+                    .map(|o| ((pred[i * outd + o] - ys[i * outd + o]) as f64).powi(2))
+                    .sum::<f64>()
+            })
+            .sum::<f64>()
+            / (m * outd) as f64;
+        report.mse.push(mse);
+        report.states = n;
+        state.round += 1;
+        Ok(Metrics::new()
+            .with("mse", mse)
+            .with("states", n as f64)
+            .with("beta", beta)
+            .with("teacher_share", teacher_steps as f64 / steps.max(1) as f64)
+            .with(
+                "task_return",
+                returns / cfg.episodes_per_round.max(1) as f64,
+            ))
+    }
+}
+
 /// Distils `teacher` into a new network of hidden widths `hidden` on the
-/// environments made by `maker`.
+/// environments made by `maker`: a [`Dagger`] run to the end by
+/// [`caaps_core::Executor`], without checkpoints.
 ///
 /// The student has the teacher's inputs, outputs, head, log std and
 /// observation normaliser; the result is a function of `seed` alone.
@@ -513,122 +881,14 @@ pub fn distill(
     maker: &EnvMaker,
     seed: u64,
 ) -> Result<(Mlp, DistillReport)> {
-    cfg.validate()?;
-    let (od, outd) = (teacher.obs_dim(), teacher.out_dim());
-    let mut student = Mlp::new(od, hidden, outd, Activation::Tanh, teacher.head());
-    student.init_orthogonal(1.0, &mut rng(derive_seed(seed, STREAM_INIT, 0)));
-    student.log_std = teacher.log_std.clone();
-    student.norm = teacher.norm.clone();
-    let np = student.num_params();
-    let mut params = vec![0.0f32; np];
-    read_params(&student, &mut params);
-    let mut adam = Adam::new(np);
-    let adam_cfg = AdamConfig {
-        lr: cfg.learning_rate,
-        ..AdamConfig::default()
+    let task = DaggerTask {
+        teacher: teacher.clone(),
+        maker: maker.clone(),
     };
-    let mut xs: Vec<f32> = Vec::new();
-    let mut ys: Vec<f32> = Vec::new();
-    let mut report = DistillReport::default();
-    let mut env = maker()?;
-    let ad = env.action_space().flat_dim();
-    let (mut buf, mut out, mut input) =
-        (ForwardBuf::default(), vec![0.0f32; outd], vec![0.0f32; od]);
-    let mut action = vec![0.0; ad];
-    let (mut tape, mut grad) = (Tape::new(), MlpGrad::zeros_like(&student));
-    let mut flat = vec![0.0f32; np];
-    for round in 0..cfg.rounds {
-        // A stop request (Ctrl-C, SIGTERM) ends the student here; it has
-        // no checkpoint, so the resumed run distils it again.
-        caaps_core::stop::check(&format!("distillation round {round}"))?;
-        let beta = if cfg.rounds > 1 {
-            let f = round as f64 / (cfg.rounds - 1) as f64;
-            cfg.beta0 + (cfg.beta_min - cfg.beta0) * f
-        } else {
-            cfg.beta0
-        };
-        let mut r = rng(derive_seed(seed, STREAM_EPISODE, round as u64));
-        for e in 0..cfg.episodes_per_round {
-            let mut obs = env
-                .reset(Some(derive_seed(
-                    seed,
-                    STREAM_EPISODE,
-                    (round * cfg.episodes_per_round + e) as u64 + 1_000_000,
-                )))
-                .to_vec();
-            loop {
-                teacher.prepare_input(&obs, &mut input);
-                teacher.forward_f32(&input, &mut buf, &mut out);
-                xs.extend_from_slice(&input);
-                ys.extend_from_slice(&out);
-                if r.random::<f64>() < beta {
-                    teacher.act(&obs, &mut action);
-                } else {
-                    student.act(&obs, &mut action);
-                }
-                let st = env.step(&action).map_err(PgError::from)?;
-                let done = st.terminated || st.truncated;
-                obs.copy_from_slice(st.obs);
-                if done {
-                    break;
-                }
-            }
-        }
-        let n = xs.len() / od;
-        let mut order: Vec<usize> = (0..n).collect();
-        let keep = cfg.keep_for(hidden);
-        if keep < 1.0 && round > 0 {
-            let pred = forward(&student, &xs, n, &mut tape);
-            let err: Vec<f32> = (0..n)
-                .map(|i| {
-                    (0..outd)
-                        .map(|o| (pred[i * outd + o] - ys[i * outd + o]).powi(2))
-                        .sum()
-                })
-                .collect();
-            order.sort_by(|a, b| err[*a].total_cmp(&err[*b]).then(a.cmp(b)));
-            order.truncate(((n as f64 * keep).ceil() as usize).max(1));
-            order.sort_unstable();
-        }
-        let m = order.len();
-        let mut tr = rng(derive_seed(seed, STREAM_TRAIN, round as u64));
-        let (mut bx, mut by) = (Vec::new(), Vec::new());
-        for _ in 0..cfg.epochs {
-            for i in (1..m).rev() {
-                order.swap(i, tr.random_range(0..=i));
-            }
-            for chunk in order.chunks(cfg.batch_size) {
-                bx.clear();
-                by.clear();
-                for &i in chunk {
-                    bx.extend_from_slice(&xs[i * od..(i + 1) * od]);
-                    by.extend_from_slice(&ys[i * outd..(i + 1) * outd]);
-                }
-                let rows = chunk.len();
-                let pred = forward(&student, &bx, rows, &mut tape);
-                let scale = 2.0 / (rows * outd) as f32;
-                let dout: Vec<f32> = pred.iter().zip(&by).map(|(p, y)| scale * (p - y)).collect();
-                grad.zero();
-                backward(&student, &mut tape, &dout, &mut grad);
-                grad.write_flat(&mut flat);
-                adam.step(&adam_cfg, cfg.learning_rate, &mut params, &flat);
-                write_params(&mut student, &params);
-            }
-        }
-        let pred = forward(&student, &xs, n, &mut tape);
-        let mse = order
-            .iter()
-            .map(|i| {
-                (0..outd)
-                    .map(|o| ((pred[i * outd + o] - ys[i * outd + o]) as f64).powi(2))
-                    .sum::<f64>()
-            })
-            .sum::<f64>()
-            / (m * outd) as f64;
-        report.mse.push(mse);
-        report.states = n;
-    }
-    Ok((student, report))
+    let state = Executor::new(Dagger::new(cfg, hidden, seed)?, seed)
+        .run(&task)?
+        .state;
+    Ok((state.student, state.report))
 }
 
 #[cfg(test)]
@@ -672,6 +932,132 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    /// The student and report of a small run (trimmed data, a teacher and
+    /// student mixture), as digests taken before `distill` became a
+    /// [`caaps_core::Trainer`]: the trainer must give the same bits.
+    #[test]
+    fn distill_gives_the_recorded_student() {
+        use caaps_core::digest::Digest;
+        let mut reg = EnvRegistry::new();
+        caaps_envs_stub(&mut reg);
+        let maker = reg.maker("Lin-v0").unwrap();
+        let mut teacher = Mlp::new(2, &[8], 1, Activation::Tanh, Head::Gaussian);
+        teacher.init_orthogonal(1.0, &mut rng(5));
+        let cfg = DistillConfig {
+            rounds: 4,
+            episodes_per_round: 3,
+            epochs: 5,
+            batch_size: 32,
+            learning_rate: 3e-3,
+            beta0: 0.8,
+            beta_min: 0.1,
+            keep: 0.7,
+            ..Default::default()
+        };
+        let (student, rep) = distill(&cfg, &teacher, &[6], &maker, 9).unwrap();
+        let params = Digest::new().f64s(&student.params_flat()).finish();
+        let report = Digest::new().f64s(&rep.mse).u64(rep.states as u64).finish();
+        assert_eq!(
+            (params, report),
+            (0x3bf6d77ae67542fe, 0x9c97596ce360f64a),
+            "{params:#018x} {report:#018x} {rep:?}"
+        );
+    }
+
+    /// A run cut after two rounds and resumed from its checkpoint ends
+    /// with the student (and data, Adam moments, report) of an
+    /// uninterrupted run, bit for bit.
+    #[test]
+    fn resume_gives_the_uninterrupted_student() {
+        let mut reg = EnvRegistry::new();
+        caaps_envs_stub(&mut reg);
+        let mut teacher = Mlp::new(2, &[8], 1, Activation::Tanh, Head::Gaussian);
+        teacher.init_orthogonal(1.0, &mut rng(5));
+        let task = DaggerTask {
+            teacher,
+            maker: reg.maker("Lin-v0").unwrap(),
+        };
+        let cfg = DistillConfig {
+            rounds: 4,
+            episodes_per_round: 2,
+            epochs: 3,
+            batch_size: 32,
+            beta0: 0.8,
+            keep: 0.7,
+            ..Default::default()
+        };
+        let dagger = || Dagger::new(&cfg, &[6], 3).unwrap();
+        let full = Executor::new(dagger(), 3).run(&task).unwrap();
+        assert_eq!((full.iters, full.state.round), (4, 4));
+        let dir = tempfile::tempdir().unwrap();
+        let ck = dir.path().join("ck.json");
+        let cut = Executor::new(dagger(), 3)
+            .max_iters(2)
+            .checkpoint(&ck, 1)
+            .run(&task)
+            .unwrap();
+        assert_eq!(cut.state.report.mse.len(), 2);
+        assert_ne!(cut.state.student, full.state.student);
+        let rest = Executor::new(dagger(), 3)
+            .checkpoint(&ck, 1)
+            .run(&task)
+            .unwrap();
+        assert_eq!(rest.iters, 4);
+        assert_eq!(rest.state, full.state);
+        assert_eq!(
+            rest.state.student.params_flat(),
+            full.state.student.params_flat()
+        );
+        assert_eq!(rest.last_metrics, full.last_metrics);
+        // Another student shape refuses the checkpoint.
+        let other = Executor::new(Dagger::new(&cfg, &[7], 3).unwrap(), 3)
+            .checkpoint(&ck, 1)
+            .run(&task);
+        assert!(
+            matches!(
+                other,
+                Err(PgError::Core(caaps_core::CoreError::Checkpoint { .. }))
+            ),
+            "{:?}",
+            other.err()
+        );
+    }
+
+    /// The metrics of a round: the mixture's schedule and who acted.
+    #[test]
+    fn rounds_report_the_mixture() {
+        let mut reg = EnvRegistry::new();
+        caaps_envs_stub(&mut reg);
+        let task = DaggerTask {
+            teacher: Mlp::new(2, &[4], 1, Activation::Tanh, Head::Gaussian),
+            maker: reg.maker("Lin-v0").unwrap(),
+        };
+        let cfg = DistillConfig {
+            rounds: 3,
+            episodes_per_round: 2,
+            epochs: 1,
+            beta0: 1.0,
+            beta_min: 0.0,
+            ..Default::default()
+        };
+        let mut dagger = Dagger::new(&cfg, &[], 0).unwrap();
+        let mut r = rng(0);
+        let mut state = dagger.init(&task, &mut r).unwrap();
+        let shares: Vec<(f64, f64, f64)> = (0..3)
+            .map(|_| {
+                let m = dagger.next_iter(&task, &mut state, &mut r).unwrap();
+                let get = |n: &str| m.get(n).unwrap();
+                (get("beta"), get("teacher_share"), get("states"))
+            })
+            .collect();
+        // Lin-v0 episodes are 50 steps; two per round.
+        assert_eq!(shares[0], (1.0, 1.0, 100.0));
+        assert_eq!((shares[1].0, shares[1].2), (0.5, 200.0));
+        assert!(shares[1].1 > 0.2 && shares[1].1 < 0.8, "{shares:?}");
+        assert_eq!(shares[2], (0.0, 0.0, 300.0));
+        assert_eq!(state.report.mse.len(), 3);
     }
 
     #[test]

@@ -11,12 +11,13 @@
 //! | [`Ppo`] | [`PpoConfig`] (`"ppo"`) | [`PpoProblem`] (an environment) | candidate policies |
 //! | [`Reinforce`] | [`ReinforceConfig`] (`"reinforce"`) | [`caaps_core::SelectorTask`] | the softmax selector |
 //! | [`Hybrid`] | [`HybridConfig`] (`"hybrid"`) | [`caaps_core::SelectorTask`] | the selector, CEM-RL style |
+//! | [`Dagger`] | [`DistillConfig`] (`[policies.distill]`) | [`DaggerTask`] (a teacher and its environment) | a student copying the teacher |
 //!
 //! [`train_policy_set`] trains the thesis' four candidate shapes
 //! (`docs/THESIS.md#candidates-and-their-cost`) from one
 //! config in one call and writes core model files with their training
 //! curves (the function the CLI calls). [`distill()`] copies a teacher into
-//! smaller candidates by DAgger, and [`finetune_policy`] continues PPO from
+//! smaller candidates by DAgger (a [`Dagger`] run to the end), and [`finetune_policy`] continues PPO from
 //! a trained policy ([`Ppo::starting_from`], with
 //! [`PpoConfig::value_warmup`] updates that train only the fresh value
 //! network first).
@@ -108,7 +109,10 @@ pub mod ppo;
 pub mod reinforce;
 
 pub use config::{Baseline, PgConfig, PpoConfig, ReinforceConfig};
-pub use distill::{DistillConfig, DistillReport, FinetuneConfig, check_distilled_with, distill};
+pub use distill::{
+    Dagger, DaggerState, DaggerTask, DistillConfig, DistillReport, FinetuneConfig,
+    check_distilled_with, distill,
+};
 pub use error::{PgError, Result};
 pub use hybrid::{Hybrid, HybridConfig, HybridState};
 pub use policy_set::{

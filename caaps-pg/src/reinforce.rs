@@ -29,8 +29,8 @@
 
 use caaps_core::rng::{Rng, derive_seed, rng};
 use caaps_core::{
-    Activation, Agent, Env, Head, MetaPolicy, Metrics, Mlp, MlpSelector, SelectMode, SelectorTask,
-    Trainer,
+    Activation, Agent, Decision, Env, EpisodeRecorder, EpisodeStats, Head, MetaPolicy, Metrics,
+    Mlp, MlpSelector, SelectMode, SelectorTask, Trainer,
 };
 use rand::RngExt;
 use rayon::prelude::*;
@@ -89,9 +89,42 @@ pub struct SelectorEpisode {
     pub length: usize,
     /// Steps at which each candidate acted.
     pub usage: Vec<u64>,
+    /// Steps at which the candidate differed from the previous step's.
+    pub switches: u64,
 }
 
 impl SelectorEpisode {
+    /// Takes the counts of a recorded episode (task return, length, usage,
+    /// switches; [`EpisodeRecorder`]) and fills the return fields from its
+    /// per-step augmented `rewards` ([`SelectorEpisode::finish_returns`]:
+    /// the augmented return is summed backwards, as the returns-to-go are,
+    /// not taken from `stats`).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{Decision, EpisodeRecorder, RolloutSpec};
+    /// use caaps_pg::reinforce::SelectorEpisode;
+    ///
+    /// let mut rec = EpisodeRecorder::new(&RolloutSpec::default(), 2);
+    /// let mut rewards = Vec::new();
+    /// for c in [0, 1, 1] {
+    ///     let d = Decision { candidate: c, ..Decision::default() };
+    ///     rewards.push(rec.step(&d, 1.0).augmented);
+    /// }
+    /// let mut ep = SelectorEpisode { steps: vec![0, 1], ..Default::default() };
+    /// ep.finish(&rec.finish(false), &rewards, 0.5);
+    /// assert_eq!((ep.length, ep.task_return, ep.switches), (3, 3.0, 1));
+    /// assert_eq!((ep.usage.as_slice(), ep.augmented_return), (&[1, 2][..], 1.75));
+    /// ```
+    pub fn finish(&mut self, stats: &EpisodeStats, rewards: &[f64], gamma: f64) {
+        self.task_return = stats.task_return;
+        self.length = stats.length;
+        self.usage.clone_from(&stats.usage);
+        self.switches = stats.switches;
+        self.finish_returns(rewards, gamma);
+    }
+
     /// Fills the return fields (`augmented_return`, `returns`,
     /// `segment_rewards`, `segment_discounts`) from the per-step augmented
     /// rewards of the episode and the decision steps already in `steps`.
@@ -185,44 +218,36 @@ pub fn run_selector_episode(
     let mut env: Box<dyn Env> = (task.maker)()?;
     let mut r = rng(derive_seed(seed, STREAM_AGENT, 0));
     let od = selector.net().obs_dim();
-    let k = f.set.len();
-    let mut ep = SelectorEpisode {
-        usage: vec![0; k],
-        ..Default::default()
-    };
+    let mut rec = EpisodeRecorder::new(&task.spec, f.set.len());
+    let mut ep = SelectorEpisode::default();
     let mut action = vec![0.0; env.action_space().flat_dim()];
     let mut obs = env.reset(Some(derive_seed(seed, STREAM_ENV, 0))).to_vec();
     meta.begin_episode(&mut r);
     let mut x = vec![0.0f32; od];
     let mut rewards = Vec::new();
-    let mut prev = None;
-    let limit = task.spec.max_steps.unwrap_or(usize::MAX);
-    while ep.length < limit {
+    while rec.within_limit() {
         let (c, ran) = meta.choose(&obs, &mut r);
         if ran {
             selector.net().prepare_input(&obs, &mut x);
             ep.inputs.extend_from_slice(&x);
             ep.choices.push(c);
-            ep.steps.push(ep.length);
+            ep.steps.push(rec.length());
         }
         use caaps_core::Policy;
         f.set.get(c).act(&obs, &mut action);
-        ep.usage[c] += 1;
-        let switched = prev.is_some_and(|p| p != c);
-        prev = Some(c);
         let step = env.step(&action)?;
-        let aug = task
-            .spec
-            .augmented_reward(step.reward, f.costs[c], switched);
-        ep.task_return += step.reward;
-        rewards.push(aug);
-        ep.length += 1;
+        let d = Decision {
+            candidate: c,
+            cost: f.costs[c],
+            ..Decision::default()
+        };
+        rewards.push(rec.step(&d, step.reward).augmented);
         obs.copy_from_slice(step.obs);
         if step.terminated || step.truncated {
             break;
         }
     }
-    ep.finish_returns(&rewards, task.spec.gamma);
+    ep.finish(&rec.finish(false), &rewards, task.spec.gamma);
     Ok(ep)
 }
 

@@ -7,7 +7,7 @@
 use std::sync::Arc;
 
 use caaps_core::rng::{Rng, derive_seed, rng};
-use caaps_core::{Agent, Metrics, Mlp, RolloutObjective, SelectorTask, Trainer};
+use caaps_core::{Agent, EpisodeRecorder, Metrics, Mlp, RolloutObjective, SelectorTask, Trainer};
 use caaps_nn::{Adam, AdamConfig, grad};
 use caaps_pg::ReinforceConfig;
 use caaps_pg::reinforce::{BaselineState, SelectorEpisode, advantages};
@@ -183,19 +183,16 @@ pub fn run_cascade_episode(
     let mut r = rng(derive_seed(seed, STREAM_AGENT, 0));
     let sel = task.factory.template.net();
     let od = sel.obs_dim();
-    let k = task.factory.set.len();
+    let mut rec = EpisodeRecorder::new(&task.spec, task.factory.set.len());
     let mut ep = CascadeEpisode::default();
     let e = &mut ep.decisions;
-    e.usage = vec![0; k];
     let mut action = vec![0.0; env.action_space().flat_dim()];
     let mut obs = env.reset(Some(derive_seed(seed, STREAM_ENV, 0))).to_vec();
     cascade.begin_episode(&mut r);
     let mut x = vec![0.0f32; od];
     let mut rewards = Vec::new();
-    let mut prev = None;
     let mut trace = Vec::new();
-    let limit = task.spec.max_steps.unwrap_or(usize::MAX);
-    while e.length < limit {
+    while rec.within_limit() {
         trace.clear();
         let (d, ran) = cascade.step(&obs, &mut action, &mut r, Some(&mut trace));
         if ran {
@@ -203,23 +200,17 @@ pub fn run_cascade_episode(
             sel.prepare_input(&obs, &mut x);
             e.inputs.extend_from_slice(&x);
             e.choices.push(d.candidate);
-            e.steps.push(e.length);
+            e.steps.push(rec.length());
             ep.gates.extend(trace.drain(..).map(|g| (row, g)));
         }
-        e.usage[d.candidate] += 1;
-        let switched = prev.is_some_and(|p| p != d.candidate);
-        prev = Some(d.candidate);
         let step = env.step(&action)?;
-        let aug = task.spec.augmented_reward(step.reward, d.cost, switched);
-        e.task_return += step.reward;
-        rewards.push(aug);
-        e.length += 1;
+        rewards.push(rec.step(&d, step.reward).augmented);
         obs.copy_from_slice(step.obs);
         if step.terminated || step.truncated {
             break;
         }
     }
-    e.finish_returns(&rewards, task.spec.gamma);
+    e.finish(&rec.finish(false), &rewards, task.spec.gamma);
     Ok(ep)
 }
 
