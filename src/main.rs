@@ -318,6 +318,24 @@ fn info(file: &std::path::Path, json: bool) -> Result<()> {
     if let Some(c) = &i.meta.candidates {
         println!("candidates:  {}", c.join(", "));
     }
+    if let Some(t) = &i.meta.trained_with {
+        let fields = [
+            ("trainer", t.trainer.clone()),
+            ("env", t.env_id.clone()),
+            ("seed", t.seed.map(|s| s.to_string())),
+            ("teacher", t.teacher.clone()),
+            (
+                "settings",
+                (!t.settings.is_null()).then(|| t.settings.to_string()),
+            ),
+        ];
+        println!("trained with:");
+        for (k, v) in fields {
+            if let Some(v) = v {
+                println!("  {k}: {v}");
+            }
+        }
+    }
     for (k, v) in &i.meta.extra {
         println!("{k}: {v}");
     }

@@ -137,7 +137,7 @@ fn a_tiny_study_runs_resumes_and_reports() {
     let cfg3 = ExperimentConfig::from_toml(&other_cem, "tiny.toml").unwrap();
     let e = chain(open(cfg3.clone(), false).err().unwrap());
     assert!(
-        e.contains("selector.safetensors") && e.contains("trainer"),
+        e.contains("selector.safetensors") && e.contains("trainer.epochs: 2 -> 3"),
         "{e}"
     );
     let other_ppo = tiny(dir.path(), CEM).replace("updates = 2", "updates = 3");
@@ -274,7 +274,10 @@ fn cascade_and_budget_variants_run_through_the_same_command() {
             .err()
             .unwrap(),
         );
-        assert!(e.contains("differing: trainer"), "{variant}: {e}");
+        assert!(
+            e.contains("differing: trainer.epochs: 2 -> 3)"),
+            "{variant}: {e}"
+        );
     }
     // a budget selector needs CEM
     let dir = tempfile::tempdir().unwrap();
@@ -372,7 +375,7 @@ fn a_distilled_student_with_another_recipe_is_refused() {
     let other = ExperimentConfig::from_toml(&distil(2), "tiny.toml").unwrap();
     let e = chain(open(other.clone(), false).err().unwrap());
     assert!(
-        e.contains("policy_linear") && e.contains("distill rounds: 1 -> 2"),
+        e.contains("policy_linear") && e.contains("distill.rounds: 1 -> 2"),
         "{e}"
     );
     let s2 = Study {
@@ -380,7 +383,7 @@ fn a_distilled_student_with_another_recipe_is_refused() {
         ..open(other, true).unwrap()
     };
     let e = chain(s2.train_policies(&mut Quiet).unwrap_err());
-    assert!(e.contains("distill rounds: 1 -> 2"), "{e}");
+    assert!(e.contains("distill.rounds: 1 -> 2"), "{e}");
 }
 
 #[test]
@@ -405,7 +408,10 @@ fn a_distilled_student_can_be_finetuned_and_resumes() {
     let (dagger, _) =
         caaps_core::model::load_policy(&p.join("policy_linear.distilled.safetensors")).unwrap();
     assert_eq!(meta.extra["finetune_frames"], "3000");
-    assert!(meta.extra["distill_config"].contains("\"finetune\""));
+    let record = meta
+        .trained_with
+        .expect("a student records what it was trained with");
+    assert!(!record.settings["finetune"].is_null(), "{record:?}");
     assert_eq!(tuned.log_std.len(), 1);
     assert_ne!(tuned.params_flat(), dagger.params_flat());
     // A run killed after its fine-tuning's checkpoint resumes from it (the
@@ -424,7 +430,7 @@ fn a_distilled_student_can_be_finetuned_and_resumes() {
     let other = ExperimentConfig::from_toml(&text(4), "tiny.toml").unwrap();
     let e = chain(open(other, false).err().unwrap());
     assert!(
-        e.contains("policy_linear") && e.contains("distill finetune"),
+        e.contains("policy_linear") && e.contains("distill.finetune.ppo.updates: 3 -> 4"),
         "{e}"
     );
     // A fine-tuning of a shape that is not a student is a config error.

@@ -612,16 +612,18 @@ impl<'a> Trainer for Cem<'a> {
         CemConfig::KIND
     }
 
-    fn fingerprint(&self) -> String {
-        let mut f = serde_json::to_string(&self.config).unwrap_or_default();
+    /// The config and, for a run from a given mean, its length and digest.
+    fn settings(&self) -> serde_json::Value {
+        let mut s = serde_json::json!({ "config": &*self.config });
         if let Some(m) = &self.init_mean {
-            f.push_str(&format!(
-                ";init_mean={}:{:016x}",
+            s["init_mean"] = format!(
+                "{}:{:016x}",
                 m.len(),
                 caaps_core::digest::Digest::new().f64s(m).finish()
-            ));
+            )
+            .into();
         }
-        f
+        s
     }
 
     fn max_iters(&self) -> usize {

@@ -47,6 +47,7 @@ pub mod stats;
 pub mod stop;
 pub mod streams;
 pub mod testing;
+pub mod trained_with;
 pub mod trainer;
 
 pub use agent::{Agent, Decision, MetaPolicy, SinglePolicyAgent};
@@ -67,6 +68,7 @@ pub use rng::{Rng, derive_seed};
 pub use rollout::{EpisodeStats, EvalReport, RolloutSpec, StepRecord, evaluate, run_episode};
 pub use selector::{MlpSelector, SelectMode, Selector};
 pub use space::Space;
+pub use trained_with::{FieldDiff, TrainedWith};
 pub use trainer::{
     Executor, JsonlObserver, LogObserver, Metrics, Observer, Progress, ProgressObserver, RunOutput,
     RunRecord, Termination, Trainer, write_atomic, write_json_atomic,

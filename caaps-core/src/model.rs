@@ -17,6 +17,13 @@
 //! | `normalizer` | `true` or `false` |
 //! | `env_id`, `name` | optional strings |
 //! | `candidates` | selectors only, optional: JSON list of candidate names |
+//! | `trained_with` | optional: what it was trained with, JSON ([`TrainedWith`]) |
+//!
+//! Files written before `trained_with` existed kept that record in the keys
+//! `trainer`, `seed`, `teacher` and one of `ppo_config`, `distill_config`,
+//! `settings`; such a file loads into the same record
+//! ([`TrainedWith::from_legacy`]). Any other key is kept as is
+//! ([`ModelMeta::extra`]).
 //!
 //! and the tensors (F32 or F64, little-endian, row-major):
 //!
@@ -65,6 +72,7 @@ use crate::mlp::{Activation, Head, Layer, Mlp};
 use crate::normalizer::RunningNorm;
 use crate::policy_set::PolicySet;
 use crate::selector::MlpSelector;
+use crate::trained_with::{self, TrainedWith};
 
 /// What a model file holds.
 ///
@@ -100,8 +108,10 @@ pub enum ModelKind {
 /// use caaps_core::testing::constant_policy;
 /// let dir = tempfile::tempdir().unwrap();
 /// let path = dir.path().join("plus.safetensors");
+/// use caaps_core::trained_with::TrainedWith;
 /// let mut meta = ModelMeta { env_id: Some("Sign-v0".into()), name: Some("+1".into()), ..ModelMeta::default() };
-/// meta.extra.insert("seed".into(), "7".into()); // any other string survives as is
+/// meta.trained_with = Some(TrainedWith::new("ppo").env("Sign-v0").seed(7));
+/// meta.extra.insert("frames".into(), "2048".into()); // any other string survives as is
 /// save_policy(&path, &constant_policy(&[], 1.0), &meta)?;
 /// assert_eq!(load_policy(&path)?.1, meta);
 /// # Ok::<(), caaps_core::CoreError>(())
@@ -114,6 +124,11 @@ pub struct ModelMeta {
     pub name: Option<String>,
     /// For selectors: the candidates' names in order.
     pub candidates: Option<Vec<String>>,
+    /// What it was trained with (metadata key
+    /// [`trained_with::METADATA_KEY`]; read from the older keys of
+    /// [`trained_with::LEGACY_KEYS`] in files written before it).
+    #[serde(default)]
+    pub trained_with: Option<TrainedWith>,
     /// Any other string metadata, kept as is.
     pub extra: BTreeMap<String, String>,
 }
@@ -229,6 +244,12 @@ pub fn save_mlp(path: &Path, mlp: &Mlp, kind: ModelKind, meta: &ModelMeta) -> Re
         md.insert(
             "candidates".into(),
             serde_json::to_string(c).unwrap_or_default(),
+        );
+    }
+    if let Some(t) = &meta.trained_with {
+        md.insert(
+            trained_with::METADATA_KEY.into(),
+            serde_json::to_string(t).map_err(|e| err(path, e.to_string()))?,
         );
     }
     let mut bufs: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
@@ -575,9 +596,38 @@ pub fn parse_mlp(bytes: &[u8], what: &str) -> Result<(Mlp, ModelKind, ModelMeta)
         "env_id",
         "name",
         "candidates",
+        trained_with::METADATA_KEY,
     ] {
         extra.remove(k);
     }
+    let record = match md.get(trained_with::METADATA_KEY) {
+        Some(t) => Some(serde_json::from_str::<TrainedWith>(t).map_err(|e| {
+            err(
+                path,
+                format!(
+                    "metadata `{}` does not parse: {e}",
+                    trained_with::METADATA_KEY
+                ),
+            )
+        })?),
+        // A file written before the record: its older keys.
+        None => {
+            let rec = TrainedWith::from_legacy(
+                |k| md.get(k).cloned(),
+                md.get("env_id").map(String::as_str),
+            )
+            .map_err(|e| err(path, format!("metadata {e}")))?;
+            if rec.is_some() {
+                for k in trained_with::LEGACY_KEYS {
+                    // A seed that is not an integer stays where it was.
+                    if k != "seed" || rec.as_ref().is_some_and(|r| r.seed.is_some()) {
+                        extra.remove(k);
+                    }
+                }
+            }
+            rec
+        }
+    };
     let candidates = match md.get("candidates") {
         Some(c) => Some(
             serde_json::from_str(c)
@@ -589,6 +639,7 @@ pub fn parse_mlp(bytes: &[u8], what: &str) -> Result<(Mlp, ModelKind, ModelMeta)
         env_id: md.get("env_id").cloned(),
         name: md.get("name").cloned(),
         candidates,
+        trained_with: record,
         extra,
     };
     Ok((mlp, kind, meta))

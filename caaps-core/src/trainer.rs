@@ -104,10 +104,13 @@ pub trait Trainer {
 
     /// Short name (`"cem"`, `"ppo"`, ...), stored in checkpoints.
     fn name(&self) -> &'static str;
-    /// A digest of the configuration: a checkpoint written under another
-    /// configuration is refused on resume. The default is empty (no check).
-    fn fingerprint(&self) -> String {
-        String::new()
+    /// The settings a run depends on (the serialised configuration, less
+    /// what may change between a run and its resumption), stored in
+    /// checkpoints: a checkpoint written with other settings is refused on
+    /// resume, naming the fields that differ
+    /// ([`crate::trained_with::diff`]). The default is `null` (no check).
+    fn settings(&self) -> serde_json::Value {
+        serde_json::Value::Null
     }
     /// The trainer's own iteration budget (CEM's epochs, PPO's updates).
     fn max_iters(&self) -> usize;
@@ -495,11 +498,22 @@ impl Observer for JsonlObserver {
     }
 }
 
+/// The format this build writes. Its predecessor, `caaps-checkpoint-1`,
+/// recorded the settings as an opaque string (`fingerprint`); its state
+/// still reads ([`read_checkpoint`]), but a run does not resume from it.
+const FORMAT: &str = "caaps-checkpoint-2";
+const FORMAT_1: &str = "caaps-checkpoint-1";
+
 #[derive(Serialize, Deserialize)]
 struct CheckpointFile<S> {
     format: String,
     trainer: String,
-    fingerprint: String,
+    /// Format 1 only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    fingerprint: Option<String>,
+    /// Format 2: [`Trainer::settings`].
+    #[serde(default)]
+    settings: serde_json::Value,
     seed: u64,
     next_iter: usize,
     state: S,
@@ -567,11 +581,14 @@ fn load_checkpoint<S: DeserializeOwned>(path: &Path) -> Result<CheckpointFile<S>
 /// ```
 /// use caaps_core::CoreError;
 /// use caaps_core::trainer::parse_checkpoint;
-/// let text = r#"{"format":"caaps-checkpoint-1","trainer":"count","fingerprint":"","seed":0,"next_iter":3,"state":3}"#;
+/// let text = r#"{"format":"caaps-checkpoint-2","trainer":"count","settings":null,"seed":0,"next_iter":3,"state":3}"#;
 /// assert_eq!(parse_checkpoint::<usize>(text, "<memory>")?, (3, 3));
 /// let torn = parse_checkpoint::<usize>(&text[..40], "<memory>");
 /// assert!(matches!(torn, Err(CoreError::Checkpoint { .. })));
-/// let future = text.replace("checkpoint-1", "checkpoint-2");
+/// // A checkpoint of the previous format still reads (a run does not resume from it).
+/// let old = r#"{"format":"caaps-checkpoint-1","trainer":"count","fingerprint":"","seed":0,"next_iter":3,"state":3}"#;
+/// assert_eq!(parse_checkpoint::<usize>(old, "<memory>")?, (3, 3));
+/// let future = text.replace("checkpoint-2", "checkpoint-3");
 /// let e = parse_checkpoint::<usize>(&future, "<memory>").unwrap_err();
 /// assert!(e.to_string().contains("unknown format"), "{e}");
 /// # Ok::<(), CoreError>(())
@@ -586,7 +603,7 @@ fn parse_checkpoint_file<S: DeserializeOwned>(text: &str, what: &str) -> Result<
         path: what.to_string(),
         reason: format!("{UNREADABLE}: {e}"),
     })?;
-    if f.format != "caaps-checkpoint-1" {
+    if f.format != FORMAT && f.format != FORMAT_1 {
         return Err(CoreError::Checkpoint {
             path: what.to_string(),
             reason: format!("unknown format {:?}", f.format),
@@ -1151,7 +1168,7 @@ impl<T: Trainer> Executor<T> {
     pub fn run(mut self, problem: &T::Problem) -> Result<RunOutput<T>, T::Error> {
         let max_iters = self.max_iters.unwrap_or_else(|| self.trainer.max_iters());
         let name = self.trainer.name();
-        let fingerprint = self.trainer.fingerprint();
+        let settings = self.trainer.settings();
         let mut start = 0;
         let mut state = None;
         let mut set_aside = None;
@@ -1182,11 +1199,20 @@ impl<T: Trainer> Executor<T> {
                 ))
                 .into());
             }
-            if f.fingerprint != fingerprint {
-                return Err(bad(
-                    "written under another configuration; delete it to start this trainer over"
-                        .into(),
-                )
+            if f.format == FORMAT_1 {
+                return Err(bad(format!(
+                    "written by an older caaps (format {FORMAT_1}, whose settings are an opaque \
+                     fingerprint that cannot be compared); delete it to start this trainer over"
+                ))
+                .into());
+            }
+            let differ =
+                crate::trained_with::diff(&f.settings, &settings, &serde_json::Value::Null);
+            if !differ.is_empty() {
+                return Err(bad(format!(
+                    "written with other settings ({}); delete it to start this trainer over",
+                    crate::trained_with::join(&differ)
+                ))
                 .into());
             }
             if f.seed != self.seed {
@@ -1219,7 +1245,7 @@ impl<T: Trainer> Executor<T> {
                 if let Some(signal) = crate::stop::requested_on(&self.stop) {
                     let checkpoint = match &self.checkpoint {
                         Some((path, _)) => {
-                            self.save(path, iter, &state, &fingerprint)?;
+                            self.save(path, iter, &state, &settings)?;
                             Some(path.display().to_string())
                         }
                         None => None,
@@ -1268,7 +1294,7 @@ impl<T: Trainer> Executor<T> {
                 if let Some((path, every)) = &self.checkpoint
                     && (iter % every == 0 || iter == max_iters)
                 {
-                    self.save(path, iter, &state, &fingerprint)?;
+                    self.save(path, iter, &state, &settings)?;
                 }
                 if let Some(t) = self.trainer.terminate(&state) {
                     termination = t;
@@ -1277,7 +1303,7 @@ impl<T: Trainer> Executor<T> {
             }
         }
         if let Some((path, _)) = &self.checkpoint {
-            self.save(path, iter, &state, &fingerprint)?;
+            self.save(path, iter, &state, &settings)?;
         }
         for o in &mut self.observers {
             o.finish(&termination)?;
@@ -1305,14 +1331,15 @@ impl<T: Trainer> Executor<T> {
         path: &Path,
         next_iter: usize,
         state: &T::State,
-        fingerprint: &str,
+        settings: &serde_json::Value,
     ) -> Result<()> {
         write_json_atomic(
             path,
             &CheckpointFile {
-                format: "caaps-checkpoint-1".into(),
+                format: FORMAT.into(),
                 trainer: self.trainer.name().into(),
-                fingerprint: fingerprint.into(),
+                fingerprint: None,
+                settings: settings.clone(),
                 seed: self.seed,
                 next_iter,
                 state,
@@ -1499,6 +1526,72 @@ mod tests {
             .run(&())
             .unwrap_err();
         assert!(e.to_string().contains("unknown format"), "{e}");
+    }
+
+    /// A walk with settings: its step scale and a nested option.
+    struct Scaled {
+        step: f64,
+        clip: Option<f64>,
+    }
+    impl Trainer for Scaled {
+        type Problem = ();
+        type State = Vec<f64>;
+        type Error = CoreError;
+        fn name(&self) -> &'static str {
+            "scaled"
+        }
+        fn settings(&self) -> serde_json::Value {
+            serde_json::json!({"step": self.step, "bounds": {"clip": self.clip}})
+        }
+        fn max_iters(&self) -> usize {
+            4
+        }
+        fn init(&mut self, _: &(), _: &mut Rng) -> Result<Vec<f64>> {
+            Ok(Vec::new())
+        }
+        fn next_iter(&mut self, _: &(), s: &mut Vec<f64>, _: &mut Rng) -> Result<Metrics> {
+            s.push(self.step * s.len() as f64);
+            Ok(Metrics::new())
+        }
+    }
+
+    #[test]
+    fn a_checkpoint_of_other_settings_is_refused_naming_the_fields() {
+        let dir = tempfile::tempdir().unwrap();
+        let ck = dir.path().join("ck.json");
+        let run = |step, clip| {
+            Executor::new(Scaled { step, clip }, 1)
+                .max_iters(2)
+                .checkpoint(&ck, 1)
+                .run(&())
+        };
+        run(1.0, Some(0.5)).unwrap();
+        // The same settings resume.
+        assert_eq!(run(1.0, Some(0.5)).unwrap().iters, 2);
+        let e = run(2.0, None).unwrap_err();
+        let msg = e.to_string();
+        assert!(matches!(e, CoreError::Checkpoint { .. }), "{msg}");
+        assert!(
+            msg.contains("bounds.clip: 0.5 -> null") && msg.contains("step: 1.0 -> 2.0"),
+            "{msg}"
+        );
+        // A checkpoint of the previous format (a string fingerprint) is
+        // refused, saying why, and left where it is.
+        let text = fs::read_to_string(&ck).unwrap();
+        let v1 = text
+            .replace("caaps-checkpoint-2", "caaps-checkpoint-1")
+            .replace("\"settings\":", "\"fingerprint\":\"{}\",\"old_settings\":");
+        fs::write(&ck, &v1).unwrap();
+        let msg = run(1.0, Some(0.5)).unwrap_err().to_string();
+        assert!(
+            msg.contains("caaps-checkpoint-1") && msg.contains("delete it"),
+            "{msg}"
+        );
+        assert_eq!(fs::read_to_string(&ck).unwrap(), v1);
+        assert_eq!(
+            read_checkpoint::<Vec<f64>>(&ck).unwrap(),
+            (2, vec![0.0, 1.0])
+        );
     }
 
     /// A trainer crate's own error type.

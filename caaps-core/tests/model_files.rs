@@ -150,3 +150,79 @@ fn bad_files_give_clear_errors() {
         "{e}"
     );
 }
+
+#[test]
+fn a_file_of_the_older_keys_loads_into_the_record() {
+    use caaps_core::TrainedWith;
+    let dir = tempfile::tempdir().unwrap();
+    // A PPO file as written before the record: its keys in `extra`.
+    let p = dir.path().join("old.safetensors");
+    let mut old = meta();
+    for (k, v) in [
+        ("trainer", "ppo"),
+        ("seed", "12"),
+        ("ppo_config", r#"{"updates":4,"gamma":0.99}"#),
+        ("frames", "2048"),
+    ] {
+        old.extra.insert(k.into(), v.into());
+    }
+    save_policy(&p, &policy(), &old).unwrap();
+    let (_, back) = load_policy(&p).unwrap();
+    let want = TrainedWith::new("ppo")
+        .seed(12)
+        .settings(&serde_json::json!({"updates": 4, "gamma": 0.99}));
+    let want = TrainedWith {
+        env_id: back.env_id.clone(),
+        ..want
+    };
+    assert_eq!(back.trained_with, Some(want.clone()));
+    // Only the informational keys stay in `extra`.
+    assert_eq!(back.extra.keys().collect::<Vec<_>>(), ["frames"]);
+    // Written again, it is one key, and reads back the same.
+    let q = dir.path().join("new.safetensors");
+    save_policy(&q, &policy(), &back).unwrap();
+    let (_, again) = load_policy(&q).unwrap();
+    assert_eq!(again, back);
+
+    // A student and a selector of the older keys.
+    let mut student = meta();
+    for (k, v) in [
+        ("trainer", "distill"),
+        ("teacher", "[64]"),
+        ("seed", "3"),
+        ("distill_config", r#"{"rounds":8}"#),
+    ] {
+        student.extra.insert(k.into(), v.into());
+    }
+    save_policy(&p, &policy(), &student).unwrap();
+    let rec = load_policy(&p).unwrap().1.trained_with.unwrap();
+    assert_eq!(
+        (rec.trainer.as_deref(), rec.teacher.as_deref(), rec.seed),
+        (Some("distill"), Some("[64]"), Some(3))
+    );
+    assert_eq!(rec.settings["rounds"], 8);
+    let mut sel = meta();
+    sel.extra.insert("settings".into(), r#"{"seed":1}"#.into());
+    save_policy(&p, &policy(), &sel).unwrap();
+    let rec = load_policy(&p).unwrap().1.trained_with.unwrap();
+    assert_eq!(
+        (rec.trainer, rec.settings["seed"].as_u64()),
+        (None, Some(1))
+    );
+
+    // Settings that do not parse are an error naming the key.
+    let mut bad = meta();
+    bad.extra.insert("ppo_config".into(), "{ torn".into());
+    save_policy(&p, &policy(), &bad).unwrap();
+    let e = load_policy(&p).unwrap_err().to_string();
+    assert!(e.contains("ppo_config"), "{e}");
+    // And so does a record that does not parse.
+    let mut bad = meta();
+    bad.extra.insert("trained_with".into(), "[1]".into());
+    save_policy(&p, &policy(), &bad).unwrap();
+    let e = load_policy(&p).unwrap_err().to_string();
+    assert!(e.contains("trained_with"), "{e}");
+    // A file without any of the keys has no record.
+    save_policy(&p, &policy(), &meta()).unwrap();
+    assert_eq!(load_policy(&p).unwrap().1.trained_with, None);
+}

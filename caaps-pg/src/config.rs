@@ -18,58 +18,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{PgError, Result};
 
-/// The settings in which `recorded` (the JSON a model file keeps under
-/// its metadata key `key`) differs from `want`, each as
-/// `{prefix}{field}: on file -> asked`. A field absent on one side is at
-/// `T::default()`'s value (files older than a field, fields serialised only
-/// when set). Used to refuse reusing a model file trained otherwise.
-pub(crate) fn settings_diff<T: Serialize + Default>(
-    model: &std::path::Path,
-    key: &str,
-    recorded: &str,
-    prefix: &str,
-    want: &T,
-) -> Result<Vec<String>> {
-    let map = |c: &T| match serde_json::to_value(c) {
-        Ok(serde_json::Value::Object(m)) => m,
-        _ => serde_json::Map::new(),
-    };
-    let have: serde_json::Map<String, serde_json::Value> =
-        serde_json::from_str(recorded).map_err(|e| PgError::StaleModel {
-            path: model.to_path_buf(),
-            diff: format!("its `{key}` metadata does not parse: {e}"),
-        })?;
-    let (want, default) = (map(want), map(&T::default()));
-    let mut keys: Vec<&String> = have.keys().chain(want.keys()).collect();
-    keys.sort();
-    keys.dedup();
-    let mut diff = Vec::new();
-    for k in keys {
-        let side = |m: &serde_json::Map<String, serde_json::Value>| {
-            m.get(k).or_else(|| default.get(k)).cloned()
-        };
-        let (h, w) = (side(&have), side(&want));
-        if h != w {
-            let on_file = match (have.get(k), h) {
-                (Some(v), _) => v.to_string(),
-                (None, Some(d)) => format!("{d} (not recorded: the default)"),
-                (None, None) => "(unset)".to_string(),
-            };
-            let asked = w.map_or_else(|| "(unset)".to_string(), |v| v.to_string());
-            diff.push(format!("{prefix}{k}: {on_file} -> {asked}"));
-        }
-    }
-    Ok(diff)
-}
-
 /// [`PgError::StaleModel`] for `model` listing `diff`, if it is not empty.
-pub(crate) fn refuse_if_any(model: &std::path::Path, diff: &[String]) -> Result<()> {
+pub(crate) fn refuse_if_any(
+    model: &std::path::Path,
+    diff: Vec<caaps_core::FieldDiff>,
+) -> Result<()> {
     if diff.is_empty() {
         Ok(())
     } else {
         Err(PgError::StaleModel {
             path: model.to_path_buf(),
-            diff: diff.join(", "),
+            diff,
         })
     }
 }

@@ -18,7 +18,7 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use caaps_core::rng::{derive_seed, rng};
-use caaps_core::{Activation, EnvMaker, ForwardBuf, Mlp, Policy};
+use caaps_core::{Activation, EnvMaker, ForwardBuf, Mlp, Policy, TrainedWith};
 
 use crate::config::PpoConfig;
 use crate::error::{PgError, Result};
@@ -331,7 +331,7 @@ impl DistillConfig {
     /// The settings that shape student `hidden`: this config with the
     /// student's own `keep`, its fine-tuning if it has one, and without the
     /// lists that pick the students and the teacher. What a student's file
-    /// records (as JSON under [`RECIPE_KEY`]) and [`check_distilled_with`]
+    /// records (the settings of its [`distilled_with`]) and [`check_distilled_with`]
     /// compares.
     ///
     /// # Examples
@@ -363,43 +363,52 @@ impl DistillConfig {
     }
 }
 
-/// The metadata key of a student's [`DistillConfig::for_student`]; next to
-/// it the file records `teacher` (the teacher's name) and `seed`.
-pub const RECIPE_KEY: &str = "distill_config";
+/// What a student distilled by `recipe` (a [`DistillConfig::for_student`])
+/// from the teacher named `teacher` with seed `seed` records
+/// ([`caaps_core::ModelMeta::trained_with`]): trainer `distill`, the
+/// teacher, the seed and the recipe as its settings; what
+/// [`check_distilled_with`] compares.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_pg::{DistillConfig, distilled_with};
+/// let rec = distilled_with(&DistillConfig::default(), "[64,64]", 3);
+/// assert_eq!((rec.trainer.as_deref(), rec.teacher.as_deref(), rec.seed), (Some("distill"), Some("[64,64]"), Some(3)));
+/// assert_eq!(rec.settings["rounds"], 8);
+/// ```
+pub fn distilled_with(recipe: &DistillConfig, teacher: &str, seed: u64) -> TrainedWith {
+    TrainedWith::new("distill")
+        .teacher(teacher)
+        .seed(seed)
+        .settings(recipe)
+}
 
 /// Refuses to reuse the student file `model` if it records another
 /// recipe than `recipe` (a [`DistillConfig::for_student`]), another
 /// teacher than `teacher` or another seed than `seed`
-/// ([`PgError::StaleModel`] names each differing field). Files that were
-/// not distilled, or written before the recipe was recorded, are taken as
-/// they are.
+/// ([`PgError::StaleModel`] names each differing field; a recipe field the
+/// file does not record counts as its default). Files that were not
+/// distilled, or written before the recipe was recorded, are taken as they
+/// are.
 ///
 /// # Errors
 ///
 /// [`PgError::StaleModel`] listing every difference (as
-/// `distill <field>: on file -> asked`), and [`PgError::Core`] for a file
-/// that cannot be read.
+/// `distill.<field>: on file -> asked`), and [`PgError::Core`] for a file that
+/// cannot be read.
 ///
 /// # Examples
 ///
 /// ```
 /// use caaps_core::model::{ModelMeta, save_policy};
 /// use caaps_core::{Activation, Head, Mlp};
-/// use caaps_pg::distill::RECIPE_KEY;
-/// use caaps_pg::{DistillConfig, PgError, check_distilled_with};
+/// use caaps_pg::{DistillConfig, PgError, check_distilled_with, distilled_with};
 ///
 /// // A student file as a study writes it: the recipe, teacher and seed in
-/// // its metadata.
+/// // its record.
 /// let recipe = DistillConfig::default().for_student(&[]);
-/// let mut meta = ModelMeta::default();
-/// for (k, v) in [
-///     ("trainer", "distill".to_string()),
-///     (RECIPE_KEY, serde_json::to_string(&recipe)?),
-///     ("teacher", "[64,64]".to_string()),
-///     ("seed", "1".to_string()),
-/// ] {
-///     meta.extra.insert(k.to_string(), v);
-/// }
+/// let meta = ModelMeta { trained_with: Some(distilled_with(&recipe, "[64,64]", 1)), ..ModelMeta::default() };
 /// let dir = tempfile::tempdir()?;
 /// let file = dir.path().join("policy_linear.safetensors");
 /// save_policy(&file, &Mlp::new(3, &[], 1, Activation::Tanh, Head::Gaussian), &meta)?;
@@ -410,8 +419,7 @@ pub const RECIPE_KEY: &str = "distill_config";
 /// assert!(matches!(err, PgError::StaleModel { .. }));
 /// let text = err.to_string();
 /// assert!(
-///     text.contains("distill rounds: 8 -> 4")
-///         && text.contains("distill teacher: [64,64] -> [64]"),
+///     text.contains("distill.rounds: 8 -> 4") && text.contains("distill.teacher: [64,64] -> [64]"),
 ///     "{text}"
 /// );
 /// # Ok::<(), Box<dyn std::error::Error>>(())
@@ -423,21 +431,20 @@ pub fn check_distilled_with(
     seed: u64,
 ) -> Result<()> {
     let (_, meta) = caaps_core::model::load_policy(model)?;
-    if meta.extra.get("trainer").map(String::as_str) != Some("distill") {
-        return Ok(());
-    }
-    let Some(have) = meta.extra.get(RECIPE_KEY) else {
+    let Some(have) = meta
+        .trained_with
+        .filter(|t| t.trainer.as_deref() == Some("distill") && !t.settings.is_null())
+    else {
         return Ok(());
     };
-    let mut diff = crate::config::settings_diff(model, RECIPE_KEY, have, "distill ", recipe)?;
-    for (key, asked) in [("teacher", teacher.to_string()), ("seed", seed.to_string())] {
-        if let Some(on_file) = meta.extra.get(key)
-            && *on_file != asked
-        {
-            diff.push(format!("distill {key}: {on_file} -> {asked}"));
-        }
+    let default = serde_json::to_value(DistillConfig::default()).unwrap_or_default();
+    let asked = distilled_with(recipe, teacher, seed);
+    let mut diff = have.diff(&asked, &default);
+    for d in &mut diff {
+        // named as in the study config's `[policies.distill]`
+        d.field = format!("distill.{}", d.field);
     }
-    crate::config::refuse_if_any(model, &diff)
+    crate::config::refuse_if_any(model, diff)
 }
 
 /// What a distillation run measured.
@@ -698,11 +705,17 @@ mod tests {
             "full.safetensors",
             &[
                 ("trainer", "distill".into()),
-                (RECIPE_KEY, recipe),
+                ("distill_config", recipe),
                 ("teacher", "[64]".into()),
                 ("seed", "7".into()),
             ],
         );
+        // A file of the older keys loads into the record a study writes now.
+        let rec = caaps_core::model::load_policy(&full)
+            .unwrap()
+            .1
+            .trained_with;
+        assert_eq!(rec, Some(distilled_with(&cfg.for_student(&[4]), "[64]", 7)));
         // The recipe carries the student's own keep, not the lists.
         assert_eq!(cfg.for_student(&[4]).keep, 0.5);
         assert!(cfg.for_student(&[4]).students.is_none());
@@ -715,9 +728,9 @@ mod tests {
             .unwrap_err()
             .to_string();
         for part in [
-            "distill rounds: 8 -> 9",
-            "distill teacher: [64] -> [32]",
-            "distill seed: 7 -> 8",
+            "distill.rounds: 8 -> 9",
+            "distill.teacher: [64] -> [32]",
+            "distill.seed: 7 -> 8",
         ] {
             assert!(e.contains(part), "{e}");
         }
@@ -731,7 +744,7 @@ mod tests {
             "partial.safetensors",
             &[
                 ("trainer", "distill".into()),
-                (RECIPE_KEY, partial.to_string()),
+                ("distill_config", partial.to_string()),
             ],
         );
         check_distilled_with(&partial, &cfg.for_student(&[4]), "[64]", 7).unwrap();
@@ -743,7 +756,7 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains("distill beta0: 1.0 (not recorded: the default) -> 0.5"),
+            e.contains("distill.beta0: 1.0 (not recorded: the default) -> 0.5"),
             "{e}"
         );
         let ppo = save("ppo.safetensors", &[("trainer", "ppo".into())]);

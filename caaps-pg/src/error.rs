@@ -100,13 +100,14 @@ pub enum PgError {
     /// A model file that would be reused was trained with other settings
     /// than the ones asked for.
     #[error(
-        "{path} was trained with other settings than asked for ({diff}); remove it (or redo the stage) to retrain, or write to another folder"
+        "{path} was trained with other settings than asked for ({}); remove it (or redo the stage) to retrain, or write to another folder",
+        caaps_core::trained_with::join(.diff)
     )]
     StaleModel {
         /// The model file.
         path: std::path::PathBuf,
-        /// What differs, `field: on file -> asked`.
-        diff: String,
+        /// The fields that differ, each `field: on file -> asked`.
+        diff: Vec<caaps_core::FieldDiff>,
     },
     /// An error of the CEM half of the hybrid (caaps-cem).
     #[error(transparent)]

@@ -315,10 +315,11 @@ impl Trainer for Hybrid {
         "hybrid"
     }
 
-    fn fingerprint(&self) -> String {
+    /// The config, less the CEM epochs (the iteration count).
+    fn settings(&self) -> serde_json::Value {
         let mut c = self.cfg.clone();
         c.cem.epochs = 0;
-        serde_json::to_string(&c).unwrap_or_default()
+        serde_json::to_value(&c).unwrap_or_default()
     }
 
     fn max_iters(&self) -> usize {

@@ -108,7 +108,9 @@ pub mod ppo;
 pub mod reinforce;
 
 pub use config::{Baseline, PgConfig, PpoConfig, ReinforceConfig};
-pub use distill::{DistillConfig, DistillReport, FinetuneConfig, check_distilled_with, distill};
+pub use distill::{
+    DistillConfig, DistillReport, FinetuneConfig, check_distilled_with, distill, distilled_with,
+};
 pub use error::{PgError, Result};
 pub use hybrid::{Hybrid, HybridConfig, HybridState};
 pub use policy_set::{

@@ -15,7 +15,7 @@ use caaps_core::digest::Digest;
 use caaps_core::model::{ModelMeta, save_policy};
 use caaps_core::rng::derive_seed;
 use caaps_core::streams::PPO_SHAPE as STREAM_SHAPE;
-use caaps_core::{EnvRegistry, Executor, Mlp, Progress, RunOutput, RunRecord};
+use caaps_core::{EnvRegistry, Executor, Mlp, Progress, RunOutput, RunRecord, TrainedWith};
 use rayon::prelude::*;
 
 use crate::config::PpoConfig;
@@ -104,8 +104,9 @@ pub fn thesis_shapes() -> Vec<Vec<usize>> {
 
 /// Trains one policy of shape `hidden` on `env_id` and writes, in
 /// `out_dir`, the model file `<stem>.safetensors` (policy with normaliser,
-/// metadata `env_id`, `name`, and `trainer`, `frames`, `seed`, `ppo_config`
-/// in the extra metadata), the training curve `<stem>.jsonl` and the
+/// metadata `env_id`, `name`, the record of what it was trained with,
+/// [`caaps_core::TrainedWith`]: trainer `ppo`, env, seed and the config as
+/// its settings, and `frames` in the extra metadata), the training curve `<stem>.jsonl` and the
 /// checkpoint `<stem>.ckpt.json` (a rerun resumes from it). With
 /// [`PpoConfig::eval_every`] the saved policy is the best one evaluated
 /// (metadata `selected_update`, `selected_eval_return`). Returns the
@@ -172,14 +173,9 @@ pub fn train_policy(
         name: Some(shape_name(hidden)),
         ..Default::default()
     };
-    meta.extra.insert("trainer".into(), "ppo".into());
+    meta.trained_with = Some(trained_with(cfg, env_id, run_seed));
     meta.extra
         .insert("frames".into(), out.state.frames.to_string());
-    meta.extra.insert("seed".into(), run_seed.to_string());
-    meta.extra.insert(
-        "ppo_config".into(),
-        serde_json::to_string(cfg).unwrap_or_default(),
-    );
     if let Some(b) = &out.state.best {
         meta.extra
             .insert("selected_update".into(), b.update.to_string());
@@ -347,7 +343,7 @@ pub fn finetune_policy(
 /// train_policy(&cfg, &caaps_envs::registry(), "CartPole-v1", &[], dir.path(), 3, false)?;
 /// check_policy_file(&cfg, "CartPole-v1", &[], dir.path(), 3)?;
 /// let err = check_policy_file(&cfg, "Acrobot-v1", &[], dir.path(), 4).unwrap_err().to_string();
-/// assert!(err.contains("env: CartPole-v1 -> Acrobot-v1") && err.contains("seed: "), "{err}");
+/// assert!(err.contains("env_id: CartPole-v1 -> Acrobot-v1") && err.contains("seed: "), "{err}");
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 pub fn check_policy_file(
@@ -364,35 +360,26 @@ pub fn check_policy_file(
     Ok(())
 }
 
-/// Refuses to reuse the PPO model file `model` if its metadata says it was
+/// What a PPO policy file trained with `cfg` on `env_id` from `seed`
+/// records.
+fn trained_with(cfg: &PpoConfig, env_id: &str, seed: u64) -> TrainedWith {
+    TrainedWith::new("ppo").env(env_id).seed(seed).settings(cfg)
+}
+
+/// Refuses to reuse the PPO model file `model` if its record says it was
 /// trained on another environment, from another seed or with another
-/// config than `cfg` (files without that metadata are taken as they are).
+/// config than `cfg` (what a file does not record is not compared, and
+/// files not trained by PPO are taken as they are).
 fn check_trained_with(model: &Path, cfg: &PpoConfig, env_id: &str, seed: u64) -> Result<()> {
     let (_, meta) = caaps_core::model::load_policy(model)?;
-    if meta.extra.get("trainer").map(String::as_str) != Some("ppo") {
+    let Some(have) = meta
+        .trained_with
+        .filter(|t| t.trainer.as_deref() == Some("ppo"))
+    else {
         return Ok(());
-    }
-    let mut diff = Vec::new();
-    if let Some(e) = &meta.env_id
-        && e != env_id
-    {
-        diff.push(format!("env: {e} -> {env_id}"));
-    }
-    if let Some(s) = meta.extra.get("seed")
-        && *s != seed.to_string()
-    {
-        diff.push(format!("seed: {s} -> {seed}"));
-    }
-    if let Some(have) = meta.extra.get("ppo_config") {
-        diff.extend(crate::config::settings_diff(
-            model,
-            "ppo_config",
-            have,
-            "",
-            cfg,
-        )?);
-    }
-    crate::config::refuse_if_any(model, &diff)
+    };
+    let default = serde_json::to_value(PpoConfig::default()).unwrap_or_default();
+    crate::config::refuse_if_any(model, have.diff(&trained_with(cfg, env_id, seed), &default))
 }
 
 /// Trains a candidate policy set: one PPO run per shape (in parallel on

@@ -1003,18 +1003,19 @@ impl Trainer for Ppo {
         "ppo"
     }
 
-    fn fingerprint(&self) -> String {
-        // `updates` may be raised to extend a finished run, unless the
-        // learning rate is annealed over it.
+    /// The config (less `updates`, which may be raised to extend a
+    /// finished run, unless the learning rate is annealed over it), the
+    /// hidden shape and, for a run from a starting policy, its digest.
+    fn settings(&self) -> serde_json::Value {
         let mut c = self.cfg.clone();
         if !c.anneal_lr {
             c.updates = 0;
         }
-        let base = serde_json::to_string(&(c, &self.hidden)).unwrap_or_default();
-        match &self.init {
-            None => base,
-            Some(p) => format!("{base} from {:016x}", policy_digest(p)),
+        let mut s = serde_json::json!({ "config": c, "hidden": self.hidden });
+        if let Some(p) = &self.init {
+            s["init_policy"] = format!("{:016x}", policy_digest(p)).into();
         }
+        s
     }
 
     fn max_iters(&self) -> usize {
@@ -1128,7 +1129,7 @@ impl Trainer for Ppo {
 }
 
 /// A digest (FNV-1a) of a policy's parameters, log std and normaliser,
-/// for the fingerprint of a run that starts from it.
+/// for the checkpoint settings of a run that starts from it.
 fn policy_digest(p: &Mlp) -> u64 {
     let mut d = Digest::new().f64s(&p.params_flat()).f32s(&p.log_std);
     if let Some(n) = &p.norm {

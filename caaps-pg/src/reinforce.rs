@@ -933,10 +933,11 @@ impl Trainer for Reinforce {
         "reinforce"
     }
 
-    fn fingerprint(&self) -> String {
+    /// The config, less `iterations` (the iteration count).
+    fn settings(&self) -> serde_json::Value {
         let mut c = self.cfg.clone();
         c.iterations = 0;
-        serde_json::to_string(&c).unwrap_or_default()
+        serde_json::to_value(&c).unwrap_or_default()
     }
 
     fn max_iters(&self) -> usize {

@@ -94,7 +94,16 @@ fn policy_set_files_do_not_depend_on_threads_and_are_not_retrained() {
         let (m, meta) = load_policy(&paths[1]).unwrap();
         assert_eq!(meta.env_id.as_deref(), Some("Pendulum-v1"));
         assert_eq!(meta.name.as_deref(), Some("[16]"));
-        assert_eq!(meta.extra.get("trainer").map(String::as_str), Some("ppo"));
+        let record = meta
+            .trained_with
+            .as_ref()
+            .expect("a PPO file records its training");
+        assert_eq!(
+            (record.trainer.as_deref(), record.env_id.as_deref()),
+            (Some("ppo"), Some("Pendulum-v1"))
+        );
+        assert_eq!(record.seed, Some(caaps_pg::shape_seed(5, &[16])));
+        assert_eq!(record.settings, serde_json::to_value(&cfg).unwrap());
         assert_eq!(m.head(), Head::Gaussian);
         assert!(m.norm.is_some());
         let curve = dir.path().join("policy_16.jsonl");
@@ -332,4 +341,60 @@ fn a_starting_policy_that_does_not_fit_is_refused() {
     .err()
     .unwrap();
     assert!(e.to_string().contains("value_warmup"), "{e}");
+}
+
+/// A policy file written before the record (its `trainer`, `seed` and
+/// `ppo_config` keys in the metadata) is checked as it was: reused under
+/// the same settings, also when it lacks a field the config leaves at its
+/// default, and refused under others, naming the fields.
+#[test]
+fn an_old_policy_file_is_checked_field_by_field() {
+    use caaps_core::model::{ModelMeta, save_policy};
+    use caaps_pg::{PgError, check_policy_file, shape_seed, shape_stem};
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = PpoConfig {
+        updates: 3,
+        learning_rate: 1e-3,
+        ..Default::default()
+    };
+    // The config as an older build wrote it: without `eval_every`.
+    let mut recorded = serde_json::to_value(&cfg).unwrap();
+    recorded.as_object_mut().unwrap().remove("eval_every");
+    let mut meta = ModelMeta {
+        env_id: Some("Pendulum-v1".into()),
+        ..Default::default()
+    };
+    for (k, v) in [
+        ("trainer", "ppo".to_string()),
+        ("seed", shape_seed(9, &[]).to_string()),
+        ("ppo_config", recorded.to_string()),
+        ("frames", "6144".to_string()),
+    ] {
+        meta.extra.insert(k.into(), v);
+    }
+    let pi = caaps_core::Mlp::new(3, &[], 1, caaps_core::Activation::Tanh, Head::Gaussian);
+    save_policy(
+        &dir.path().join(format!("{}.safetensors", shape_stem(&[]))),
+        &pi,
+        &meta,
+    )
+    .unwrap();
+    check_policy_file(&cfg, "Pendulum-v1", &[], dir.path(), 9).unwrap();
+    let other = PpoConfig {
+        eval_every: 2,
+        gamma: 0.9,
+        ..cfg.clone()
+    };
+    let e = check_policy_file(&other, "Pendulum-v1", &[], dir.path(), 10).unwrap_err();
+    let PgError::StaleModel { diff, .. } = &e else {
+        panic!("{e}");
+    };
+    let fields: Vec<&str> = diff.iter().map(|d| d.field.as_str()).collect();
+    assert_eq!(fields, ["seed", "eval_every", "gamma"], "{e}");
+    let text = e.to_string();
+    assert!(
+        // (`eval_every` is serialised only when set: off is "unset")
+        text.contains("eval_every: (unset) -> 2") && text.contains("gamma: 0.99 -> 0.9"),
+        "{text}"
+    );
 }

@@ -178,23 +178,15 @@ pub enum ExperimentError {
         "{} was trained with other settings than the config's (differing: {}); \
          redo the stage (--force) to retrain, or write to another folder (--out)",
         .path.display(),
-        .differing.join(", ")
+        caaps_core::trained_with::join(.differing)
     )]
     StaleSelector {
         /// The selector file.
         path: PathBuf,
-        /// The config sections that differ (`seed`, `cost`, `selector`,
-        /// `trainer`, `objective`).
-        differing: Vec<&'static str>,
-    },
-    /// A selector file whose recorded settings do not parse.
-    #[error("{}: malformed `settings` metadata", .path.display())]
-    MalformedSettings {
-        /// The selector file.
-        path: PathBuf,
-        /// The parser's error.
-        #[source]
-        source: serde_json::Error,
+        /// The fields that differ, each with its value on file and in the
+        /// config (paths into the seed and the `cost`, `selector`,
+        /// `trainer`, `objective` sections: `selector.hidden`).
+        differing: Vec<caaps_core::FieldDiff>,
     },
     /// A student model file whose name does not end in `.safetensors`.
     #[error("a student file name ends in .safetensors")]

@@ -113,7 +113,9 @@ impl TrainedCascade {
     /// Writes the gates to `dir` as core model files `gate_{k}.safetensors`
     /// ([`ModelKind::Selector`], output 1), with `meta` plus, in `extra`:
     /// `variant = "cascade_gate"`, `gate`, `num_gates`, `stages` (JSON list
-    /// of candidate indices), `gate_cost`, `min_dwell`, `trainer`.
+    /// of candidate indices), `gate_cost`, `min_dwell`; and the trainer as
+    /// the trainer of its record ([`ModelMeta::trained_with`], the rest of
+    /// `meta`'s record kept).
     ///
     /// # Errors
     ///
@@ -141,7 +143,8 @@ impl TrainedCascade {
                 .insert("gate_cost".into(), self.factory.gate_cost.to_string());
             m.extra
                 .insert("min_dwell".into(), self.factory.min_dwell.to_string());
-            m.extra.insert("trainer".into(), self.trainer.clone());
+            m.trained_with.get_or_insert_with(Default::default).trainer =
+                Some(self.trainer.clone());
             save_mlp(&gate_path(dir, k), g, ModelKind::Selector, &m)?;
         }
         Ok(())
@@ -276,9 +279,8 @@ pub fn load_cascade(dir: &Path, task: &SelectorTask) -> Result<TrainedCascade> {
         factory,
         params,
         trainer: meta
-            .extra
-            .get("trainer")
-            .cloned()
+            .trained_with
+            .and_then(|t| t.trainer)
             .unwrap_or_else(|| "file".into()),
         last_metrics: Metrics::new(),
         iters: 0,

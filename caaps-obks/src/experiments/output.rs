@@ -143,6 +143,7 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
             name: Some(format!("rover selector {:?}", c.hidden)),
             candidates: Some(CHECKERS.iter().map(|k| k.name().to_string()).collect()),
             extra,
+            ..Default::default()
         },
     )?;
     #[cfg(feature = "plots")]

@@ -222,19 +222,18 @@ impl Trainer for SelectorFit {
     /// The configuration (less `epochs`, which may be raised to extend a
     /// finished run: Adam has no schedule), the network's shape and the
     /// initial-weight seed.
-    fn fingerprint(&self) -> String {
+    fn settings(&self) -> serde_json::Value {
         let cfg = GradientTrainConfig {
             epochs: 0,
             ..self.cfg.clone()
         };
-        serde_json::to_string(&(
-            cfg,
-            self.net.obs_dim(),
-            self.net.hidden(),
-            self.net.out_dim(),
-            self.seed,
-        ))
-        .unwrap_or_default()
+        serde_json::json!({
+            "config": cfg,
+            "obs_dim": self.net.obs_dim(),
+            "hidden": self.net.hidden(),
+            "out_dim": self.net.out_dim(),
+            "init_seed": self.seed,
+        })
     }
 
     fn max_iters(&self) -> usize {

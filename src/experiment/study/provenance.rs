@@ -18,6 +18,7 @@
 
 use std::path::{Path, PathBuf};
 
+use caaps_core::TrainedWith;
 use caaps_core::derive_seed;
 use caaps_core::model::ModelMeta;
 
@@ -231,19 +232,12 @@ impl Study {
         teacher: &str,
         seed: u64,
     ) -> Result<ModelMeta> {
-        let mut meta = ModelMeta {
+        Ok(ModelMeta {
             env_id: Some(self.cfg.env.clone()),
             name: Some(name.to_string()),
+            trained_with: Some(caaps_pg::distilled_with(recipe, teacher, seed).env(&self.cfg.env)),
             ..Default::default()
-        };
-        meta.extra.insert("trainer".into(), "distill".into());
-        meta.extra.insert("teacher".into(), teacher.to_string());
-        meta.extra.insert("seed".into(), seed.to_string());
-        meta.extra.insert(
-            caaps_pg::distill::RECIPE_KEY.into(),
-            serde_json::to_string(recipe)?,
-        );
-        Ok(meta)
+        })
     }
 
     /// Metadata of a trained variant selector (cascade, budget): as
@@ -253,8 +247,8 @@ impl Study {
     }
 
     /// Metadata of a trained selector file: env, `label w...` as its name,
-    /// the candidates, `w`, the trainer, the training time and the
-    /// settings it was trained with (`selector_settings`).
+    /// the candidates, `w`, the training time and what it was trained with
+    /// (the trainer kind and `selector_settings` as the record's settings).
     pub(super) fn selector_meta(
         &self,
         label: &str,
@@ -266,15 +260,15 @@ impl Study {
             env_id: Some(self.cfg.env.clone()),
             name: Some(format!("{label} {}", layout::w_tag(w))),
             candidates: Some(set.names().to_vec()),
+            trained_with: Some(TrainedWith {
+                settings: self.selector_settings(),
+                ..TrainedWith::new(self.cfg.trainer.kind()).env(&self.cfg.env)
+            }),
             ..Default::default()
         };
         meta.extra.insert("w".into(), w.to_string());
         meta.extra
-            .insert("trainer".into(), self.cfg.trainer.kind().into());
-        meta.extra
             .insert("train_seconds".into(), format!("{secs:.3}"));
-        meta.extra
-            .insert("settings".into(), self.selector_settings().to_string());
         meta
     }
 
@@ -302,25 +296,22 @@ impl Study {
         })
     }
 
-    /// Refuses to reuse the trained selector `file` if its metadata says it
-    /// was trained with other settings than the config's (files written
-    /// before the settings were recorded are taken as they are).
+    /// Refuses to reuse the trained selector `file` if its record says it
+    /// was trained with other settings than the config's, naming every
+    /// differing field (files written before the settings were recorded
+    /// are taken as they are). The settings have no defaults: a field
+    /// recorded on one side only differs.
     pub(super) fn check_selector_file(&self, file: &Path) -> Result<()> {
         let (_, _, meta) = caaps_core::model::load_mlp(file)
             .map_err(|e| ExperimentError::from(e).on_file("reading", file))?;
-        let Some(have) = meta.extra.get("settings") else {
+        let Some(have) = meta.trained_with else {
             return Ok(());
         };
-        let have: serde_json::Value =
-            serde_json::from_str(have).map_err(|e| ExperimentError::MalformedSettings {
-                path: file.to_path_buf(),
-                source: e,
-            })?;
-        let want = self.selector_settings();
-        let differing: Vec<&'static str> = ["seed", "cost", "selector", "trainer", "objective"]
-            .into_iter()
-            .filter(|k| have.get(k) != want.get(k))
-            .collect();
+        let asked = TrainedWith {
+            settings: self.selector_settings(),
+            ..TrainedWith::default()
+        };
+        let differing = have.diff(&asked, &serde_json::Value::Null);
         if differing.is_empty() {
             Ok(())
         } else {
