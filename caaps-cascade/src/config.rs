@@ -14,7 +14,12 @@ use caaps_core::PolicySet;
 use caaps_pg::ReinforceConfig;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{CascadeError, Result};
+use caaps_core::ConfigError;
+use caaps_core::config::{at_least_one, hidden_widths, non_negative, positive};
+
+#[cfg(doc)]
+use crate::error::CascadeError;
+use crate::error::{Result, bad_stages};
 
 /// The cascade (thesis future work 7; Bolukbasi et al. 2017, Guan et al.
 /// 2018): candidates run cheapest first, a gate after each stage decides to
@@ -75,9 +80,8 @@ impl CascadeConfig {
     ///
     /// # Errors
     ///
-    /// [`CascadeError::NoStages`] for an empty `stages` list,
-    /// [`CascadeError::BadShape`] for a zero width in `gate_hidden`, and
-    /// [`CascadeError::Zero`] for `min_dwell = 0`.
+    /// [`CascadeError::Config`] for an empty `stages` list, a zero width in
+    /// `gate_hidden`, and `min_dwell = 0`.
     ///
     /// # Examples
     ///
@@ -85,7 +89,7 @@ impl CascadeConfig {
     /// use caaps_cascade::{CascadeConfig, CascadeError};
     ///
     /// let empty = CascadeConfig { stages: Some(vec![]), ..Default::default() };
-    /// assert!(matches!(empty.validate(), Err(CascadeError::NoStages)));
+    /// assert!(matches!(empty.validate(), Err(CascadeError::Config(c)) if c.field == "stages"));
     /// let bad = CascadeConfig { gate_hidden: vec![0], ..Default::default() };
     /// assert_eq!(bad.validate().unwrap_err().field(), Some("gate_hidden"));
     /// ```
@@ -93,12 +97,10 @@ impl CascadeConfig {
         if let Some(s) = &self.stages
             && s.is_empty()
         {
-            return Err(CascadeError::NoStages);
+            return Err(bad_stages("a cascade needs at least one stage".into()));
         }
-        shape("gate_hidden", &self.gate_hidden)?;
-        if self.min_dwell == 0 {
-            return Err(CascadeError::Zero { field: "min_dwell" });
-        }
+        hidden_widths("gate_hidden", &self.gate_hidden)?;
+        at_least_one("min_dwell", self.min_dwell)?;
         Ok(())
     }
 
@@ -107,16 +109,14 @@ impl CascadeConfig {
     ///
     /// # Errors
     ///
-    /// Those of [`CascadeConfig::validate`];
-    /// [`CascadeError::StageOutOfRange`] for an index that is not a
-    /// candidate, [`CascadeError::DuplicateStage`] for a candidate listed
-    /// twice and [`CascadeError::StagesNotByCost`] for a stage cheaper than
-    /// the one before it (all with field `stages`).
+    /// Those of [`CascadeConfig::validate`]; [`CascadeError::Config`]
+    /// (field `stages`) for an index that is not a candidate, a candidate
+    /// listed twice and a stage cheaper than the one before it.
     ///
     /// # Examples
     ///
     /// ```
-    /// use caaps_cascade::{CascadeConfig, CascadeError};
+    /// use caaps_cascade::CascadeConfig;
     /// use caaps_core::PolicySet;
     /// use caaps_core::testing::constant_policy;
     ///
@@ -130,15 +130,14 @@ impl CascadeConfig {
     ///     CascadeConfig { stages: Some(s), ..Default::default() }.stages_for(&set)
     /// };
     /// assert_eq!(stages(vec![1])?, [1]); // a cascade may skip candidates
-    /// assert!(matches!(
-    ///     stages(vec![1, 0]),
-    ///     Err(CascadeError::StagesNotByCost { index: 0, flops: 2, previous: 32 })
-    /// ));
-    /// assert!(matches!(stages(vec![0, 0]), Err(CascadeError::DuplicateStage { index: 0 })));
-    /// assert!(matches!(
-    ///     stages(vec![0, 2]),
-    ///     Err(CascadeError::StageOutOfRange { index: 2, candidates: 2 })
-    /// ));
+    /// let refused = |s: Vec<usize>| {
+    ///     let e = stages(s).unwrap_err();
+    ///     assert_eq!(e.field(), Some("stages"));
+    ///     e.to_string()
+    /// };
+    /// assert!(refused(vec![1, 0]).ends_with("candidate 0 (2 FLOPs) follows one of 32 FLOPs"));
+    /// assert!(refused(vec![0, 0]).ends_with("candidate 0 is listed twice"));
+    /// assert!(refused(vec![0, 2]).ends_with("stage 2 is not a candidate (the set has 2)"));
     /// # Ok::<(), Box<dyn std::error::Error>>(())
     /// ```
     pub fn stages_for<P: caaps_core::Policy>(&self, set: &PolicySet<P>) -> Result<Vec<usize>> {
@@ -154,21 +153,21 @@ impl CascadeConfig {
                 let mut seen = vec![false; set.len()];
                 for (j, &i) in s.iter().enumerate() {
                     if i >= set.len() {
-                        return Err(CascadeError::StageOutOfRange {
-                            index: i,
-                            candidates: set.len(),
-                        });
+                        return Err(bad_stages(format!(
+                            "stage {i} is not a candidate (the set has {})",
+                            set.len()
+                        )));
                     }
                     if seen[i] {
-                        return Err(CascadeError::DuplicateStage { index: i });
+                        return Err(bad_stages(format!("candidate {i} is listed twice")));
                     }
                     seen[i] = true;
                     if j > 0 && flops[i] < flops[s[j - 1]] {
-                        return Err(CascadeError::StagesNotByCost {
-                            index: i,
-                            flops: flops[i],
-                            previous: flops[s[j - 1]],
-                        });
+                        return Err(bad_stages(format!(
+                            "a cascade runs cheaper stages first, but candidate {i} ({} FLOPs) follows one of {} FLOPs",
+                            flops[i],
+                            flops[s[j - 1]]
+                        )));
                     }
                 }
                 Ok(s.clone())
@@ -255,12 +254,12 @@ impl BudgetConfig {
     ///
     /// # Errors
     ///
-    /// [`CascadeError::NotPositive`] for `budget_min`, `budget_max`,
-    /// `gap_penalty` and `pacing_horizon`; [`CascadeError::EmptyBudgetRange`]
-    /// (field `budget_max`) for `budget_min >= budget_max`;
-    /// [`CascadeError::BadShape`] for a zero width in `hidden`;
-    /// [`CascadeError::Negative`] for `tolerance` and `pacing_gain`;
-    /// [`CascadeError::Zero`] for `min_dwell` and `curve_points`. Whether
+    /// [`CascadeError::Config`] naming the field, with the reason
+    /// ([`caaps_core::ConfigReason`]): `NotPositive` for `budget_min`,
+    /// `budget_max`, `gap_penalty` and `pacing_horizon`; `Other` (field
+    /// `budget_max`) for `budget_min >= budget_max`; `BadShape` for a zero
+    /// width in `hidden`; `Negative` for `tolerance` and `pacing_gain`;
+    /// `Zero` for `min_dwell` and `curve_points`. Whether
     /// `budget_max` can be realised depends on the candidates and is
     /// checked by [`crate::BudgetTask::new`].
     ///
@@ -271,7 +270,8 @@ impl BudgetConfig {
     ///
     /// let empty = BudgetConfig { budget_min: 0.5, budget_max: 0.5, ..Default::default() };
     /// let err = empty.validate().unwrap_err();
-    /// assert!(matches!(err, CascadeError::EmptyBudgetRange { .. }));
+    /// assert!(matches!(err, CascadeError::Config(_)));
+    /// assert!(err.to_string().contains("the budget range [0.5, 0.5] is empty"));
     /// assert_eq!(err.field(), Some("budget_max"));
     /// let bad = BudgetConfig { pacing_gain: -1.0, ..Default::default() };
     /// assert_eq!(bad.validate().unwrap_err().field(), Some("pacing_gain"));
@@ -280,24 +280,22 @@ impl BudgetConfig {
         positive("budget_min", self.budget_min)?;
         positive("budget_max", self.budget_max)?;
         if self.budget_min >= self.budget_max {
-            return Err(CascadeError::EmptyBudgetRange {
-                min: self.budget_min,
-                max: self.budget_max,
-            });
+            return Err(ConfigError::other(
+                "budget_max",
+                format!(
+                    "the budget range [{}, {}] is empty (budget_min must be below budget_max)",
+                    self.budget_min, self.budget_max
+                ),
+            )
+            .into());
         }
         if let Some(h) = &self.hidden {
-            shape("hidden", h)?;
+            hidden_widths("hidden", h)?;
         }
         positive("gap_penalty", self.gap_penalty)?;
         non_negative("tolerance", self.tolerance)?;
-        if self.min_dwell == 0 {
-            return Err(CascadeError::Zero { field: "min_dwell" });
-        }
-        if self.curve_points == 0 {
-            return Err(CascadeError::Zero {
-                field: "curve_points",
-            });
-        }
+        at_least_one("min_dwell", self.min_dwell)?;
+        at_least_one("curve_points", self.curve_points)?;
         non_negative("pacing_gain", self.pacing_gain)?;
         positive("pacing_horizon", self.pacing_horizon)?;
         Ok(())
@@ -442,28 +440,4 @@ impl Default for CascadeTrainer {
     fn default() -> Self {
         CascadeTrainer::Cem(CemConfig::default())
     }
-}
-
-fn shape(field: &'static str, s: &[usize]) -> Result<()> {
-    if s.contains(&0) {
-        return Err(CascadeError::BadShape {
-            field,
-            shape: s.to_vec(),
-        });
-    }
-    Ok(())
-}
-
-fn positive(field: &'static str, value: f64) -> Result<()> {
-    if !(value.is_finite() && value > 0.0) {
-        return Err(CascadeError::NotPositive { field, value });
-    }
-    Ok(())
-}
-
-fn non_negative(field: &'static str, value: f64) -> Result<()> {
-    if !(value.is_finite() && value >= 0.0) {
-        return Err(CascadeError::Negative { field, value });
-    }
-    Ok(())
 }

@@ -6,15 +6,23 @@ use caaps_cascade::{
     BudgetConfig, BudgetTask, CascadeConfig, CascadeError, CascadeTrainer, SelectorVariant,
 };
 use caaps_cem::CemConfig;
-use caaps_core::RolloutSpec;
+use caaps_core::{ConfigReason, RolloutSpec};
 use caaps_pg::ReinforceConfig;
 
-fn cascade_field(c: CascadeConfig) -> &'static str {
-    c.validate().unwrap_err().field().unwrap()
+fn cascade_field(c: CascadeConfig) -> String {
+    c.validate().unwrap_err().field().unwrap().to_string()
 }
 
-fn budget_field(c: BudgetConfig) -> &'static str {
-    c.validate().unwrap_err().field().unwrap()
+fn budget_field(c: BudgetConfig) -> String {
+    c.validate().unwrap_err().field().unwrap().to_string()
+}
+
+/// The reason of a config rejection (panics on any other error).
+fn reason(e: &CascadeError) -> &ConfigReason {
+    match e {
+        CascadeError::Config(c) => &c.reason,
+        other => panic!("not a config rejection: {other}"),
+    }
 }
 
 #[test]
@@ -30,19 +38,18 @@ fn each_cascade_rejection_names_its_field() {
         stages: Some(vec![]),
         ..Default::default()
     };
-    assert!(matches!(e.validate(), Err(CascadeError::NoStages)));
+    assert!(matches!(
+        reason(&e.validate().unwrap_err()),
+        ConfigReason::Other(r) if r == "a cascade needs at least one stage"
+    ));
     assert_eq!(cascade_field(e), "stages");
     let e = CascadeConfig {
         gate_hidden: vec![4, 0],
         ..Default::default()
     };
-    assert!(matches!(
-        e.validate(),
-        Err(CascadeError::BadShape {
-            field: "gate_hidden",
-            ..
-        })
-    ));
+    let err = e.validate().unwrap_err();
+    assert_eq!(reason(&err), &ConfigReason::BadShape(vec![4, 0]));
+    assert_eq!(err.field(), Some("gate_hidden"));
     let e = CascadeConfig {
         min_dwell: 0,
         ..Default::default()
@@ -57,26 +64,24 @@ fn stages_are_checked_against_the_candidates() {
         stages: Some(s),
         ..Default::default()
     };
-    assert!(matches!(
-        with(vec![0, 2]).stages_for(&set),
-        Err(CascadeError::StageOutOfRange {
-            index: 2,
-            candidates: 2
-        })
-    ));
-    assert!(matches!(
-        with(vec![0, 0]).stages_for(&set),
-        Err(CascadeError::DuplicateStage { index: 0 })
-    ));
+    let e = with(vec![0, 2]).stages_for(&set).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "invalid config value for `stages`: stage 2 is not a candidate (the set has 2)"
+    );
+    assert_eq!(e.field(), Some("stages"));
+    let e = with(vec![0, 0]).stages_for(&set).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "invalid config value for `stages`: candidate 0 is listed twice"
+    );
+    assert_eq!(e.field(), Some("stages"));
     let e = with(vec![1, 0]).stages_for(&set).unwrap_err();
-    assert!(matches!(
-        e,
-        CascadeError::StagesNotByCost {
-            index: 0,
-            flops: 2,
-            previous: 32
-        }
-    ));
+    assert!(
+        e.to_string()
+            .ends_with("candidate 0 (2 FLOPs) follows one of 32 FLOPs"),
+        "{e}"
+    );
     assert_eq!(e.field(), Some("stages"));
     assert_eq!(with(vec![1]).stages_for(&set).unwrap(), vec![1]);
     assert_eq!(
@@ -163,15 +168,19 @@ fn each_budget_rejection_names_its_field() {
     ] {
         assert_eq!(budget_field(c.clone()), field, "{c:?}");
     }
-    assert!(matches!(
-        BudgetConfig {
-            budget_min: 0.5,
-            budget_max: 0.4,
-            ..d()
-        }
-        .validate(),
-        Err(CascadeError::EmptyBudgetRange { .. })
-    ));
+    let e = BudgetConfig {
+        budget_min: 0.5,
+        budget_max: 0.4,
+        ..d()
+    }
+    .validate()
+    .unwrap_err();
+    assert_eq!(e.field(), Some("budget_max"));
+    assert!(
+        e.to_string()
+            .contains("the budget range [0.5, 0.4] is empty"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -184,13 +193,8 @@ fn a_budget_above_the_largest_candidate_is_rejected_for_the_task() {
     };
     let e = BudgetTask::new(&c, &task).err().unwrap();
     assert!(
-        matches!(
-            e,
-            CascadeError::BudgetTooLarge {
-                field: "budget_max",
-                ..
-            }
-        ),
+        e.to_string()
+            .ends_with("1.5 is above the largest achievable budget 1"),
         "{e}"
     );
     assert_eq!(e.field(), Some("budget_max"));

@@ -178,7 +178,7 @@ impl<'a> Cem<'a> {
     /// assert_eq!((cem.config().samples, cem.elite_weights().len()), (50, 5));
     ///
     /// let err = Cem::new(CemConfig::default().samples(0)).unwrap_err();
-    /// assert!(matches!(err, CemError::ZeroSamples));
+    /// assert!(matches!(err, CemError::Config(_)));
     /// assert_eq!(err.field(), Some("samples"));
     /// # Ok::<(), CemError>(())
     /// ```
@@ -204,7 +204,7 @@ impl<'a> Cem<'a> {
     ///
     /// # Errors
     ///
-    /// [`CemError::NonFiniteInitialMeanEntry`] (field `init_mean`) for a
+    /// [`CemError::Config`] (field `init_mean`) for a
     /// NaN or infinite entry. A length that is not the objective's is
     /// [`CemError::InitialMeanLength`], from [`Cem::initial_state`].
     ///
@@ -227,10 +227,11 @@ impl<'a> Cem<'a> {
     /// ```
     pub fn with_initial_mean(mut self, mean: Vec<f64>) -> Result<Self> {
         if let Some((index, value)) = mean.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(CemError::NonFiniteInitialMeanEntry {
-                index,
-                value: *value,
-            });
+            return Err(caaps_core::ConfigError::other(
+                "init_mean",
+                format!("entry {index} of the initial mean is {value}, not finite"),
+            )
+            .into());
         }
         self.init_mean = Some(mean);
         Ok(self)

@@ -27,6 +27,8 @@ use std::ops::Deref;
 
 use serde::{Deserialize, Serialize};
 
+use caaps_core::config::{self, ConfigError, Interval};
+
 use crate::error::{CemError, Result};
 
 /// Extra variance added to every coordinate after the elite fit, as a
@@ -148,14 +150,8 @@ impl NoiseSchedule {
         }
     }
 
-    fn check(&self) -> Result<()> {
-        let amount = |field: &'static str, value: f64| {
-            if value.is_finite() && value >= 0.0 {
-                Ok(())
-            } else {
-                Err(CemError::InvalidNoise { field, value })
-            }
-        };
+    fn check(&self) -> std::result::Result<(), ConfigError> {
+        let amount = config::non_negative;
         match *self {
             NoiseSchedule::Constant { value } => amount("noise.value", value),
             NoiseSchedule::Linear { start, decrease } => {
@@ -165,11 +161,7 @@ impl NoiseSchedule {
             NoiseSchedule::Exponential { start, limit, tau } => {
                 amount("noise.start", start)?;
                 amount("noise.limit", limit)?;
-                if (0.0..1.0).contains(&tau) {
-                    Ok(())
-                } else {
-                    Err(CemError::InvalidNoiseTau { value: tau })
-                }
+                config::in_range("noise.tau", tau, Interval::right_open(0.0, 1.0))
             }
         }
     }
@@ -386,14 +378,14 @@ impl CemConfig {
     ///
     /// # Errors
     ///
-    /// One [`CemError`] variant per bad value, each naming its field
-    /// ([`CemError::field`]): [`CemError::ZeroSamples`],
-    /// [`CemError::ZeroElites`], [`CemError::ElitesExceedSamples`],
-    /// [`CemError::ZeroEpochs`], [`CemError::NonFiniteInitMean`],
-    /// [`CemError::NonPositiveInitVar`], [`CemError::InvalidVarFloor`],
-    /// [`CemError::AntitheticOddSamples`],
-    /// [`CemError::ElitismNeedsTwoSamples`], and for the noise schedule
-    /// [`CemError::InvalidNoise`] and [`CemError::InvalidNoiseTau`].
+    /// [`CemError::Config`] naming the field ([`CemError::field`]): 0
+    /// `samples`, `elites` or `epochs`, more `elites` than `samples`, a
+    /// non-finite `init_mean`, an `init_var` that is not finite positive, a
+    /// `var_floor` that is not finite non-negative, `antithetic` with odd
+    /// `samples`, `elitism` with one sample, and for the noise schedule an
+    /// amount that is not finite non-negative (`noise.value`,
+    /// `noise.start`, `noise.decrease`, `noise.limit`) or a `noise.tau`
+    /// outside `[0, 1)`.
     ///
     /// # Examples
     ///
@@ -402,50 +394,46 @@ impl CemConfig {
     ///
     /// let c = CemConfig::default().samples(9).elites(3).antithetic(true);
     /// let err = c.check_ref().unwrap_err();
-    /// assert!(matches!(err, CemError::AntitheticOddSamples { samples: 9 }));
+    /// assert!(matches!(err, CemError::Config(_)));
     /// assert_eq!(err.field(), Some("antithetic"));
     /// assert!(c.samples(10).check_ref().is_ok()); // mirrored pairs need an even count
     /// ```
     pub fn check_ref(&self) -> Result<()> {
-        if self.samples == 0 {
-            return Err(CemError::ZeroSamples);
-        }
-        if self.elites == 0 {
-            return Err(CemError::ZeroElites);
-        }
+        config::at_least_one("samples", self.samples)?;
+        config::at_least_one("elites", self.elites)?;
         if self.elites > self.samples {
-            return Err(CemError::ElitesExceedSamples {
-                elites: self.elites,
-                samples: self.samples,
-            });
+            return Err(ConfigError::other(
+                "elites",
+                format!(
+                    "{} elites cannot be chosen from {} samples",
+                    self.elites, self.samples
+                ),
+            )
+            .into());
         }
-        if self.epochs == 0 {
-            return Err(CemError::ZeroEpochs);
-        }
-        if !self.init_mean.is_finite() {
-            return Err(CemError::NonFiniteInitMean {
-                value: self.init_mean,
-            });
-        }
-        if !(self.init_var.is_finite() && self.init_var > 0.0) {
-            return Err(CemError::NonPositiveInitVar {
-                value: self.init_var,
-            });
-        }
-        if !(self.var_floor.is_finite() && self.var_floor >= 0.0) {
-            return Err(CemError::InvalidVarFloor {
-                value: self.var_floor,
-            });
-        }
+        config::at_least_one("epochs", self.epochs)?;
+        config::finite("init_mean", self.init_mean)?;
+        config::positive("init_var", self.init_var)?;
+        config::non_negative("var_floor", self.var_floor)?;
         if self.antithetic && !self.samples.is_multiple_of(2) {
-            return Err(CemError::AntitheticOddSamples {
-                samples: self.samples,
-            });
+            return Err(ConfigError::other(
+                "antithetic",
+                format!(
+                    "mirrored pairs need an even `samples`, got {}",
+                    self.samples
+                ),
+            )
+            .into());
         }
         if self.elitism && self.samples < 2 {
-            return Err(CemError::ElitismNeedsTwoSamples {
-                samples: self.samples,
-            });
+            return Err(ConfigError::other(
+                "elitism",
+                format!(
+                    "the carried elite needs `samples` of at least 2, got {}",
+                    self.samples
+                ),
+            )
+            .into());
         }
         if let Some(n) = &self.noise {
             n.check()?;

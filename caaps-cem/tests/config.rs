@@ -1,13 +1,22 @@
 //! Every configuration rejection, the defaults, and the serde form.
 
 use caaps_cem::{Cem, CemConfig, CemError, EliteWeights, NoiseSchedule};
-use caaps_core::{BlackBox, CoreError, Executor, FnObjective, SerialEvaluator, Trainer};
+use caaps_core::{
+    BlackBox, ConfigReason, CoreError, Executor, FnObjective, SerialEvaluator, Trainer,
+};
 
 fn rejected(c: CemConfig) -> CemError {
     let e = c.clone().check().expect_err("should be rejected");
     // the trainer constructor refuses it the same way
     assert_eq!(Cem::new(c).unwrap_err().to_string(), e.to_string());
     e
+}
+
+fn reason(e: &CemError) -> &ConfigReason {
+    match e {
+        CemError::Config(c) => &c.reason,
+        other => panic!("not a config rejection: {other}"),
+    }
 }
 
 fn base() -> CemConfig {
@@ -34,62 +43,50 @@ fn defaults_are_table_a2() {
 #[test]
 fn every_rejection_is_typed_and_names_its_field() {
     let e = rejected(base().samples(0).elites(0));
-    assert!(matches!(e, CemError::ZeroSamples), "{e}");
+    assert_eq!(reason(&e), &ConfigReason::Zero, "{e}");
     assert_eq!(e.field(), Some("samples"));
 
     let e = rejected(base().elites(0));
-    assert!(matches!(e, CemError::ZeroElites), "{e}");
+    assert_eq!(reason(&e), &ConfigReason::Zero, "{e}");
     assert_eq!(e.field(), Some("elites"));
 
     let e = rejected(base().elites(11));
-    assert!(
-        matches!(
-            e,
-            CemError::ElitesExceedSamples {
-                elites: 11,
-                samples: 10
-            }
-        ),
-        "{e}"
+    assert_eq!(
+        reason(&e),
+        &ConfigReason::Other("11 elites cannot be chosen from 10 samples".into())
     );
     assert_eq!(e.field(), Some("elites"));
     // as many elites as samples is allowed
     assert!(base().elites(10).check().is_ok());
 
     let e = rejected(base().epochs(0));
-    assert!(matches!(e, CemError::ZeroEpochs), "{e}");
+    assert_eq!(reason(&e), &ConfigReason::Zero, "{e}");
     assert_eq!(e.field(), Some("epochs"));
 
     for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
         let e = rejected(base().init_mean(v));
-        assert!(matches!(e, CemError::NonFiniteInitMean { .. }), "{e}");
+        assert!(matches!(reason(&e), ConfigReason::NotFinite(_)), "{e}");
         assert_eq!(e.field(), Some("init_mean"));
     }
 
     for v in [0.0, -1.0, f64::NAN, f64::INFINITY] {
         let e = rejected(base().init_var(v));
-        assert!(matches!(e, CemError::NonPositiveInitVar { .. }), "{e}");
+        assert!(matches!(reason(&e), ConfigReason::NotPositive(_)), "{e}");
         assert_eq!(e.field(), Some("init_var"));
     }
 
     for v in [-1e-9, f64::NAN, f64::INFINITY] {
         let e = rejected(base().var_floor(v));
-        assert!(matches!(e, CemError::InvalidVarFloor { .. }), "{e}");
+        assert!(matches!(reason(&e), ConfigReason::Negative(_)), "{e}");
         assert_eq!(e.field(), Some("var_floor"));
     }
 
     let e = rejected(base().samples(9).antithetic(true));
-    assert!(
-        matches!(e, CemError::AntitheticOddSamples { samples: 9 }),
-        "{e}"
-    );
+    assert!(e.to_string().ends_with("got 9"), "{e}");
     assert_eq!(e.field(), Some("antithetic"));
 
     let e = rejected(base().samples(1).elites(1).elitism(true));
-    assert!(
-        matches!(e, CemError::ElitismNeedsTwoSamples { samples: 1 }),
-        "{e}"
-    );
+    assert!(e.to_string().ends_with("got 1"), "{e}");
     assert_eq!(e.field(), Some("elitism"));
 
     let noise_cases = [
@@ -128,7 +125,7 @@ fn every_rejection_is_typed_and_names_its_field() {
     ];
     for (n, field) in noise_cases {
         let e = rejected(base().noise(Some(n)));
-        assert!(matches!(e, CemError::InvalidNoise { .. }), "{e}");
+        assert!(matches!(reason(&e), ConfigReason::Negative(_)), "{e}");
         assert_eq!(e.field(), Some(field), "{n:?}");
     }
     for tau in [1.0, -0.1, f64::NAN] {
@@ -137,7 +134,7 @@ fn every_rejection_is_typed_and_names_its_field() {
             limit: 0.0,
             tau,
         })));
-        assert!(matches!(e, CemError::InvalidNoiseTau { .. }), "{e}");
+        assert!(matches!(reason(&e), ConfigReason::OutOfRange { .. }), "{e}");
         assert_eq!(e.field(), Some("noise.tau"));
     }
 
@@ -145,15 +142,12 @@ fn every_rejection_is_typed_and_names_its_field() {
         .unwrap()
         .with_initial_mean(vec![0.0, f64::NAN])
         .unwrap_err();
-    assert!(
-        matches!(e, CemError::NonFiniteInitialMeanEntry { index: 1, .. }),
-        "{e}"
-    );
+    assert!(e.to_string().contains("entry 1 "), "{e}");
     assert_eq!(e.field(), Some("init_mean"));
 
     // through core's error type the field survives
-    let core: CoreError = CemError::ZeroEpochs.into();
-    assert!(matches!(core, CoreError::Config { ref field, .. } if field == "epochs"));
+    let core: CoreError = rejected(base().epochs(0)).into();
+    assert!(matches!(core, CoreError::Config(ref c) if c.field == "epochs"));
 }
 
 #[test]

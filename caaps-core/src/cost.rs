@@ -106,7 +106,7 @@ impl CostModel {
     /// assert!((c.p[0] - 0.5).abs() < 1e-12); // ln 10 / ln 100
     /// let short = CostModel::Table { values: vec![1.0] };
     /// let e = short.costs(&[10, 100]).unwrap_err();
-    /// assert!(matches!(&e, CoreError::Config { field, .. } if field == "cost.values"), "{e}");
+    /// assert!(matches!(&e, CoreError::Config(c) if c.field == "cost.values"), "{e}");
     /// assert!(CostModel::Thesis.costs(&[]).is_err());
     /// # Ok::<(), CoreError>(())
     /// ```
@@ -132,11 +132,8 @@ impl CostModel {
                         ),
                     ));
                 }
-                if let Some(v) = values.iter().find(|v| !v.is_finite() || **v < 0.0) {
-                    return Err(CoreError::config(
-                        "cost.values",
-                        format!("{v} is not a finite non-negative cost"),
-                    ));
+                for v in values {
+                    crate::config::non_negative("cost.values", *v)?;
                 }
                 values.clone()
             }

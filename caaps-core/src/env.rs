@@ -211,7 +211,7 @@ impl EnvRegistry {
     ///     Err(CoreError::config("model", "no such file"))
     /// });
     /// let maker = reg.maker("Broken-v0")?; // known...
-    /// assert!(matches!(maker(), Err(CoreError::Config { .. }))); // ...but not buildable
+    /// assert!(matches!(maker(), Err(CoreError::Config(_)))); // ...but not buildable
     /// # Ok::<(), CoreError>(())
     /// ```
     pub fn register_fallible<F>(&mut self, id: &str, description: &str, make: F)

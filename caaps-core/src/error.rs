@@ -2,6 +2,8 @@
 
 use thiserror::Error;
 
+use crate::config::ConfigError;
+
 /// Everything that can go wrong in caaps-core.
 ///
 /// Every variant's message names what was being checked, so an error
@@ -56,14 +58,10 @@ pub enum CoreError {
         /// The ids the registry knows, comma-separated.
         known: String,
     },
-    /// A configuration value that cannot be used.
-    #[error("invalid config value for `{field}`: {reason}")]
-    Config {
-        /// The offending field, as it is spelt in the config.
-        field: String,
-        /// Why it was rejected.
-        reason: String,
-    },
+    /// A configuration value that cannot be used (the one config error
+    /// shape every crate wraps, see [`crate::config`]).
+    #[error(transparent)]
+    Config(#[from] ConfigError),
     /// A model file that cannot be read.
     #[error("model file {path}: {reason}")]
     Model {
@@ -150,20 +148,18 @@ pub enum CoreError {
 }
 
 impl CoreError {
-    /// Shorthand for a [`CoreError::Config`].
+    /// Shorthand for a [`CoreError::Config`] with a reason in words
+    /// ([`ConfigError::other`]).
     ///
     /// # Examples
     ///
     /// ```
     /// use caaps_core::CoreError;
     /// let e = CoreError::config("threads", "must be at least 1");
-    /// assert!(matches!(&e, CoreError::Config { field, .. } if field == "threads"));
+    /// assert!(matches!(&e, CoreError::Config(c) if c.field == "threads"));
     /// ```
     pub fn config(field: impl Into<String>, reason: impl Into<String>) -> Self {
-        CoreError::Config {
-            field: field.into(),
-            reason: reason.into(),
-        }
+        CoreError::Config(ConfigError::other(field, reason))
     }
 
     /// Wraps another crate's error as [`CoreError::External`].

@@ -28,6 +28,7 @@
 //! See ARCHITECTURE.md at the workspace root for the data flow.
 
 pub mod agent;
+pub mod config;
 pub mod cost;
 pub mod digest;
 pub mod env;
@@ -50,6 +51,7 @@ pub mod testing;
 pub mod trainer;
 
 pub use agent::{Agent, Decision, MetaPolicy, SinglePolicyAgent};
+pub use config::{ConfigError, ConfigReason};
 pub use cost::{CostModel, Costs};
 pub use env::{Env, EnvMaker, EnvRegistry, EnvSpec, Step};
 pub use error::{CoreError, Result, TrainerError};

@@ -213,9 +213,7 @@ impl RayonEvaluator {
     /// # Ok::<(), caaps_core::CoreError>(())
     /// ```
     pub fn with_threads(threads: usize) -> Result<Self> {
-        if threads == 0 {
-            return Err(CoreError::config("threads", "must be at least 1"));
-        }
+        crate::config::at_least_one("threads", threads)?;
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -501,12 +499,7 @@ impl SelectorTask {
         hidden: Option<&[usize]>,
     ) -> Result<Self> {
         spec.validate()?;
-        if rollouts == 0 {
-            return Err(CoreError::config(
-                "rollouts_per_sample",
-                "must be at least 1",
-            ));
-        }
+        crate::config::at_least_one("rollouts_per_sample", rollouts)?;
         let maker = registry.maker(env_id)?;
         let env = maker()?;
         if env.observation_space().flat_dim() != set.obs_dim() {
@@ -632,12 +625,7 @@ impl RolloutObjective {
         rollouts: usize,
     ) -> Result<Self> {
         spec.validate()?;
-        if rollouts == 0 {
-            return Err(CoreError::config(
-                "rollouts_per_sample",
-                "must be at least 1",
-            ));
-        }
+        crate::config::at_least_one("rollouts_per_sample", rollouts)?;
         Ok(RolloutObjective {
             maker,
             factory,

@@ -12,7 +12,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::agent::Agent;
 use crate::env::{Env, EnvMaker};
-use crate::error::{CoreError, Result};
+#[cfg(doc)]
+use crate::error::CoreError;
+use crate::error::Result;
 use crate::math::Summary;
 use crate::rng::{derive_seed, rng};
 
@@ -79,33 +81,16 @@ impl RolloutSpec {
     /// assert!(RolloutSpec::default().validate().is_ok());
     /// let far_sighted = RolloutSpec { gamma: 1.5, ..RolloutSpec::default() };
     /// let e = far_sighted.validate().unwrap_err();
-    /// assert!(matches!(&e, CoreError::Config { field, .. } if field == "gamma"), "{e}");
+    /// assert!(matches!(&e, CoreError::Config(c) if c.field == "gamma"), "{e}");
     /// assert!(RolloutSpec { w: -1.0, ..RolloutSpec::default() }.validate().is_err());
     /// ```
     pub fn validate(&self) -> Result<()> {
-        if !self.w.is_finite() || self.w < 0.0 {
-            return Err(CoreError::config(
-                "w",
-                format!("{} is not a finite non-negative weight", self.w),
-            ));
-        }
-        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
-            return Err(CoreError::config(
-                "gamma",
-                format!("{} is not in (0, 1]", self.gamma),
-            ));
-        }
-        if !self.switch_penalty.is_finite() || self.switch_penalty < 0.0 {
-            return Err(CoreError::config(
-                "switch_penalty",
-                format!(
-                    "{} is not a finite non-negative penalty",
-                    self.switch_penalty
-                ),
-            ));
-        }
-        if self.max_steps == Some(0) {
-            return Err(CoreError::config("max_steps", "must be at least 1"));
+        use crate::config::{Interval, in_range, non_negative};
+        non_negative("w", self.w)?;
+        in_range("gamma", self.gamma, Interval::left_open(0.0, 1.0))?;
+        non_negative("switch_penalty", self.switch_penalty)?;
+        if let Some(n) = self.max_steps {
+            crate::config::at_least_one("max_steps", n)?;
         }
         Ok(())
     }

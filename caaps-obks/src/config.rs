@@ -9,10 +9,30 @@
 
 use serde::{Deserialize, Serialize};
 
+use caaps_core::config::{
+    Interval, at_least_one, finite, hidden_widths, in_range, non_negative, positive,
+};
+use caaps_core::{ConfigError, ConfigReason};
+
 use crate::error::{ObksError, Result};
 
-fn finite_pos(x: f64) -> bool {
-    x.is_finite() && x > 0.0
+const INF: f64 = f64::INFINITY;
+
+/// Checks that `planner.goal_distance` fits on a map of `terrain` (with
+/// 2 m at either end).
+pub(crate) fn goal_fits(terrain: &TerrainConfig, planner: &PlannerConfig) -> Result<()> {
+    let gd = planner.goal_distance;
+    if gd >= terrain.size_x - 4.0 {
+        return Err(ConfigError::other(
+            "planner.goal_distance",
+            format!(
+                "{gd} does not fit on the map: it must be below terrain.size_x - 4 = {}",
+                terrain.size_x - 4.0
+            ),
+        )
+        .into());
+    }
+    Ok(())
 }
 
 /// Height-map generation (Golombek-Rapp rocks on an optional plane slope).
@@ -61,34 +81,59 @@ impl Default for TerrainConfig {
 }
 
 impl TerrainConfig {
-    /// Check every field; the first bad one is returned as its own variant.
+    /// Check every field; the first bad one is returned as an
+    /// [`crate::ObksError::Config`] naming it (`terrain.cfa`, ...).
+    ///
+    /// # Errors
+    ///
+    /// A `resolution` that is not finite positive, a map size that is not
+    /// finite or spans fewer than two cells, a `cfa` outside `[0, 0.5]`,
+    /// rock diameters without `0 < d_min < d_max < inf`, a `height_ratio`
+    /// outside `(0, 2]`, an `aspect_max` below 1 or infinite, a `slope_deg`
+    /// outside `[0, 45)` and a non-finite `slope_dir_deg`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_obks::config::TerrainConfig;
+    ///
+    /// assert!(TerrainConfig::default().validate().is_ok());
+    /// let steep = TerrainConfig { slope_deg: 45.0, ..Default::default() };
+    /// let err = steep.validate().unwrap_err();
+    /// assert_eq!(err.to_string(), "invalid config value for `terrain.slope_deg`: 45 is not in [0, 45)");
+    /// ```
     pub fn validate(&self) -> Result<()> {
-        if !finite_pos(self.resolution) {
-            return Err(ObksError::InvalidResolution(self.resolution));
+        positive("terrain.resolution", self.resolution)?;
+        for (name, value) in [
+            ("terrain.size_x", self.size_x),
+            ("terrain.size_y", self.size_y),
+        ] {
+            // finite, and at least two cells
+            in_range(
+                name,
+                value,
+                Interval::right_open(2.0 * self.resolution, INF),
+            )?;
         }
-        for (name, value) in [("size_x", self.size_x), ("size_y", self.size_y)] {
-            if !value.is_finite() || value < 2.0 * self.resolution {
-                return Err(ObksError::InvalidMapSize { name, value });
-            }
-        }
-        if !(0.0..=0.5).contains(&self.cfa) {
-            return Err(ObksError::InvalidCfa(self.cfa));
-        }
-        if !(finite_pos(self.d_min) && self.d_max.is_finite() && self.d_max > self.d_min) {
-            return Err(ObksError::InvalidRockDiameters {
-                d_min: self.d_min,
-                d_max: self.d_max,
-            });
-        }
-        if !(self.height_ratio > 0.0 && self.height_ratio <= 2.0) {
-            return Err(ObksError::InvalidHeightRatio(self.height_ratio));
-        }
-        if !(self.aspect_max.is_finite() && self.aspect_max >= 1.0) {
-            return Err(ObksError::InvalidAspect(self.aspect_max));
-        }
-        if !(self.slope_deg >= 0.0 && self.slope_deg < 45.0 && self.slope_dir_deg.is_finite()) {
-            return Err(ObksError::InvalidSlope(self.slope_deg));
-        }
+        in_range("terrain.cfa", self.cfa, Interval::closed(0.0, 0.5))?;
+        positive("terrain.d_min", self.d_min)?;
+        in_range("terrain.d_max", self.d_max, Interval::open(self.d_min, INF))?;
+        in_range(
+            "terrain.height_ratio",
+            self.height_ratio,
+            Interval::left_open(0.0, 2.0),
+        )?;
+        in_range(
+            "terrain.aspect_max",
+            self.aspect_max,
+            Interval::right_open(1.0, INF),
+        )?;
+        in_range(
+            "terrain.slope_deg",
+            self.slope_deg,
+            Interval::right_open(0.0, 45.0),
+        )?;
+        finite("terrain.slope_dir_deg", self.slope_dir_deg)?;
         Ok(())
     }
 }
@@ -138,15 +183,9 @@ impl Default for RoverGeometry {
 impl RoverGeometry {
     /// Check the scalar fields and that every point is finite.
     pub fn validate(&self) -> Result<()> {
-        if !finite_pos(self.wheel_radius) {
-            return Err(ObksError::InvalidWheelRadius(self.wheel_radius));
-        }
-        if !finite_pos(self.wheel_width) {
-            return Err(ObksError::InvalidWheelWidth(self.wheel_width));
-        }
-        if !(self.contact_patch_radius.is_finite() && self.contact_patch_radius >= 0.0) {
-            return Err(ObksError::InvalidPatchRadius(self.contact_patch_radius));
-        }
+        positive("rover.wheel_radius", self.wheel_radius)?;
+        positive("rover.wheel_width", self.wheel_width)?;
+        non_negative("rover.contact_patch_radius", self.contact_patch_radius)?;
         Ok(())
     }
 }
@@ -184,21 +223,14 @@ impl SolverBounds {
     /// Each angle in (0, 90), `z_range` > 0.
     pub fn validate(&self) -> Result<()> {
         for (name, value) in [
-            ("roll_deg", self.roll_deg),
-            ("pitch_deg", self.pitch_deg),
-            ("delta_deg", self.delta_deg),
-            ("bogie_deg", self.bogie_deg),
+            ("bounds.roll_deg", self.roll_deg),
+            ("bounds.pitch_deg", self.pitch_deg),
+            ("bounds.delta_deg", self.delta_deg),
+            ("bounds.bogie_deg", self.bogie_deg),
         ] {
-            if !(value > 0.0 && value < 90.0) {
-                return Err(ObksError::InvalidBound { name, value });
-            }
+            in_range(name, value, Interval::open(0.0, 90.0))?;
         }
-        if !finite_pos(self.z_range) {
-            return Err(ObksError::InvalidBound {
-                name: "z_range",
-                value: self.z_range,
-            });
-        }
+        positive("bounds.z_range", self.z_range)?;
         Ok(())
     }
 }
@@ -250,44 +282,22 @@ impl SafetyLimits {
     /// Angles in (0, 90), lengths consistent.
     pub fn validate(&self) -> Result<()> {
         for (name, value) in [
-            ("max_tilt_deg", self.max_tilt_deg),
-            ("max_delta_deg", self.max_delta_deg),
-            ("max_bogie_deg", self.max_bogie_deg),
+            ("safety.max_tilt_deg", self.max_tilt_deg),
+            ("safety.max_delta_deg", self.max_delta_deg),
+            ("safety.max_bogie_deg", self.max_bogie_deg),
         ] {
-            if !(value > 0.0 && value < 90.0) {
-                return Err(ObksError::InvalidSafetyLimit { name, value });
-            }
+            in_range(name, value, Interval::open(0.0, 90.0))?;
         }
-        if !self.min_clearance.is_finite() {
-            return Err(ObksError::InvalidSafetyLimit {
-                name: "min_clearance",
-                value: self.min_clearance,
-            });
-        }
-        if !finite_pos(self.belly_height) {
-            return Err(ObksError::InvalidSafetyLimit {
-                name: "belly_height",
-                value: self.belly_height,
-            });
-        }
-        if !(self.belly_x_min.is_finite() && self.belly_x_max > self.belly_x_min) {
-            return Err(ObksError::InvalidSafetyLimit {
-                name: "belly_x_max",
-                value: self.belly_x_max,
-            });
-        }
-        if !finite_pos(self.belly_half_width) {
-            return Err(ObksError::InvalidSafetyLimit {
-                name: "belly_half_width",
-                value: self.belly_half_width,
-            });
-        }
-        if !finite_pos(self.max_wheel_drop) {
-            return Err(ObksError::InvalidSafetyLimit {
-                name: "max_wheel_drop",
-                value: self.max_wheel_drop,
-            });
-        }
+        finite("safety.min_clearance", self.min_clearance)?;
+        positive("safety.belly_height", self.belly_height)?;
+        finite("safety.belly_x_min", self.belly_x_min)?;
+        in_range(
+            "safety.belly_x_max",
+            self.belly_x_max,
+            Interval::left_open(self.belly_x_min, INF),
+        )?;
+        positive("safety.belly_half_width", self.belly_half_width)?;
+        positive("safety.max_wheel_drop", self.max_wheel_drop)?;
         Ok(())
     }
 }
@@ -385,42 +395,24 @@ impl Default for ObksConfig {
 impl ObksConfig {
     /// Check each field.
     pub fn validate(&self) -> Result<()> {
-        if !finite_pos(self.tolerance) {
-            return Err(ObksError::InvalidTolerance(self.tolerance));
-        }
+        positive("obks.tolerance", self.tolerance)?;
         if self.max_iters == 0 {
-            return Err(ObksError::InvalidMaxIters(self.max_iters));
+            return Err(ConfigError::new("obks.max_iters", ConfigReason::Zero).into());
         }
-        if !(self.lambda_init.is_finite() && self.lambda_init >= 0.0) {
-            return Err(ObksError::InvalidDamping {
-                name: "lambda_init",
-                value: self.lambda_init,
-            });
-        }
-        if !(self.lambda_up.is_finite() && self.lambda_up > 1.0) {
-            return Err(ObksError::InvalidDamping {
-                name: "lambda_up",
-                value: self.lambda_up,
-            });
-        }
-        if !(self.lambda_down > 0.0 && self.lambda_down < 1.0) {
-            return Err(ObksError::InvalidDamping {
-                name: "lambda_down",
-                value: self.lambda_down,
-            });
-        }
-        if !(finite_pos(self.lambda_max) && self.lambda_max > self.lambda_init) {
-            return Err(ObksError::InvalidDamping {
-                name: "lambda_max",
-                value: self.lambda_max,
-            });
-        }
-        if !finite_pos(self.fd_step) {
-            return Err(ObksError::InvalidDamping {
-                name: "fd_step",
-                value: self.fd_step,
-            });
-        }
+        non_negative("obks.lambda_init", self.lambda_init)?;
+        in_range("obks.lambda_up", self.lambda_up, Interval::open(1.0, INF))?;
+        in_range(
+            "obks.lambda_down",
+            self.lambda_down,
+            Interval::open(0.0, 1.0),
+        )?;
+        // finite, and above `lambda_init` (so positive)
+        in_range(
+            "obks.lambda_max",
+            self.lambda_max,
+            Interval::open(self.lambda_init, INF),
+        )?;
+        positive("obks.fd_step", self.fd_step)?;
         self.bounds.validate()
     }
 }
@@ -470,30 +462,10 @@ impl Default for AceConfig {
 impl AceConfig {
     /// Check each field.
     pub fn validate(&self) -> Result<()> {
-        if !(self.extra_margin.is_finite() && self.extra_margin >= 0.0) {
-            return Err(ObksError::InvalidAce {
-                name: "extra_margin",
-                value: self.extra_margin,
-            });
-        }
-        if !(self.height_slack.is_finite() && self.height_slack >= 0.0) {
-            return Err(ObksError::InvalidAce {
-                name: "height_slack",
-                value: self.height_slack,
-            });
-        }
-        if self.roll_passes == 0 {
-            return Err(ObksError::InvalidAce {
-                name: "roll_passes",
-                value: 0.0,
-            });
-        }
-        if !finite_pos(self.belly_cover_spacing) {
-            return Err(ObksError::InvalidAce {
-                name: "belly_cover_spacing",
-                value: self.belly_cover_spacing,
-            });
-        }
+        non_negative("ace.extra_margin", self.extra_margin)?;
+        non_negative("ace.height_slack", self.height_slack)?;
+        at_least_one("ace.roll_passes", self.roll_passes as usize)?;
+        positive("ace.belly_cover_spacing", self.belly_cover_spacing)?;
         Ok(())
     }
 }
@@ -610,47 +582,43 @@ impl Default for PlannerConfig {
 impl PlannerConfig {
     /// Check each field.
     pub fn validate(&self) -> Result<()> {
-        let bad = |name: &'static str, value: f64| Err(ObksError::InvalidPlanner { name, value });
-        if self.headings == 0 {
-            return bad("headings", 0.0);
-        }
-        if self.curvatures == 0 {
-            return bad("curvatures", 0.0);
-        }
-        if !(self.max_turn_deg >= 0.0 && self.max_turn_deg <= 180.0) {
-            return bad("max_turn_deg", self.max_turn_deg);
-        }
-        if !(self.max_curvature.is_finite() && self.max_curvature >= 0.0) {
-            return bad("max_curvature", self.max_curvature);
-        }
+        at_least_one("planner.headings", self.headings)?;
+        at_least_one("planner.curvatures", self.curvatures)?;
+        in_range(
+            "planner.max_turn_deg",
+            self.max_turn_deg,
+            Interval::closed(0.0, 180.0),
+        )?;
+        non_negative("planner.max_curvature", self.max_curvature)?;
         for (name, v) in [
-            ("arc_length", self.arc_length),
-            ("check_spacing", self.check_spacing),
-            ("drive_step", self.drive_step),
-            ("goal_distance", self.goal_distance),
-            ("goal_tolerance", self.goal_tolerance),
-            ("max_driven", self.max_driven),
-            ("cost_cell", self.cost_cell),
+            ("planner.arc_length", self.arc_length),
+            ("planner.check_spacing", self.check_spacing),
+            ("planner.drive_step", self.drive_step),
+            ("planner.goal_distance", self.goal_distance),
+            ("planner.goal_tolerance", self.goal_tolerance),
+            ("planner.max_driven", self.max_driven),
+            ("planner.cost_cell", self.cost_cell),
         ] {
-            if !finite_pos(v) {
-                return bad(name, v);
-            }
+            positive(name, v)?;
         }
         if self.drive_step > 2.0 * self.arc_length {
-            return bad("drive_step", self.drive_step);
+            return Err(ConfigError::other(
+                "planner.drive_step",
+                format!(
+                    "{} is more than twice arc_length {}",
+                    self.drive_step, self.arc_length
+                ),
+            )
+            .into());
         }
-        if self.max_cycles == 0 {
-            return bad("max_cycles", 0.0);
-        }
+        at_least_one("planner.max_cycles", self.max_cycles)?;
         for (name, v) in [
-            ("w_length", self.w_length),
-            ("w_turn", self.w_turn),
-            ("w_roughness", self.w_roughness),
-            ("w_goal", self.w_goal),
+            ("planner.w_length", self.w_length),
+            ("planner.w_turn", self.w_turn),
+            ("planner.w_roughness", self.w_roughness),
+            ("planner.w_goal", self.w_goal),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(name, v);
-            }
+            non_negative(name, v)?;
         }
         Ok(())
     }
@@ -705,16 +673,9 @@ impl Default for PlanningCostModel {
 impl PlanningCostModel {
     /// Every cost finite and >= 0, the per-check costs > 0.
     pub fn validate(&self) -> Result<()> {
-        let bad = |name: &'static str, value: f64| Err(ObksError::InvalidSelect { name, value });
-        if !(self.cycle_us.is_finite() && self.cycle_us >= 0.0) {
-            return bad("cost_model.cycle_us", self.cycle_us);
-        }
-        if !finite_pos(self.ace_check_us) {
-            return bad("cost_model.ace_check_us", self.ace_check_us);
-        }
-        if !finite_pos(self.obks_check_us) {
-            return bad("cost_model.obks_check_us", self.obks_check_us);
-        }
+        non_negative("select.cost_model.cycle_us", self.cycle_us)?;
+        positive("select.cost_model.ace_check_us", self.ace_check_us)?;
+        positive("select.cost_model.obks_check_us", self.obks_check_us)?;
         Ok(())
     }
 
@@ -838,54 +799,35 @@ impl SelectConfig {
     /// Check every field of the experiment (and its terrain, rover and
     /// planner); the first bad one is returned as its own error.
     pub fn validate(&self) -> Result<()> {
-        let bad = |name: &'static str, value: f64| Err(ObksError::InvalidSelect { name, value });
         if self.train_maps < 2 {
-            return bad("train_maps", self.train_maps as f64);
+            return Err(ConfigError::other(
+                "select.train_maps",
+                format!("{} maps are fewer than 2", self.train_maps),
+            )
+            .into());
         }
         let [lo, hi] = self.train_cfa_range;
-        if !(lo.is_finite() && (0.0..=0.5).contains(&lo)) {
-            return bad("train_cfa_range", lo);
-        }
-        if !(hi.is_finite() && hi >= lo && hi <= 0.5) {
-            return bad("train_cfa_range", hi);
-        }
+        in_range("select.train_cfa_range", lo, Interval::closed(0.0, 0.5))?;
+        in_range("select.train_cfa_range", hi, Interval::closed(lo, 0.5))?;
         if self.test_cfas.is_empty() {
-            return bad("test_cfas", 0.0);
+            return Err(ConfigError::other("select.test_cfas", "the list is empty").into());
         }
-        if let Some(&c) = self.test_cfas.iter().find(|c| !(0.0..=0.5).contains(*c)) {
-            return bad("test_cfas", c);
+        for &c in &self.test_cfas {
+            in_range("select.test_cfas", c, Interval::closed(0.0, 0.5))?;
         }
-        if self.test_maps_per_cfa == 0 {
-            return bad("test_maps_per_cfa", 0.0);
-        }
-        if self.hidden.contains(&0) {
-            return bad("hidden", 0.0);
-        }
-        if !finite_pos(self.corridor_half_width) {
-            return bad("corridor_half_width", self.corridor_half_width);
-        }
+        at_least_one("select.test_maps_per_cfa", self.test_maps_per_cfa)?;
+        hidden_widths("select.hidden", &self.hidden)?;
+        positive("select.corridor_half_width", self.corridor_half_width)?;
         self.cost_model.validate()?;
         match &self.trainer {
             SelectTrainer::Gradient(g) => {
-                if g.epochs == 0 {
-                    return bad("trainer.epochs", 0.0);
-                }
-                if !finite_pos(g.lr) {
-                    return bad("trainer.lr", g.lr);
-                }
-                if !(g.weight_decay.is_finite() && g.weight_decay >= 0.0) {
-                    return bad("trainer.weight_decay", g.weight_decay);
-                }
+                at_least_one("select.trainer.epochs", g.epochs)?;
+                positive("select.trainer.lr", g.lr)?;
+                non_negative("select.trainer.weight_decay", g.weight_decay)?;
             }
             SelectTrainer::Cem(c) => c.check_ref()?,
         }
-        let gd = self.planner.goal_distance;
-        if gd >= self.terrain.size_x - 4.0 {
-            return Err(ObksError::InvalidExperiment {
-                name: "planner.goal_distance",
-                value: gd,
-            });
-        }
+        goal_fits(&self.terrain, &self.planner)?;
         self.terrain.validate()?;
         self.rover.validate()?;
         self.planner.validate()

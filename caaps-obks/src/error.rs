@@ -1,9 +1,22 @@
 //! The crate's error type: one variant per way a terrain, pose or config can
 //! be wrong, each naming the offending value.
 
+use caaps_core::ConfigError;
 use thiserror::Error;
 
 /// Everything that can go wrong in `caaps-obks`.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_obks::config::TerrainConfig;
+/// use caaps_obks::ObksError;
+///
+/// let bad = TerrainConfig { cfa: 0.7, ..Default::default() };
+/// let err = bad.validate().unwrap_err();
+/// assert!(matches!(&err, ObksError::Config(c) if c.field == "terrain.cfa"));
+/// assert_eq!(err.to_string(), "invalid config value for `terrain.cfa`: 0.7 is not in [0, 0.5]");
+/// ```
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum ObksError {
@@ -63,108 +76,11 @@ pub enum ObksError {
         /// The offending value.
         value: f64,
     },
-    /// `terrain.resolution` must be finite and > 0.
-    #[error("terrain.resolution must be > 0 and finite, got {0}")]
-    InvalidResolution(f64),
-    /// `terrain.size_x` / `terrain.size_y` must be finite and at least two cells.
-    #[error("terrain.{name} must be finite and span at least two cells, got {value}")]
-    InvalidMapSize {
-        /// `size_x` or `size_y`.
-        name: &'static str,
-        /// The offending value.
-        value: f64,
-    },
-    /// `terrain.cfa` must lie in [0, 0.5].
-    #[error("terrain.cfa must lie in [0, 0.5], got {0}")]
-    InvalidCfa(f64),
-    /// Rock diameter range must satisfy 0 < d_min < d_max.
-    #[error("terrain rock diameters need 0 < d_min < d_max, got d_min = {d_min}, d_max = {d_max}")]
-    InvalidRockDiameters {
-        /// Smallest rock diameter (m).
-        d_min: f64,
-        /// Largest rock diameter (m).
-        d_max: f64,
-    },
-    /// `terrain.height_ratio` must lie in (0, 2].
-    #[error("terrain.height_ratio must lie in (0, 2], got {0}")]
-    InvalidHeightRatio(f64),
-    /// `terrain.aspect_max` must be >= 1.
-    #[error("terrain.aspect_max must be >= 1, got {0}")]
-    InvalidAspect(f64),
-    /// `terrain.slope_deg` must lie in [0, 45).
-    #[error("terrain.slope_deg must lie in [0, 45), got {0}")]
-    InvalidSlope(f64),
-    /// `rover.wheel_radius` must be > 0.
-    #[error("rover.wheel_radius must be > 0, got {0}")]
-    InvalidWheelRadius(f64),
-    /// `rover.wheel_width` must be > 0.
-    #[error("rover.wheel_width must be > 0, got {0}")]
-    InvalidWheelWidth(f64),
-    /// `rover.contact_patch_radius` must be >= 0.
-    #[error("rover.contact_patch_radius must be >= 0, got {0}")]
-    InvalidPatchRadius(f64),
-    /// A solver-box half-width must lie in (0, 90) degrees.
-    #[error("bounds.{name} must lie in (0, 90) degrees, got {value}")]
-    InvalidBound {
-        /// Which bound.
-        name: &'static str,
-        /// The offending value.
-        value: f64,
-    },
-    /// A safety limit is out of range.
-    #[error("safety.{name} is out of range: {value}")]
-    InvalidSafetyLimit {
-        /// Which limit.
-        name: &'static str,
-        /// The offending value.
-        value: f64,
-    },
-    /// `obks.tolerance` must be > 0.
-    #[error("obks.tolerance must be > 0, got {0}")]
-    InvalidTolerance(f64),
-    /// `obks.max_iters` must be >= 1.
-    #[error("obks.max_iters must be >= 1, got {0}")]
-    InvalidMaxIters(u64),
-    /// A Levenberg-Marquardt damping parameter is out of range.
-    #[error("obks.{name} is out of range: {value}")]
-    InvalidDamping {
-        /// Which parameter.
-        name: &'static str,
-        /// The offending value.
-        value: f64,
-    },
-    /// An ACE parameter is out of range.
-    #[error("ace.{name} is out of range: {value}")]
-    InvalidAce {
-        /// Which parameter.
-        name: &'static str,
-        /// The offending value.
-        value: f64,
-    },
-    /// A planner parameter is out of range.
-    #[error("planner.{name} is out of range: {value}")]
-    InvalidPlanner {
-        /// Which parameter.
-        name: &'static str,
-        /// The offending value.
-        value: f64,
-    },
-    /// An experiment parameter is out of range.
-    #[error("experiment.{name} is out of range: {value}")]
-    InvalidExperiment {
-        /// Which parameter.
-        name: &'static str,
-        /// The offending value.
-        value: f64,
-    },
-    /// A selector-experiment parameter is out of range.
-    #[error("select.{name} is out of range: {value}")]
-    InvalidSelect {
-        /// Which parameter.
-        name: &'static str,
-        /// The offending value.
-        value: f64,
-    },
+    /// A config value that cannot be used, naming its field as a dotted
+    /// path (`terrain.cfa`, `obks.tolerance`, `select.train_maps`, ...):
+    /// the shared [`ConfigError`].
+    #[error(transparent)]
+    Config(#[from] ConfigError),
     /// The selector's training data cannot be used (empty, ragged, a label
     /// out of range, a non-finite feature).
     #[error("selector training data: {0}")]

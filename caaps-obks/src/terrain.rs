@@ -83,9 +83,7 @@ impl HeightMap {
     /// A map from row-major data (`data[iy * nx + ix]`); every value must be
     /// finite.
     pub fn new(nx: usize, ny: usize, resolution: f64, data: Vec<f64>) -> Result<Self> {
-        if !(resolution.is_finite() && resolution > 0.0) {
-            return Err(ObksError::InvalidResolution(resolution));
-        }
+        caaps_core::config::positive("terrain.resolution", resolution)?;
         if nx < 2 || ny < 2 || data.len() != nx * ny {
             return Err(ObksError::HeightMapShape {
                 nx,
@@ -404,9 +402,7 @@ pub struct Terrain {
 impl Terrain {
     /// A terrain from an existing raw map (e.g. a test block or a DEM).
     pub fn from_height_map(raw: HeightMap, patch_radius: f64) -> Result<Self> {
-        if !(patch_radius.is_finite() && patch_radius >= 0.0) {
-            return Err(ObksError::InvalidPatchRadius(patch_radius));
-        }
+        caaps_core::config::non_negative("rover.contact_patch_radius", patch_radius)?;
         let contact = raw.dilate_disk(patch_radius);
         Ok(Self {
             raw,

@@ -13,6 +13,15 @@ fn tiny_terrain() -> TerrainConfig {
     }
 }
 
+/// The field a config rejection names (panics on anything else).
+fn config_field<T>(r: Result<T, ObksError>) -> String {
+    match r {
+        Err(ObksError::Config(c)) => c.field,
+        Err(other) => panic!("expected a config rejection, got {other}"),
+        Ok(_) => panic!("expected a config rejection, got acceptance"),
+    }
+}
+
 #[test]
 fn placement_runs_and_writes_tables_and_plots() {
     let cfg = PlacementConfig {
@@ -91,222 +100,231 @@ fn configs_round_trip_and_reject_unknown_fields() {
 }
 
 #[test]
-fn each_bad_value_has_its_own_error() {
+fn each_bad_value_names_its_field() {
     let t = TerrainConfig::default();
-    assert!(matches!(
-        TerrainConfig {
-            resolution: 0.0,
-            ..t.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidResolution(_))
-    ));
-    assert!(matches!(
-        TerrainConfig {
-            size_x: f64::NAN,
-            ..t.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidMapSize { name: "size_x", .. })
-    ));
-    assert!(matches!(
-        TerrainConfig {
-            cfa: 0.9,
-            ..t.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidCfa(_))
-    ));
-    assert!(matches!(
-        TerrainConfig {
-            d_min: 3.0,
-            ..t.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidRockDiameters { .. })
-    ));
-    assert!(matches!(
-        TerrainConfig {
-            height_ratio: 0.0,
-            ..t.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidHeightRatio(_))
-    ));
-    assert!(matches!(
-        TerrainConfig {
-            aspect_max: 0.5,
-            ..t.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidAspect(_))
-    ));
-    assert!(matches!(
-        TerrainConfig {
-            slope_deg: 50.0,
-            ..t
-        }
-        .validate(),
-        Err(ObksError::InvalidSlope(_))
-    ));
+    assert_eq!(
+        config_field(
+            TerrainConfig {
+                resolution: 0.0,
+                ..t.clone()
+            }
+            .validate()
+        ),
+        "terrain.resolution"
+    );
+    assert_eq!(
+        config_field(
+            TerrainConfig {
+                size_x: f64::NAN,
+                ..t.clone()
+            }
+            .validate()
+        ),
+        "terrain.size_x"
+    );
+    assert_eq!(
+        config_field(
+            TerrainConfig {
+                cfa: 0.9,
+                ..t.clone()
+            }
+            .validate()
+        ),
+        "terrain.cfa"
+    );
+    assert_eq!(
+        config_field(
+            TerrainConfig {
+                d_min: 3.0,
+                ..t.clone()
+            }
+            .validate()
+        ),
+        "terrain.d_max"
+    );
+    assert_eq!(
+        config_field(
+            TerrainConfig {
+                height_ratio: 0.0,
+                ..t.clone()
+            }
+            .validate()
+        ),
+        "terrain.height_ratio"
+    );
+    assert_eq!(
+        config_field(
+            TerrainConfig {
+                aspect_max: 0.5,
+                ..t.clone()
+            }
+            .validate()
+        ),
+        "terrain.aspect_max"
+    );
+    assert_eq!(
+        config_field(
+            TerrainConfig {
+                slope_deg: 50.0,
+                ..t
+            }
+            .validate()
+        ),
+        "terrain.slope_deg"
+    );
     let g = RoverGeometry::default();
-    assert!(matches!(
-        RoverGeometry {
-            wheel_radius: -1.0,
-            ..g.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidWheelRadius(_))
-    ));
-    assert!(matches!(
-        RoverGeometry {
-            wheel_width: 0.0,
-            ..g.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidWheelWidth(_))
-    ));
-    assert!(matches!(
-        RoverGeometry {
-            contact_patch_radius: -0.1,
-            ..g
-        }
-        .validate(),
-        Err(ObksError::InvalidPatchRadius(_))
-    ));
+    assert_eq!(
+        config_field(
+            RoverGeometry {
+                wheel_radius: -1.0,
+                ..g.clone()
+            }
+            .validate()
+        ),
+        "rover.wheel_radius"
+    );
+    assert_eq!(
+        config_field(
+            RoverGeometry {
+                wheel_width: 0.0,
+                ..g.clone()
+            }
+            .validate()
+        ),
+        "rover.wheel_width"
+    );
+    assert_eq!(
+        config_field(
+            RoverGeometry {
+                contact_patch_radius: -0.1,
+                ..g
+            }
+            .validate()
+        ),
+        "rover.contact_patch_radius"
+    );
     let b = SolverBounds::default();
-    assert!(matches!(
-        SolverBounds {
-            bogie_deg: 95.0,
-            ..b.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidBound {
-            name: "bogie_deg",
-            ..
-        })
-    ));
-    assert!(matches!(
-        SolverBounds { z_range: 0.0, ..b }.validate(),
-        Err(ObksError::InvalidBound {
-            name: "z_range",
-            ..
-        })
-    ));
+    assert_eq!(
+        config_field(
+            SolverBounds {
+                bogie_deg: 95.0,
+                ..b.clone()
+            }
+            .validate()
+        ),
+        "bounds.bogie_deg"
+    );
+    assert_eq!(
+        config_field(SolverBounds { z_range: 0.0, ..b }.validate()),
+        "bounds.z_range"
+    );
     let l = SafetyLimits::default();
-    assert!(matches!(
-        SafetyLimits {
-            max_tilt_deg: 0.0,
-            ..l.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidSafetyLimit {
-            name: "max_tilt_deg",
-            ..
-        })
-    ));
-    assert!(matches!(
-        SafetyLimits {
-            belly_x_max: -1.0,
-            ..l
-        }
-        .validate(),
-        Err(ObksError::InvalidSafetyLimit {
-            name: "belly_x_max",
-            ..
-        })
-    ));
+    assert_eq!(
+        config_field(
+            SafetyLimits {
+                max_tilt_deg: 0.0,
+                ..l.clone()
+            }
+            .validate()
+        ),
+        "safety.max_tilt_deg"
+    );
+    assert_eq!(
+        config_field(
+            SafetyLimits {
+                belly_x_max: -1.0,
+                ..l
+            }
+            .validate()
+        ),
+        "safety.belly_x_max"
+    );
     let o = ObksConfig::default();
-    assert!(matches!(
-        ObksConfig {
-            tolerance: 0.0,
-            ..o.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidTolerance(_))
-    ));
-    assert!(matches!(
-        ObksConfig {
-            max_iters: 0,
-            ..o.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidMaxIters(0))
-    ));
-    assert!(matches!(
-        ObksConfig {
-            lambda_down: 2.0,
-            ..o.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidDamping {
-            name: "lambda_down",
-            ..
-        })
-    ));
-    assert!(matches!(
-        ObksConfig {
-            lambda_up: 0.5,
-            ..o
-        }
-        .validate(),
-        Err(ObksError::InvalidDamping {
-            name: "lambda_up",
-            ..
-        })
-    ));
+    assert_eq!(
+        config_field(
+            ObksConfig {
+                tolerance: 0.0,
+                ..o.clone()
+            }
+            .validate()
+        ),
+        "obks.tolerance"
+    );
+    assert_eq!(
+        config_field(
+            ObksConfig {
+                max_iters: 0,
+                ..o.clone()
+            }
+            .validate()
+        ),
+        "obks.max_iters"
+    );
+    assert_eq!(
+        config_field(
+            ObksConfig {
+                lambda_down: 2.0,
+                ..o.clone()
+            }
+            .validate()
+        ),
+        "obks.lambda_down"
+    );
+    assert_eq!(
+        config_field(
+            ObksConfig {
+                lambda_up: 0.5,
+                ..o
+            }
+            .validate()
+        ),
+        "obks.lambda_up"
+    );
     let a = AceConfig::default();
-    assert!(matches!(
-        AceConfig {
-            height_slack: -1.0,
-            ..a.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidAce {
-            name: "height_slack",
-            ..
-        })
-    ));
-    assert!(matches!(
-        AceConfig {
-            roll_passes: 0,
-            ..a
-        }
-        .validate(),
-        Err(ObksError::InvalidAce {
-            name: "roll_passes",
-            ..
-        })
-    ));
+    assert_eq!(
+        config_field(
+            AceConfig {
+                height_slack: -1.0,
+                ..a.clone()
+            }
+            .validate()
+        ),
+        "ace.height_slack"
+    );
+    assert_eq!(
+        config_field(
+            AceConfig {
+                roll_passes: 0,
+                ..a
+            }
+            .validate()
+        ),
+        "ace.roll_passes"
+    );
     let p = PlannerConfig::default();
-    assert!(matches!(
-        PlannerConfig {
-            headings: 0,
-            ..p.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidPlanner {
-            name: "headings",
-            ..
-        })
-    ));
-    assert!(matches!(
-        PlannerConfig {
-            check_spacing: 0.0,
-            ..p
-        }
-        .validate(),
-        Err(ObksError::InvalidPlanner {
-            name: "check_spacing",
-            ..
-        })
-    ));
+    assert_eq!(
+        config_field(
+            PlannerConfig {
+                headings: 0,
+                ..p.clone()
+            }
+            .validate()
+        ),
+        "planner.headings"
+    );
+    assert_eq!(
+        config_field(
+            PlannerConfig {
+                check_spacing: 0.0,
+                ..p
+            }
+            .validate()
+        ),
+        "planner.check_spacing"
+    );
     let e = PlacementConfig {
         cfas: vec![],
         ..PlacementConfig::default()
     };
-    assert!(matches!(
-        run_placement(&e, &mut |_| {}),
-        Err(ObksError::InvalidExperiment { name: "cfas", .. })
-    ));
+    assert_eq!(config_field(run_placement(&e, &mut |_| {})), "cfas");
 }

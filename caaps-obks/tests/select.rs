@@ -36,6 +36,15 @@ fn majority_accuracy(train: &[usize], test: &[usize]) -> f64 {
     test.iter().filter(|&&l| l == maj).count() as f64 / test.len() as f64
 }
 
+/// The field a config rejection names (panics on anything else).
+fn config_field<T>(r: Result<T, ObksError>) -> String {
+    match r {
+        Err(ObksError::Config(c)) => c.field,
+        Err(other) => panic!("expected a config rejection, got {other}"),
+        Ok(_) => panic!("expected a config rejection, got acceptance"),
+    }
+}
+
 #[test]
 fn selector_beats_the_majority_class_on_a_cfa_split() {
     let (xtr, ytr) = synthetic(200, 1);
@@ -197,9 +206,12 @@ fn select_is_deterministic_across_threads_and_writes_its_outputs() {
 fn select_config_rejections() {
     let ok = SelectConfig::default();
     ok.validate().unwrap();
-    let bad = |c: SelectConfig| match c.validate() {
-        Err(ObksError::InvalidSelect { name, .. }) => name,
-        other => panic!("expected InvalidSelect, got {other:?}"),
+    let bad = |c: SelectConfig| {
+        let field = config_field(c.validate());
+        field
+            .strip_prefix("select.")
+            .unwrap_or_else(|| panic!("{field} is not a select field"))
+            .to_string()
     };
     assert_eq!(
         bad(SelectConfig {
@@ -278,28 +290,32 @@ fn select_config_rejections() {
         .validate(),
         Err(ObksError::Cem(_))
     ));
-    assert!(matches!(
-        SelectConfig {
-            terrain: TerrainConfig {
-                resolution: 0.0,
-                ..TerrainConfig::default()
-            },
-            ..ok.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidResolution(_))
-    ));
-    assert!(matches!(
-        SelectConfig {
-            planner: PlannerConfig {
-                goal_distance: 40.0,
-                ..PlannerConfig::default()
-            },
-            ..ok.clone()
-        }
-        .validate(),
-        Err(ObksError::InvalidExperiment { .. })
-    ));
+    assert_eq!(
+        config_field(
+            SelectConfig {
+                terrain: TerrainConfig {
+                    resolution: 0.0,
+                    ..TerrainConfig::default()
+                },
+                ..ok.clone()
+            }
+            .validate()
+        ),
+        "terrain.resolution"
+    );
+    assert_eq!(
+        config_field(
+            SelectConfig {
+                planner: PlannerConfig {
+                    goal_distance: 40.0,
+                    ..PlannerConfig::default()
+                },
+                ..ok.clone()
+            }
+            .validate()
+        ),
+        "planner.goal_distance"
+    );
     // run_select validates before any work.
     assert!(
         run_select(

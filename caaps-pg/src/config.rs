@@ -1,5 +1,5 @@
-//! Configurations of the three trainers, validated once with one typed
-//! error per bad value (see [`PgError`]).
+//! Configurations of the three trainers, validated once with caaps-core's
+//! shared checkers (see [`PgError::Config`]).
 //!
 //! Every struct is a serde struct with `Default`, `deny_unknown_fields` and
 //! `default`, so a config file gives only what it changes. [`PgConfig`]
@@ -74,83 +74,9 @@ pub(crate) fn refuse_if_any(model: &std::path::Path, diff: &[String]) -> Result<
     }
 }
 
-/// Checks `x > 0` and finite.
-pub(crate) fn positive(field: &'static str, x: f64) -> Result<()> {
-    if x.is_finite() && x > 0.0 {
-        Ok(())
-    } else {
-        Err(PgError::NotPositive { field, value: x })
-    }
-}
-
-/// Checks `x >= 0` and finite.
-pub(crate) fn non_negative(field: &'static str, x: f64) -> Result<()> {
-    if x.is_finite() && x >= 0.0 {
-        Ok(())
-    } else {
-        Err(PgError::Negative { field, value: x })
-    }
-}
-
-/// Checks `0 < x <= 1`.
-pub(crate) fn unit_half_open(field: &'static str, x: f64) -> Result<()> {
-    if x > 0.0 && x <= 1.0 {
-        Ok(())
-    } else {
-        Err(PgError::OutOfRange {
-            field,
-            value: x,
-            range: "(0, 1]",
-        })
-    }
-}
-
-/// Checks `0 <= x <= 1`.
-pub(crate) fn unit_closed(field: &'static str, x: f64) -> Result<()> {
-    if (0.0..=1.0).contains(&x) {
-        Ok(())
-    } else {
-        Err(PgError::OutOfRange {
-            field,
-            value: x,
-            range: "[0, 1]",
-        })
-    }
-}
-
-/// Checks `0 <= x < 1`.
-pub(crate) fn unit_open_right(field: &'static str, x: f64) -> Result<()> {
-    if (0.0..1.0).contains(&x) {
-        Ok(())
-    } else {
-        Err(PgError::OutOfRange {
-            field,
-            value: x,
-            range: "[0, 1)",
-        })
-    }
-}
-
-/// Checks `n >= 1`.
-pub(crate) fn count(field: &'static str, n: usize) -> Result<()> {
-    if n == 0 {
-        Err(PgError::Zero { field })
-    } else {
-        Ok(())
-    }
-}
-
-/// Checks that every hidden width is at least 1.
-pub(crate) fn shape(field: &'static str, s: &[usize]) -> Result<()> {
-    if s.contains(&0) {
-        Err(PgError::BadShape {
-            field,
-            shape: s.to_vec(),
-        })
-    } else {
-        Ok(())
-    }
-}
+use caaps_core::config::{
+    ConfigError, Interval, at_least_one, finite, hidden_widths, in_range, non_negative, positive,
+};
 
 /// PPO (Schulman et al. 2017) with the thesis' Table A.1 as defaults
 /// (`docs/THESIS.md#candidate-training-ppo`).
@@ -313,26 +239,28 @@ impl PpoConfig {
     ///
     /// # Errors
     ///
-    /// [`PgError::OutOfRange`] for `gamma` outside `(0, 1]`, `gae_lambda`
-    /// outside `[0, 1]` and a non-finite `init_log_std`;
-    /// [`PgError::NotPositive`] for `learning_rate`, `clip_range`,
+    /// [`PgError::Config`] naming the field, with the reason
+    /// ([`caaps_core::ConfigReason`]): `OutOfRange` for `gamma` outside
+    /// `(0, 1]` and `gae_lambda` outside `[0, 1]`; `NotFinite` for
+    /// `init_log_std`; `NotPositive` for `learning_rate`, `clip_range`,
     /// `clip_range_vf`, `max_grad_norm`, `adam_eps` and `target_kl`;
-    /// [`PgError::Negative`] for `vf_coef` and `ent_coef`; [`PgError::Zero`]
-    /// for `n_epochs`, `n_minibatches`, `frames_per_update`, `updates`,
-    /// `num_envs` and (with `eval_every`) `eval_episodes`;
-    /// [`PgError::BadShape`] for `value_hidden`; [`PgError::Inconsistent`]
+    /// `Negative` for `vf_coef` and `ent_coef`; `Zero` for `n_epochs`,
+    /// `n_minibatches`, `frames_per_update`, `updates`, `num_envs` and (with
+    /// `eval_every`) `eval_episodes`; `BadShape` for `value_hidden`; `Other`
     /// for a `value_warmup` that leaves no policy update, a
-    /// `frames_per_update` that is not a multiple of `num_envs`
-    /// (field `num_envs`) and fewer frames than `n_minibatches`.
+    /// `frames_per_update` that is not a multiple of `num_envs` (field
+    /// `num_envs`) and fewer frames than `n_minibatches`.
     ///
     /// # Examples
     ///
     /// ```
+    /// use caaps_core::ConfigReason;
     /// use caaps_pg::{PgError, PpoConfig};
     ///
     /// let bad = PpoConfig { gamma: 1.5, ..Default::default() };
     /// let err = bad.validate().unwrap_err();
-    /// assert!(matches!(err, PgError::OutOfRange { field: "gamma", .. }));
+    /// assert!(matches!(&err, PgError::Config(c)
+    ///     if c.field == "gamma" && matches!(c.reason, ConfigReason::OutOfRange { .. })));
     /// assert_eq!(err.to_string(), "invalid config value for `gamma`: 1.5 is not in (0, 1]");
     ///
     /// let odd = PpoConfig { frames_per_update: 1001, num_envs: 2, ..Default::default() };
@@ -341,8 +269,8 @@ impl PpoConfig {
     /// assert_eq!(warm.validate().unwrap_err().field(), Some("value_warmup"));
     /// ```
     pub fn validate(&self) -> Result<()> {
-        unit_half_open("gamma", self.gamma)?;
-        unit_closed("gae_lambda", self.gae_lambda)?;
+        in_range("gamma", self.gamma, Interval::left_open(0.0, 1.0))?;
+        in_range("gae_lambda", self.gae_lambda, Interval::closed(0.0, 1.0))?;
         positive("learning_rate", self.learning_rate)?;
         positive("clip_range", self.clip_range)?;
         if let Some(c) = self.clip_range_vf {
@@ -351,52 +279,49 @@ impl PpoConfig {
         non_negative("vf_coef", self.vf_coef)?;
         non_negative("ent_coef", self.ent_coef)?;
         positive("max_grad_norm", self.max_grad_norm)?;
-        count("n_epochs", self.n_epochs)?;
-        count("n_minibatches", self.n_minibatches)?;
-        count("frames_per_update", self.frames_per_update)?;
-        count("updates", self.updates)?;
-        count("num_envs", self.num_envs)?;
-        shape("value_hidden", &self.value_hidden)?;
+        at_least_one("n_epochs", self.n_epochs)?;
+        at_least_one("n_minibatches", self.n_minibatches)?;
+        at_least_one("frames_per_update", self.frames_per_update)?;
+        at_least_one("updates", self.updates)?;
+        at_least_one("num_envs", self.num_envs)?;
+        hidden_widths("value_hidden", &self.value_hidden)?;
         positive("adam_eps", self.adam_eps)?;
-        if !self.init_log_std.is_finite() {
-            return Err(PgError::OutOfRange {
-                field: "init_log_std",
-                value: self.init_log_std,
-                range: "finite numbers",
-            });
-        }
+        finite("init_log_std", self.init_log_std)?;
         if let Some(k) = self.target_kl {
             positive("target_kl", k)?;
         }
         if self.eval_every > 0 {
-            count("eval_episodes", self.eval_episodes)?;
+            at_least_one("eval_episodes", self.eval_episodes)?;
         }
         if self.value_warmup >= self.updates {
-            return Err(PgError::Inconsistent {
-                field: "value_warmup",
-                reason: format!(
+            return Err(ConfigError::other(
+                "value_warmup",
+                format!(
                     "{} warm-up updates leave none of the {} updates to train the policy",
                     self.value_warmup, self.updates
                 ),
-            });
+            )
+            .into());
         }
         if !self.frames_per_update.is_multiple_of(self.num_envs) {
-            return Err(PgError::Inconsistent {
-                field: "num_envs",
-                reason: format!(
+            return Err(ConfigError::other(
+                "num_envs",
+                format!(
                     "frames_per_update {} is not a multiple of num_envs {}",
                     self.frames_per_update, self.num_envs
                 ),
-            });
+            )
+            .into());
         }
         if self.frames_per_update < self.n_minibatches {
-            return Err(PgError::Inconsistent {
-                field: "n_minibatches",
-                reason: format!(
+            return Err(ConfigError::other(
+                "n_minibatches",
+                format!(
                     "{} minibatches cannot be cut from {} frames",
                     self.n_minibatches, self.frames_per_update
                 ),
-            });
+            )
+            .into());
         }
         Ok(())
     }
@@ -504,7 +429,7 @@ impl ReinforceConfig {
     ///
     /// # Errors
     ///
-    /// [`PgError::Zero`] for `iterations`, and those of
+    /// [`PgError::Config`] for 0 `iterations`, and those of
     /// [`ReinforceConfig::validate_step`].
     ///
     /// # Examples
@@ -513,11 +438,11 @@ impl ReinforceConfig {
     /// use caaps_pg::{PgError, ReinforceConfig};
     ///
     /// let c = ReinforceConfig { iterations: 0, ..Default::default() };
-    /// assert!(matches!(c.validate(), Err(PgError::Zero { field: "iterations" })));
+    /// assert!(matches!(c.validate(), Err(PgError::Config(e)) if e.field == "iterations"));
     /// assert!(c.validate_step().is_ok()); // what the hybrid checks
     /// ```
     pub fn validate(&self) -> Result<()> {
-        count("iterations", self.iterations)?;
+        at_least_one("iterations", self.iterations)?;
         self.validate_step()
     }
 
@@ -526,12 +451,13 @@ impl ReinforceConfig {
     ///
     /// # Errors
     ///
-    /// [`PgError::Zero`] for `episodes_per_iter` and `value_epochs`;
-    /// [`PgError::NotPositive`] for `learning_rate`, `temperature`,
-    /// `value_learning_rate` and `max_grad_norm`; [`PgError::Negative`] for
-    /// `entropy_coef` and `init_gain`; [`PgError::OutOfRange`] for
-    /// `baseline_decay` outside `[0, 1)` and `gae_lambda` outside `[0, 1]`;
-    /// [`PgError::BadShape`] for `value_hidden`.
+    /// [`PgError::Config`] naming the field, with the reason
+    /// ([`caaps_core::ConfigReason`]): `Zero` for `episodes_per_iter` and
+    /// `value_epochs`; `NotPositive` for `learning_rate`, `temperature`,
+    /// `value_learning_rate` and `max_grad_norm`; `Negative` for
+    /// `entropy_coef` and `init_gain`; `OutOfRange` for `baseline_decay`
+    /// outside `[0, 1)` and `gae_lambda` outside `[0, 1]`; `BadShape` for
+    /// `value_hidden`.
     ///
     /// # Examples
     ///
@@ -544,17 +470,21 @@ impl ReinforceConfig {
     /// assert!(err.to_string().contains("[64, 0]"));
     /// ```
     pub fn validate_step(&self) -> Result<()> {
-        count("episodes_per_iter", self.episodes_per_iter)?;
+        at_least_one("episodes_per_iter", self.episodes_per_iter)?;
         positive("learning_rate", self.learning_rate)?;
         positive("temperature", self.temperature)?;
-        unit_open_right("baseline_decay", self.baseline_decay)?;
-        shape("value_hidden", &self.value_hidden)?;
+        in_range(
+            "baseline_decay",
+            self.baseline_decay,
+            Interval::right_open(0.0, 1.0),
+        )?;
+        hidden_widths("value_hidden", &self.value_hidden)?;
         positive("value_learning_rate", self.value_learning_rate)?;
-        count("value_epochs", self.value_epochs)?;
+        at_least_one("value_epochs", self.value_epochs)?;
         non_negative("entropy_coef", self.entropy_coef)?;
         positive("max_grad_norm", self.max_grad_norm)?;
         non_negative("init_gain", self.init_gain)?;
-        unit_closed("gae_lambda", self.gae_lambda)?;
+        in_range("gae_lambda", self.gae_lambda, Interval::closed(0.0, 1.0))?;
         Ok(())
     }
 }

@@ -17,6 +17,7 @@
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
+use caaps_core::config::{self, ConfigError, Interval};
 use caaps_core::rng::{derive_seed, rng};
 use caaps_core::{Activation, EnvMaker, ForwardBuf, Mlp, Policy};
 
@@ -50,7 +51,7 @@ use caaps_core::streams::{
 /// let bad = DistillConfig { student_keep: Some(vec![0.5]), ..cfg };
 /// assert!(matches!(
 ///     bad.validate(),
-///     Err(PgError::Inconsistent { field: "distill.student_keep", .. })
+///     Err(PgError::Config(e)) if e.field == "distill.student_keep"
 /// ));
 /// # Ok::<(), PgError>(())
 /// ```
@@ -164,22 +165,16 @@ impl FinetuneConfig {
     ///
     /// # Errors
     ///
-    /// [`PgError::BadShape`] (field `distill.finetune.students`),
-    /// [`PgError::OutOfRange`] for a non-finite `log_std` (field
+    /// [`PgError::Config`] for a zero hidden width (field
+    /// `distill.finetune.students`) and a non-finite `log_std` (field
     /// `distill.finetune.log_std`), and those of [`PpoConfig::validate`]
     /// (see the type's example).
     pub fn validate(&self) -> Result<()> {
         for s in self.students.iter().flatten() {
-            crate::config::shape("distill.finetune.students", s)?;
+            config::hidden_widths("distill.finetune.students", s)?;
         }
-        if let Some(l) = self.log_std
-            && !l.is_finite()
-        {
-            return Err(PgError::OutOfRange {
-                field: "distill.finetune.log_std",
-                value: l,
-                range: "finite numbers",
-            });
+        if let Some(l) = self.log_std {
+            config::finite("distill.finetune.log_std", l)?;
         }
         self.ppo.validate()
     }
@@ -235,14 +230,14 @@ impl DistillConfig {
     ///
     /// # Errors
     ///
-    /// Every field is named with its `distill.` prefix:
-    /// [`PgError::Zero`] for `rounds`, `episodes_per_round`, `epochs` and
-    /// `batch_size`; [`PgError::NotPositive`] for `learning_rate`;
-    /// [`PgError::OutOfRange`] for `keep` or a `student_keep` value outside
-    /// `(0, 1]`, `beta0` outside `[0, 1]` and `beta_min` outside
-    /// `[0, beta0]`; [`PgError::Inconsistent`] for a `student_keep` without
-    /// one value per student and a fine-tuned student that is not a
-    /// student; and those of [`FinetuneConfig::validate`].
+    /// [`PgError::Config`], every field named with its `distill.` prefix,
+    /// with the reason ([`caaps_core::ConfigReason`]): `Zero` for `rounds`,
+    /// `episodes_per_round`, `epochs` and `batch_size`; `NotPositive` for
+    /// `learning_rate`; `OutOfRange` for `keep` or a `student_keep` value
+    /// outside `(0, 1]` and `beta0` outside `[0, 1]`; `Other` for a
+    /// `beta_min` outside `[0, beta0]`, a `student_keep` without one value
+    /// per student and a fine-tuned student that is not a student; and
+    /// those of [`FinetuneConfig::validate`].
     ///
     /// # Examples
     ///
@@ -260,10 +255,11 @@ impl DistillConfig {
             if let (Some(tuned), Some(students)) = (&f.students, &self.students)
                 && let Some(h) = tuned.iter().find(|h| !students.contains(h))
             {
-                return Err(PgError::Inconsistent {
-                    field: "distill.finetune.students",
-                    reason: format!("{h:?} is not one of the students {students:?}"),
-                });
+                return Err(ConfigError::other(
+                    "distill.finetune.students",
+                    format!("{h:?} is not one of the students {students:?}"),
+                )
+                .into());
             }
         }
         for (field, v) in [
@@ -272,56 +268,37 @@ impl DistillConfig {
             ("distill.epochs", self.epochs),
             ("distill.batch_size", self.batch_size),
         ] {
-            if v == 0 {
-                return Err(PgError::Zero { field });
-            }
+            config::at_least_one(field, v)?;
         }
-        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
-            return Err(PgError::NotPositive {
-                field: "distill.learning_rate",
-                value: self.learning_rate,
-            });
-        }
-        if !(self.keep > 0.0 && self.keep <= 1.0) {
-            return Err(PgError::OutOfRange {
-                field: "distill.keep",
-                value: self.keep,
-                range: "(0, 1]",
-            });
-        }
+        config::positive("distill.learning_rate", self.learning_rate)?;
+        config::in_range("distill.keep", self.keep, Interval::left_open(0.0, 1.0))?;
         if let Some(k) = &self.student_keep {
             let n = self.students.as_ref().map(Vec::len);
             if n != Some(k.len()) {
-                return Err(PgError::Inconsistent {
-                    field: "distill.student_keep",
-                    reason: format!(
+                return Err(ConfigError::other(
+                    "distill.student_keep",
+                    format!(
                         "{} values for {} students (student_keep needs students, one value each)",
                         k.len(),
                         n.map_or("no list of".to_string(), |n| n.to_string())
                     ),
-                });
+                )
+                .into());
             }
-            if let Some(&v) = k.iter().find(|v| !(**v > 0.0 && **v <= 1.0)) {
-                return Err(PgError::OutOfRange {
-                    field: "distill.student_keep",
-                    value: v,
-                    range: "(0, 1]",
-                });
+            for &v in k {
+                config::in_range("distill.student_keep", v, Interval::left_open(0.0, 1.0))?;
             }
         }
-        if !(0.0..=1.0).contains(&self.beta0) {
-            return Err(PgError::OutOfRange {
-                field: "distill.beta0",
-                value: self.beta0,
-                range: "[0, 1]",
-            });
-        }
-        if !(0.0..=self.beta0).contains(&self.beta_min) {
-            return Err(PgError::OutOfRange {
-                field: "distill.beta_min",
-                value: self.beta_min,
-                range: "[0, beta0]",
-            });
+        config::in_range("distill.beta0", self.beta0, Interval::closed(0.0, 1.0))?;
+        if !Interval::closed(0.0, self.beta0).contains(self.beta_min) {
+            return Err(ConfigError::other(
+                "distill.beta_min",
+                format!(
+                    "{} is not in [0, beta0] = [0, {}]",
+                    self.beta_min, self.beta0
+                ),
+            )
+            .into());
         }
         Ok(())
     }
@@ -634,7 +611,7 @@ pub fn distill(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use caaps_core::{EnvRegistry, Head};
+    use caaps_core::{ConfigReason, EnvRegistry, Head};
 
     #[test]
     fn a_student_learns_its_teacher() {
@@ -667,10 +644,10 @@ mod tests {
         };
         assert!(matches!(
             bad.validate(),
-            Err(PgError::OutOfRange {
-                field: "distill.beta0",
-                ..
-            })
+            Err(PgError::Config(ConfigError {
+                field,
+                reason: ConfigReason::OutOfRange { .. },
+            })) if field == "distill.beta0"
         ));
     }
 
@@ -781,11 +758,11 @@ mod tests {
             let e = bad.validate().unwrap_err();
             assert!(
                 matches!(
-                    e,
-                    PgError::Inconsistent {
-                        field: "distill.student_keep",
-                        ..
-                    }
+                    &e,
+                    PgError::Config(ConfigError {
+                        field,
+                        reason: ConfigReason::Other(_),
+                    }) if field == "distill.student_keep"
                 ),
                 "{e}"
             );
@@ -798,11 +775,11 @@ mod tests {
         .unwrap_err();
         assert!(
             matches!(
-                e,
-                PgError::OutOfRange {
-                    field: "distill.student_keep",
-                    ..
-                }
+                &e,
+                PgError::Config(ConfigError {
+                    field,
+                    reason: ConfigReason::OutOfRange { value, .. },
+                }) if field == "distill.student_keep" && *value == 0.0
             ),
             "{e}"
         );

@@ -1,27 +1,29 @@
 //! The error type of caaps-pg.
 
-use caaps_core::{CoreError, TrainerError};
+use caaps_cem::CemError;
+use caaps_core::{ConfigError, CoreError, TrainerError};
 use thiserror::Error;
 
 /// Everything that can go wrong in caaps-pg.
 ///
-/// Configuration errors name the offending field as it is spelt in the
-/// config file (`learning_rate`, `n_minibatches`, ...); there is one variant
-/// per kind of bad value.
+/// Configuration errors are one variant, [`PgError::Config`], naming the
+/// offending field as it is spelt in the config file (`learning_rate`,
+/// `n_minibatches`, ...) and why ([`caaps_core::ConfigReason`]).
 ///
 /// # Examples
 ///
 /// ```
-/// use caaps_core::CoreError;
+/// use caaps_core::{ConfigReason, CoreError};
 /// use caaps_pg::{PgError, PpoConfig};
 ///
 /// let err = PpoConfig { n_minibatches: 0, ..Default::default() }.validate().unwrap_err();
-/// assert!(matches!(err, PgError::Zero { field: "n_minibatches" }));
+/// assert!(matches!(&err, PgError::Config(c)
+///     if c.field == "n_minibatches" && c.reason == ConfigReason::Zero));
 /// assert_eq!(err.field(), Some("n_minibatches"));
 ///
 /// // Where core's error type is wanted, a rejection becomes its `Config`.
 /// match CoreError::from(err) {
-///     CoreError::Config { field, .. } => assert_eq!(field, "n_minibatches"),
+///     CoreError::Config(c) => assert_eq!(c.field, "n_minibatches"),
 ///     other => panic!("{other}"),
 /// }
 ///
@@ -33,55 +35,10 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum PgError {
-    /// A value that must be strictly positive (and finite) is not.
-    #[error("invalid config value for `{field}`: {value} is not a finite positive number")]
-    NotPositive {
-        /// The field.
-        field: &'static str,
-        /// The value given.
-        value: f64,
-    },
-    /// A value that must be finite and non-negative is not.
-    #[error("invalid config value for `{field}`: {value} is not a finite non-negative number")]
-    Negative {
-        /// The field.
-        field: &'static str,
-        /// The value given.
-        value: f64,
-    },
-    /// A value that must lie in a range does not.
-    #[error("invalid config value for `{field}`: {value} is not in {range}")]
-    OutOfRange {
-        /// The field.
-        field: &'static str,
-        /// The value given.
-        value: f64,
-        /// The allowed range, as text (`"(0, 1]"`).
-        range: &'static str,
-    },
-    /// A count that must be at least 1 is 0.
-    #[error("invalid config value for `{field}`: must be at least 1")]
-    Zero {
-        /// The field.
-        field: &'static str,
-    },
-    /// A network shape with a zero-width layer.
-    #[error("invalid config value for `{field}`: hidden widths must be at least 1, got {shape:?}")]
-    BadShape {
-        /// The field.
-        field: &'static str,
-        /// The shape given.
-        shape: Vec<usize>,
-    },
-    /// Two counts that do not fit together (e.g. fewer frames per update
-    /// than minibatches).
-    #[error("invalid config value for `{field}`: {reason}")]
-    Inconsistent {
-        /// The field.
-        field: &'static str,
-        /// Why.
-        reason: String,
-    },
+    /// A config value that cannot be used, naming its field as it is
+    /// spelt in the config (the shared [`ConfigError`]).
+    #[error(transparent)]
+    Config(#[from] ConfigError),
     /// The environment's spaces cannot be handled by this trainer.
     #[error("environment {env}: {reason}")]
     UnsupportedEnv {
@@ -120,14 +77,9 @@ impl PgError {
     /// The config field a configuration error names, if it is one (see the
     /// type's example); a CEM rejection inside the hybrid names the CEM
     /// field.
-    pub fn field(&self) -> Option<&'static str> {
+    pub fn field(&self) -> Option<&str> {
         match self {
-            PgError::NotPositive { field, .. }
-            | PgError::Negative { field, .. }
-            | PgError::OutOfRange { field, .. }
-            | PgError::Zero { field }
-            | PgError::BadShape { field, .. }
-            | PgError::Inconsistent { field, .. } => Some(field),
+            PgError::Config(c) => Some(&c.field),
             PgError::Cem(e) => e.field(),
             _ => None,
         }
@@ -138,13 +90,8 @@ impl From<PgError> for CoreError {
     fn from(e: PgError) -> Self {
         match e {
             PgError::Core(c) => c,
-            other => match other.field() {
-                Some(field) => CoreError::Config {
-                    field: field.to_string(),
-                    reason: other.to_string(),
-                },
-                None => CoreError::external(other),
-            },
+            PgError::Config(c) | PgError::Cem(CemError::Config(c)) => CoreError::Config(c),
+            other => CoreError::external(other),
         }
     }
 }

@@ -48,12 +48,13 @@ use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Baseline, ReinforceConfig, unit_closed};
+use crate::config::{Baseline, ReinforceConfig};
 use crate::error::{PgError, Result};
 use crate::reinforce::{
     BaselineState, SelectorEpisode, advantages, apply_gradient, refresh_norm,
     run_selector_episodes, selector_gradient,
 };
+use caaps_core::config::{Interval, at_least_one, in_range};
 use caaps_nn::adam::Adam;
 
 use caaps_core::streams::HYBRID_EVAL as STREAM_EVAL;
@@ -121,9 +122,9 @@ impl HybridConfig {
     ///
     /// # Errors
     ///
-    /// [`PgError::Inconsistent`] naming the CEM field (`samples`,
-    /// `elites`, ...) for a bad CEM part; [`PgError::OutOfRange`] for
-    /// `rl_fraction` outside `[0, 1]`; [`PgError::Zero`] for `pg_steps`;
+    /// [`PgError::Config`]: caaps-cem's rejection, naming the CEM field
+    /// (`samples`, `elites`, ...), for a bad CEM part; `rl_fraction` outside
+    /// `[0, 1]`; 0 `pg_steps`;
     /// and those of [`ReinforceConfig::validate_step`] for the REINFORCE
     /// step.
     ///
@@ -136,13 +137,19 @@ impl HybridConfig {
     /// assert_eq!(bad.validate().unwrap_err().field(), Some("rl_fraction"));
     /// ```
     pub fn validate(&self) -> Result<()> {
-        self.cem.check_ref().map_err(|e| PgError::Inconsistent {
-            field: e.field().unwrap_or("cem"),
-            reason: format!("cem: {e}"),
-        })?;
-        unit_closed("rl_fraction", self.rl_fraction)?;
-        crate::config::count("pg_steps", self.pg_steps)?;
+        self.cem.check_ref().map_err(cem_rejection)?;
+        in_range("rl_fraction", self.rl_fraction, Interval::closed(0.0, 1.0))?;
+        at_least_one("pg_steps", self.pg_steps)?;
         self.pg.validate_step()
+    }
+}
+
+/// A rejection of the CEM part as the hybrid's own [`PgError::Config`]
+/// (its field as caaps-cem names it).
+fn cem_rejection(e: caaps_cem::CemError) -> PgError {
+    match e {
+        caaps_cem::CemError::Config(c) => PgError::Config(c),
+        other => PgError::Cem(other),
     }
 }
 
@@ -248,17 +255,14 @@ impl Hybrid {
     /// let mut cfg = HybridConfig::default();
     /// cfg.cem.samples = 0;
     /// let err = Hybrid::new(cfg).err().unwrap();
-    /// assert!(matches!(err, PgError::Inconsistent { field: "samples", .. }));
-    /// assert!(err.to_string().contains("cem: "));
+    /// assert!(matches!(&err, PgError::Config(c) if c.field == "samples"));
+    /// assert_eq!(err.to_string(), "invalid config value for `samples`: must be at least 1");
     /// assert_eq!(Hybrid::new(HybridConfig::default())?.config().pg_steps, 2);
     /// # Ok::<(), PgError>(())
     /// ```
     pub fn new(cfg: HybridConfig) -> Result<Self> {
         cfg.validate()?;
-        let cem = Cem::new(cfg.cem.clone()).map_err(|e| PgError::Inconsistent {
-            field: e.field().unwrap_or("cem"),
-            reason: format!("cem: {e}"),
-        })?;
+        let cem = Cem::new(cfg.cem.clone()).map_err(cem_rejection)?;
         Ok(Hybrid { cfg, cem })
     }
 

@@ -404,7 +404,7 @@ fn check_trained_with(model: &Path, cfg: &PpoConfig, env_id: &str, seed: u64) ->
 /// # Errors
 ///
 /// Those of [`PpoConfig::validate`] before anything runs,
-/// [`crate::PgError::BadShape`] (field `shapes`) for a zero width,
+/// [`crate::PgError::Config`] (field `shapes`) for a zero width,
 /// [`crate::PgError::Core`] when `out_dir` cannot be created, and those of
 /// [`train_policy`] for each shape.
 ///
@@ -445,7 +445,7 @@ pub fn train_policy_set(
 ) -> Result<Vec<PathBuf>> {
     cfg.validate()?;
     for s in shapes {
-        crate::config::shape("shapes", s)?;
+        caaps_core::config::hidden_widths("shapes", s)?;
     }
     std::fs::create_dir_all(out_dir).map_err(|e| caaps_core::CoreError::io(out_dir, e))?;
     shapes

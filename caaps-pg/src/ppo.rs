@@ -331,7 +331,7 @@ impl Ppo {
     ///
     /// # Errors
     ///
-    /// Those of [`PpoConfig::validate`], and [`PgError::BadShape`] (field
+    /// Those of [`PpoConfig::validate`], and [`PgError::Config`] (field
     /// `hidden`) for a zero width in `hidden`.
     ///
     /// # Examples
@@ -347,7 +347,7 @@ impl Ppo {
     /// ```
     pub fn new(cfg: PpoConfig, hidden: &[usize]) -> Result<Self> {
         cfg.validate()?;
-        crate::config::shape("hidden", hidden)?;
+        caaps_core::config::hidden_widths("hidden", hidden)?;
         Ok(Ppo {
             cfg,
             hidden: hidden.to_vec(),

@@ -5,10 +5,11 @@ use caaps_pg::{PgConfig, PgError, PpoConfig, ReinforceConfig};
 /// A field name and a change that makes the config invalid in it.
 type Case<C> = (&'static str, Box<dyn Fn(&mut C)>);
 
-fn field_of(r: Result<(), PgError>) -> &'static str {
+fn field_of(r: Result<(), PgError>) -> String {
     r.expect_err("should be rejected")
         .field()
         .expect("names a field")
+        .to_string()
 }
 
 #[test]
@@ -75,7 +76,8 @@ fn ppo_rejections_name_their_field() {
     assert_eq!(
         caaps_pg::Ppo::new(PpoConfig::default(), &[64, 0])
             .err()
-            .and_then(|e| e.field()),
+            .and_then(|e| e.field().map(str::to_owned))
+            .as_deref(),
         Some("hidden")
     );
 }

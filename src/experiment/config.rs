@@ -11,15 +11,16 @@ use serde::{Deserialize, Serialize};
 
 use caaps_cem::CemConfig;
 use caaps_core::CostModel;
+use caaps_core::config::{self as check, ConfigError, Interval};
 use caaps_pg::{HybridConfig, PpoConfig, ReinforceConfig};
 
 use super::error::{ExperimentError, Result};
 
-/// Returns an [`ExperimentError::Config`] with the formatted message (it
-/// names the key).
+/// Returns an [`ExperimentError::Config`] for the key `$field` (as it is
+/// spelt in the file) with the formatted reason.
 macro_rules! refuse {
-    ($($arg:tt)*) => {
-        return Err(ExperimentError::Config(format!($($arg)*)))
+    ($field:expr, $($arg:tt)*) => {
+        return Err(ExperimentError::Config(ConfigError::other($field, format!($($arg)*))))
     };
 }
 
@@ -314,24 +315,34 @@ impl EvaluationConfig {
     pub fn validate(&self) -> Result<()> {
         if self.episodes.is_some() {
             refuse!(
-                "`evaluation.episodes` is replaced by `validation_episodes` (the episodes choices are made on) and `test_episodes` (the episodes reported)"
+                "evaluation.episodes",
+                "it is replaced by `validation_episodes` (the episodes choices are made on) and `test_episodes` (the episodes reported)"
             );
         }
         if self.seed.is_some() {
-            refuse!("`evaluation.seed` is replaced by `validation_seed` and `test_seed`");
+            refuse!(
+                "evaluation.seed",
+                "it is replaced by `validation_seed` and `test_seed`"
+            );
         }
         for (key, n) in [
             ("validation_episodes", self.validation_episodes),
             ("test_episodes", self.test_episodes),
         ] {
             if n < 2 {
-                refuse!("`evaluation.{key}` must be at least 2 (for a confidence interval)");
+                refuse!(
+                    format!("evaluation.{key}"),
+                    "must be at least 2 (for a confidence interval)"
+                );
             }
         }
         let range = |key: &str, start: u64, n: usize| -> Result<(u64, u64)> {
             match start.checked_add(n as u64) {
                 Some(end) => Ok((start, end)),
-                None => refuse!("`evaluation.{key}`: {start} + {n} episodes overflows a u64 seed"),
+                None => refuse!(
+                    format!("evaluation.{key}"),
+                    "{start} + {n} episodes overflows a u64 seed"
+                ),
             }
         };
         let v = range(
@@ -342,7 +353,8 @@ impl EvaluationConfig {
         let t = range("test_seed", self.test_seed, self.test_episodes)?;
         if v.0 < t.1 && t.0 < v.1 {
             refuse!(
-                "`evaluation.test_seed`: the test seeds {}..{} overlap the validation seeds {}..{}; choices made on validation episodes must be reported on other episodes",
+                "evaluation.test_seed",
+                "the test seeds {}..{} overlap the validation seeds {}..{}; choices made on validation episodes must be reported on other episodes",
                 t.0,
                 t.1,
                 v.0,
@@ -351,7 +363,8 @@ impl EvaluationConfig {
         }
         if self.headline_on != "validation" {
             refuse!(
-                "`evaluation.headline_on`: {:?} is refused; the headline is chosen on \"validation\" episodes and reported on the test episodes (choosing it on the reported episodes overstates it)",
+                "evaluation.headline_on",
+                "{:?} is refused; the headline is chosen on \"validation\" episodes and reported on the test episodes (choosing it on the reported episodes overstates it)",
                 self.headline_on
             );
         }
@@ -392,14 +405,16 @@ impl ExperimentConfig {
     /// Checks what serde cannot: values and their combinations.
     pub fn validate(&self) -> Result<()> {
         if self.name.trim().is_empty() {
-            refuse!("`name` is empty");
+            refuse!("name", "must not be empty");
         }
         self.check_sizes()?;
         let p = &self.policies;
         match (p.files.is_empty(), &p.trainer) {
-            (true, None) => refuse!("`policies`: give either `files` or a `trainer`"),
-            (false, Some(_)) => refuse!("`policies`: give `files` or a `trainer`, not both"),
-            (true, Some(_)) if p.shapes.is_empty() => refuse!("`policies.shapes` is empty"),
+            (true, None) => refuse!("policies", "give either `files` or a `trainer`"),
+            (false, Some(_)) => refuse!("policies", "give `files` or a `trainer`, not both"),
+            (true, Some(_)) if p.shapes.is_empty() => {
+                refuse!("policies.shapes", "the list is empty")
+            }
             _ => {}
         }
         if let Some(PolicyTrainerConfig::Ppo(c)) = &p.trainer {
@@ -408,7 +423,8 @@ impl ExperimentConfig {
         if let Some(d) = &p.distill {
             if p.trainer.is_none() {
                 refuse!(
-                    "`policies.distill` needs `policies.trainer` (the teacher, by default the largest shape, is trained, the students distilled)"
+                    "policies.distill",
+                    "needs `policies.trainer` (the teacher, by default the largest shape, is trained, the students distilled)"
                 );
             }
             if let Some(f) = &d.finetune {
@@ -421,7 +437,8 @@ impl ExperimentConfig {
                 && !p.shapes.contains(t)
             {
                 refuse!(
-                    "`policies.distill.teacher`: {t:?} is not one of `policies.shapes` {:?}",
+                    "policies.distill.teacher",
+                    "{t:?} is not one of `policies.shapes` {:?}",
                     p.shapes
                 );
             }
@@ -435,29 +452,30 @@ impl ExperimentConfig {
         }
         let o = &self.objective;
         if o.w.is_empty() {
-            refuse!("`objective.w` is empty: give at least one cost weight");
+            refuse!(
+                "objective.w",
+                "the list is empty: give at least one cost weight"
+            );
         }
-        if let Some(w) = o.w.iter().find(|w| !w.is_finite() || **w < 0.0) {
-            refuse!("`objective.w`: {w} is not a finite non-negative weight");
+        for w in &o.w {
+            check::non_negative("objective.w", *w)?;
         }
-        if !(o.gamma > 0.0 && o.gamma <= 1.0) {
-            refuse!("`objective.gamma`: {} is not in (0, 1]", o.gamma);
-        }
-        if o.rollouts_per_sample == 0 {
-            refuse!("`objective.rollouts_per_sample` must be at least 1");
-        }
-        if !o.switch_penalty.is_finite() || o.switch_penalty < 0.0 {
-            refuse!("`objective.switch_penalty` must be finite and non-negative");
-        }
+        check::in_range("objective.gamma", o.gamma, Interval::left_open(0.0, 1.0))?;
+        check::at_least_one("objective.rollouts_per_sample", o.rollouts_per_sample)?;
+        check::non_negative("objective.switch_penalty", o.switch_penalty)?;
         self.evaluation.validate()?;
         if self.seeds.len() == 1 {
             refuse!(
-                "`seeds`: one training seed gives no across-seed interval; give at least two, or `seed = {}` for a single run",
+                "seeds",
+                "one training seed gives no across-seed interval; give at least two, or `seed = {}` for a single run",
                 self.seeds[0]
             );
         }
         if !self.seeds.is_empty() && self.seed != 0 {
-            refuse!("give `seed` (one run) or `seeds` (one run per seed), not both");
+            refuse!(
+                "seed",
+                "give `seed` (one run) or `seeds` (one run per seed), not both"
+            );
         }
         if let Some(s) = self
             .seeds
@@ -465,18 +483,17 @@ impl ExperimentConfig {
             .enumerate()
             .find_map(|(i, s)| self.seeds[..i].contains(s).then_some(s))
         {
-            refuse!("`seeds`: {s} is given twice");
+            refuse!("seeds", "{s} is given twice");
         }
         if !p.baselines.is_empty() {
             if p.distill.is_none() {
                 refuse!(
-                    "`policies.baselines` are distilled from the teacher: they need `policies.distill`"
+                    "policies.baselines",
+                    "baselines are distilled from the teacher: they need `policies.distill`"
                 );
             }
             for h in &p.baselines {
-                if h.contains(&0) {
-                    refuse!("`policies.baselines`: {h:?} has a zero width");
-                }
+                check::hidden_widths("policies.baselines", h)?;
             }
             if let Some(h) = p
                 .baselines
@@ -484,32 +501,32 @@ impl ExperimentConfig {
                 .enumerate()
                 .find_map(|(i, h)| p.baselines[..i].contains(h).then_some(h))
             {
-                refuse!("`policies.baselines`: {h:?} is given twice");
+                refuse!("policies.baselines", "{h:?} is given twice");
             }
         }
         match &self.selector {
             SelectorConfig::Mlp { hidden, min_dwell } => {
-                if *min_dwell == 0 {
-                    refuse!("`selector.min_dwell` must be at least 1");
-                }
-                if let Some(h) = hidden
-                    && h.contains(&0)
-                {
-                    refuse!("`selector.hidden` has a zero width");
+                check::at_least_one("selector.min_dwell", *min_dwell)?;
+                if let Some(h) = hidden {
+                    check::hidden_widths("selector.hidden", h)?;
                 }
             }
             SelectorConfig::Cascade(c) => {
                 c.validate().map_err(at_key("selector"))?;
                 if matches!(self.trainer, SelectorTrainerConfig::Hybrid(_)) {
                     refuse!(
-                        "`trainer`: a cascade is trained by `cem` or `reinforce`, not `hybrid`"
+                        "trainer",
+                        "a cascade is trained by `cem` or `reinforce`, not `hybrid`"
                     );
                 }
             }
             SelectorConfig::Budget(c) => {
                 c.validate().map_err(at_key("selector"))?;
                 if !matches!(self.trainer, SelectorTrainerConfig::Cem(_)) {
-                    refuse!("`trainer`: a budget-conditioned selector is trained by `cem`");
+                    refuse!(
+                        "trainer",
+                        "a budget-conditioned selector is trained by `cem`"
+                    );
                 }
             }
         }
@@ -569,7 +586,7 @@ fn check_sizes_in(v: &serde_json::Value, path: &str) -> Result<()> {
                 if let Some(n) = n.as_u64()
                     && n > MAX_COUNT
                 {
-                    refuse!("`{key}` = {n} is above the limit of {MAX_COUNT}");
+                    refuse!(key, "{n} is above the limit of {MAX_COUNT}");
                 }
             }
             Value::Object(_) => check_sizes_in(x, &key)?,
@@ -587,7 +604,8 @@ fn check_widths(v: &serde_json::Value, key: &str) -> Result<()> {
     if list.iter().all(|x| x.is_number()) {
         if list.len() > MAX_DEPTH {
             refuse!(
-                "`{key}`: {} hidden layers is above the limit of {MAX_DEPTH}",
+                key,
+                "{} hidden layers is above the limit of {MAX_DEPTH}",
                 list.len()
             );
         }
@@ -596,7 +614,7 @@ fn check_widths(v: &serde_json::Value, key: &str) -> Result<()> {
             .filter_map(|x| x.as_u64())
             .find(|w| *w > MAX_WIDTH)
         {
-            refuse!("`{key}`: a width of {w} is above the limit of {MAX_WIDTH}");
+            refuse!(key, "a width of {w} is above the limit of {MAX_WIDTH}");
         }
         return Ok(());
     }

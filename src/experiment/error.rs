@@ -17,7 +17,7 @@ use std::path::PathBuf;
 
 use caaps_cascade::CascadeError;
 use caaps_cem::CemError;
-use caaps_core::CoreError;
+use caaps_core::{ConfigError, CoreError};
 use caaps_obks::ObksError;
 use caaps_pg::PgError;
 use thiserror::Error;
@@ -131,9 +131,10 @@ pub enum ExperimentError {
         source: Box<ExperimentError>,
     },
     /// A value (or a combination of values) of the config that cannot be
-    /// used; the message names the key.
-    #[error("{0}")]
-    Config(String),
+    /// used: the shared config error, naming the key as it is spelt in
+    /// the file.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
     /// A config section rejected by the crate that reads it: `key` is the
     /// section, the cause the crate's error.
     #[error("`{key}`")]

@@ -135,9 +135,9 @@ impl BudgetSelector {
     ///
     /// # Errors
     ///
-    /// [`CascadeError::Negative`] (field `pacing_gain`) for a negative or
-    /// non-finite `kappa`, [`CascadeError::NotPositive`] (field
-    /// `pacing_horizon`) for a `horizon` that is not positive and finite.
+    /// [`CascadeError::Config`]: field `pacing_gain` for a negative or
+    /// non-finite `kappa`, field `pacing_horizon` for a `horizon` that is
+    /// not positive and finite.
     ///
     /// # Examples
     ///
@@ -185,18 +185,8 @@ impl BudgetSelector {
     /// # Ok::<(), CascadeError>(())
     /// ```
     pub fn with_pacing(mut self, kappa: f64, horizon: f64, selector_frac: f64) -> Result<Self> {
-        if !(kappa.is_finite() && kappa >= 0.0) {
-            return Err(CascadeError::Negative {
-                field: "pacing_gain",
-                value: kappa,
-            });
-        }
-        if !(horizon.is_finite() && horizon > 0.0) {
-            return Err(CascadeError::NotPositive {
-                field: "pacing_horizon",
-                value: horizon,
-            });
-        }
+        caaps_core::config::non_negative("pacing_gain", kappa)?;
+        caaps_core::config::positive("pacing_horizon", horizon)?;
         self.pacing = [kappa, horizon];
         self.selector_frac = selector_frac;
         Ok(self)

@@ -57,7 +57,7 @@ use caaps_core::streams::{BUDGET_DRAW as STREAM_BUDGET, BUDGET_ROLLOUT as STREAM
 /// let too_much = BudgetConfig { budget_max: 1.5, ..cfg };
 /// assert!(matches!(
 ///     BudgetTask::new(&too_much, &task),
-///     Err(CascadeError::BudgetTooLarge { field: "budget_max", .. })
+///     Err(CascadeError::Config(c)) if c.field == "budget_max"
 /// ));
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
@@ -81,7 +81,7 @@ impl BudgetTask {
     /// # Errors
     ///
     /// Those of [`BudgetConfig::validate`];
-    /// [`CascadeError::BudgetTooLarge`] for a `budget_min` or `budget_max`
+    /// [`CascadeError::Config`] for a `budget_min` or `budget_max`
     /// above `1` plus the selector's FLOPs fraction (with
     /// `count_selector`); those of [`BudgetSelector::with_pacing`] (see the
     /// type's example).
@@ -116,11 +116,10 @@ impl BudgetTask {
             ("budget_max", cfg.budget_max),
         ] {
             if v > top {
-                return Err(CascadeError::BudgetTooLarge {
+                return Err(CascadeError::Config(caaps_core::ConfigError::other(
                     field,
-                    value: v,
-                    max: top,
-                });
+                    format!("{v} is above the largest achievable budget {top}"),
+                )));
             }
         }
         Ok(BudgetTask {

@@ -204,9 +204,8 @@ impl<P: Policy> Cascade<P> {
     ///
     /// # Errors
     ///
-    /// [`CascadeError::NoStages`] for no stages,
-    /// [`CascadeError::StageOutOfRange`] for a stage that is not a
-    /// candidate of `set`, and [`CascadeError::Core`] with
+    /// [`CascadeError::Config`] (field `stages`) for no stages and a stage
+    /// that is not a candidate of `set`, and [`CascadeError::Core`] with
     /// [`caaps_core::CoreError::Dimension`] for a number of gates other
     /// than `stages - 1`, a gate whose input is not observation + action or
     /// whose output is not 1, and `costs` of another length than `set`.
@@ -259,13 +258,16 @@ impl<P: Policy> Cascade<P> {
         mode: GateMode,
     ) -> Result<Self> {
         if stages.is_empty() {
-            return Err(CascadeError::NoStages);
+            return Err(CascadeError::Config(caaps_core::ConfigError::other(
+                "stages",
+                "a cascade needs at least one stage",
+            )));
         }
         if let Some(&i) = stages.iter().find(|i| **i >= set.len()) {
-            return Err(CascadeError::StageOutOfRange {
-                index: i,
-                candidates: set.len(),
-            });
+            return Err(CascadeError::Config(caaps_core::ConfigError::other(
+                "stages",
+                format!("stage {i} is not a candidate (the set has {})", set.len()),
+            )));
         }
         let need = stages.len() - 1;
         if gates.len() != need {

@@ -75,17 +75,16 @@ fn seed_for(seed: u64, cfa_index: usize, map: usize) -> u64 {
 fn check_cfas(cfas: &[f64]) -> Result<()> {
     // Each CFA has seed streams of its own (core's registry reserves
     // `ROVER_MAX_CFAS` of them).
-    if cfas.is_empty() || cfas.len() as u64 > caaps_core::streams::ROVER_MAX_CFAS {
-        return Err(ObksError::InvalidExperiment {
-            name: "cfas",
-            value: cfas.len() as f64,
-        });
+    let max = caaps_core::streams::ROVER_MAX_CFAS;
+    if cfas.is_empty() || cfas.len() as u64 > max {
+        return Err(caaps_core::ConfigError::other(
+            "cfas",
+            format!("{} CFA levels, expected 1 to {max}", cfas.len()),
+        )
+        .into());
     }
-    if let Some(&c) = cfas.iter().find(|c| !(0.0..=0.5).contains(*c)) {
-        return Err(ObksError::InvalidExperiment {
-            name: "cfas",
-            value: c,
-        });
+    for &c in cfas {
+        caaps_core::config::in_range("cfas", c, caaps_core::config::Interval::closed(0.0, 0.5))?;
     }
     Ok(())
 }
@@ -113,12 +112,7 @@ fn clear_start(terrain: &mut Terrain, start: &PlanarPose) {
 fn protocol(terrain: &TerrainConfig, planner: &PlannerConfig) -> Result<(PlanarPose, [f64; 2])> {
     let sx = terrain.size_x;
     let gd = planner.goal_distance;
-    if gd >= sx - 4.0 {
-        return Err(ObksError::InvalidExperiment {
-            name: "planner.goal_distance",
-            value: gd,
-        });
-    }
+    crate::config::goal_fits(terrain, planner)?;
     let start = PlanarPose::new(0.5 * (sx - gd), 0.5 * terrain.size_y, 0.0);
     Ok((start, [start.x + gd, start.y]))
 }

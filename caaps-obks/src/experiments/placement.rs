@@ -109,12 +109,8 @@ pub fn run_placement(
     progress: &mut dyn FnMut(Progress),
 ) -> Result<PlacementResult> {
     check_cfas(&cfg.cfas)?;
-    if cfg.maps_per_cfa == 0 || cfg.poses_per_map == 0 {
-        return Err(ObksError::InvalidExperiment {
-            name: "maps_per_cfa/poses_per_map",
-            value: 0.0,
-        });
-    }
+    caaps_core::config::at_least_one("maps_per_cfa", cfg.maps_per_cfa)?;
+    caaps_core::config::at_least_one("poses_per_map", cfg.poses_per_map)?;
     let ace = Ace::new(&cfg.rover)?;
     let obks = Obks::new(&cfg.rover)?;
     let border = ace.rover().reach() + ace.margin() + 0.6;

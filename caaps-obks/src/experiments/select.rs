@@ -252,9 +252,11 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
-        .map_err(|_| ObksError::InvalidSelect {
-            name: "threads",
-            value: threads as f64,
+        .map_err(|e| {
+            ObksError::from(caaps_core::ConfigError::other(
+                "select.threads",
+                format!("{threads} threads: {e}"),
+            ))
         })?;
     let total = jobs.len();
     let mut maps = Vec::with_capacity(total);

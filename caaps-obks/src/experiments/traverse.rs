@@ -11,7 +11,7 @@ use super::{
     protocol, seed_for,
 };
 use crate::config::{CheckerKind, PlannerConfig, RoverConfig, TerrainConfig};
-use crate::error::{ObksError, Result};
+use crate::error::Result;
 use crate::planner::{Planner, TraverseEnd, TraverseOutcome};
 use crate::terrain::Terrain;
 
@@ -140,11 +140,9 @@ pub fn run_traverse(
     progress: &mut dyn FnMut(Progress),
 ) -> Result<TraverseResult> {
     check_cfas(&cfg.cfas)?;
-    if cfg.maps_per_cfa == 0 || cfg.checkers.is_empty() {
-        return Err(ObksError::InvalidExperiment {
-            name: "maps_per_cfa/checkers",
-            value: 0.0,
-        });
+    caaps_core::config::at_least_one("maps_per_cfa", cfg.maps_per_cfa)?;
+    if cfg.checkers.is_empty() {
+        return Err(caaps_core::ConfigError::other("checkers", "the list is empty").into());
     }
     let planner = Planner::new(&cfg.planner)?;
     let mut checkers = cfg

@@ -159,8 +159,9 @@ impl Study {
         let shapes = &self.cfg.policies.shapes;
         if let Some(t) = &d.teacher {
             return shapes.iter().position(|h| h == t).ok_or_else(|| {
-                ExperimentError::Config(format!(
-                    "`policies.distill.teacher`: {t:?} is not one of `policies.shapes` {shapes:?}"
+                ExperimentError::Config(caaps_core::ConfigError::other(
+                    "policies.distill.teacher",
+                    format!("{t:?} is not one of `policies.shapes` {shapes:?}"),
                 ))
             });
         }

@@ -65,9 +65,10 @@ impl Study {
                         caaps_cascade::CascadeTrainer::Reinforce(c.clone())
                     }
                     SelectorTrainerConfig::Hybrid(_) => {
-                        return Err(ExperimentError::Config(
-                            "`trainer`: a cascade is trained by `cem` or `reinforce`".into(),
-                        ));
+                        return Err(ExperimentError::Config(caaps_core::ConfigError::other(
+                            "trainer",
+                            "a cascade is trained by `cem` or `reinforce`",
+                        )));
                     }
                 };
                 for (i, w) in self.cfg.objective.w.iter().enumerate() {
@@ -109,9 +110,10 @@ impl Study {
             }
             SelectorConfig::Budget(bc) => {
                 let SelectorTrainerConfig::Cem(cem) = &self.cfg.trainer else {
-                    return Err(ExperimentError::Config(
-                        "`trainer`: a budget-conditioned selector is trained by `cem`".into(),
-                    ));
+                    return Err(ExperimentError::Config(caaps_core::ConfigError::other(
+                        "trainer",
+                        "a budget-conditioned selector is trained by `cem`",
+                    )));
                 };
                 let (dir, file) = (self.layout().budget_dir(), self.selector_file(0.0));
                 self.redo(&dir)?;
