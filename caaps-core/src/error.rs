@@ -162,6 +162,33 @@ impl CoreError {
         CoreError::Config(ConfigError::other(field, reason))
     }
 
+    /// `Ok` if `got == expected`, else a [`CoreError::Dimension`] for
+    /// `what`: the one length check of the state and data checks.
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Dimension`] when the lengths differ.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::CoreError;
+    /// assert!(CoreError::check_dim("weights", 3, 3).is_ok());
+    /// let e = CoreError::check_dim("weights", 3, 2).unwrap_err();
+    /// assert_eq!(e.to_string(), "dimension mismatch for weights: expected 3, got 2");
+    /// ```
+    pub fn check_dim(what: &str, expected: usize, got: usize) -> Result<(), CoreError> {
+        if expected == got {
+            Ok(())
+        } else {
+            Err(CoreError::Dimension {
+                what: what.into(),
+                expected,
+                got,
+            })
+        }
+    }
+
     /// Wraps another crate's error as [`CoreError::External`].
     ///
     /// # Examples

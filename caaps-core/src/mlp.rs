@@ -735,6 +735,32 @@ impl Mlp {
         buf.input = input;
     }
 
+    /// The number of rows of a batch of `input_len` inputs and `out_len`
+    /// outputs (`None` for a network without outputs, which has nothing to
+    /// compute).
+    ///
+    /// # Panics
+    ///
+    /// If `out_len` is not a whole number of rows, or `input_len` is not
+    /// `batch x obs_dim`.
+    fn batch_rows(&self, input_len: usize, out_len: usize) -> Option<usize> {
+        if self.out_dim == 0 {
+            return None;
+        }
+        assert_eq!(
+            out_len % self.out_dim,
+            0,
+            "forward_batch: out is not batch x out_dim"
+        );
+        let batch = out_len / self.out_dim;
+        assert_eq!(
+            input_len,
+            batch * self.obs_dim,
+            "forward_batch: the input is not batch x obs_dim"
+        );
+        Some(batch)
+    }
+
     /// Forward pass of a batch of already normalised `f32` inputs: `x` is
     /// `batch x obs_dim` and `out` is `batch x out_dim`, both row-major, with
     /// `batch = out.len() / out_dim`. Row `r` of `out` is bit-identical to
@@ -761,20 +787,9 @@ impl Mlp {
     /// assert_eq!(out[4..], row1);
     /// ```
     pub fn forward_batch_f32(&self, x: &[f32], buf: &mut BatchBuf, out: &mut [f32]) {
-        if self.out_dim == 0 {
+        let Some(batch) = self.batch_rows(x.len(), out.len()) else {
             return;
-        }
-        assert_eq!(
-            out.len() % self.out_dim,
-            0,
-            "forward_batch: out is not batch x out_dim"
-        );
-        let batch = out.len() / self.out_dim;
-        assert_eq!(
-            x.len(),
-            batch * self.obs_dim,
-            "forward_batch: x is not batch x obs_dim"
-        );
+        };
         buf.ensure_hidden(self, batch);
         let n = self.layers.len();
         if n == 1 {
@@ -829,20 +844,9 @@ impl Mlp {
     /// }
     /// ```
     pub fn forward_batch(&self, obs: &[f64], buf: &mut BatchBuf, out: &mut [f32]) {
-        if self.out_dim == 0 {
+        let Some(batch) = self.batch_rows(obs.len(), out.len()) else {
             return;
-        }
-        assert_eq!(
-            out.len() % self.out_dim,
-            0,
-            "forward_batch: out is not batch x out_dim"
-        );
-        let batch = out.len() / self.out_dim;
-        assert_eq!(
-            obs.len(),
-            batch * self.obs_dim,
-            "forward_batch: obs is not batch x obs_dim"
-        );
+        };
         let d = self.obs_dim;
         let mut input = std::mem::take(&mut buf.input);
         if input.len() < batch * d {

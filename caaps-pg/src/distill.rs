@@ -600,17 +600,7 @@ impl Dagger {
     fn check(&self, task: &DaggerTask, state: &DaggerState) -> caaps_core::Result<()> {
         let t = &task.teacher;
         let s = &state.student;
-        let dim = |what: &str, expected: usize, got: usize| {
-            if expected == got {
-                Ok(())
-            } else {
-                Err(CoreError::Dimension {
-                    what: what.into(),
-                    expected,
-                    got,
-                })
-            }
-        };
+        let dim = CoreError::check_dim;
         dim("distill student inputs", t.obs_dim(), s.obs_dim())?;
         dim("distill student outputs", t.out_dim(), s.out_dim())?;
         dim(

@@ -188,17 +188,7 @@ impl SelectorFit {
 
     /// Whether `data` and `state` fit the network.
     fn check(&self, data: &FitSet, state: Option<&SelectorFitState>) -> caaps_core::Result<()> {
-        let dim = |what: &str, expected: usize, got: usize| {
-            if expected == got {
-                Ok(())
-            } else {
-                Err(CoreError::Dimension {
-                    what: what.into(),
-                    expected,
-                    got,
-                })
-            }
-        };
+        let dim = CoreError::check_dim;
         dim("selector-fit features", self.net.obs_dim(), data.dim())?;
         dim("selector-fit classes", self.net.out_dim(), data.classes())?;
         if let Some(s) = state {
