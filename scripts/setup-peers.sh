@@ -8,12 +8,16 @@
 # Always: gymnasium==1.4.0 and numpy (gym_step_peer.py, caaps_numpy_peer.py).
 #   --sb3      also stable-baselines3 (sb3_ppo_peer.py; pulls PyTorch, several GB)
 #   --mujoco   also gymnasium[mujoco] with mujoco==3.17.0 (the MuJoCo ids)
+#   --torch    also the CPU build of PyTorch (torch_meta_peer.py): from
+#              https://download.pytorch.org/whl/cpu, else plain PyPI `torch`
+#              when that index is unreachable (then it may pull CUDA wheels)
 #
 # Idempotent: an existing venv is reused, and a group whose packages already
 # import at the right version is not reinstalled. Needs python3 with venv and
-# PyPI (the only network access). Prints the venv's python at the end.
+# PyPI (the only network access besides the PyTorch index of --torch). Prints
+# the venv's python at the end.
 #
-# usage: scripts/setup-peers.sh [--sb3] [--mujoco]
+# usage: scripts/setup-peers.sh [--sb3] [--mujoco] [--torch]
 set -euo pipefail
 
 GYMNASIUM_VERSION=1.4.0
@@ -21,10 +25,12 @@ MUJOCO_VERSION=3.17.0
 
 sb3=0
 mujoco=0
+torch=0
 for arg in "$@"; do
     case "$arg" in
         --sb3) sb3=1 ;;
         --mujoco) mujoco=1 ;;
+        --torch) torch=1 ;;
         -h | --help)
             sed -n '2,/^set -euo/p' "$0" | sed '$d; s/^# \{0,1\}//'
             exit 0
@@ -70,6 +76,17 @@ if [[ $mujoco -eq 1 ]]; then
         echo "mujoco $MUJOCO_VERSION: present" >&2
     else
         pip_install "gymnasium[mujoco]==$GYMNASIUM_VERSION" "mujoco==$MUJOCO_VERSION"
+    fi
+fi
+
+if [[ $torch -eq 1 ]]; then
+    if has "import torch"; then
+        echo "torch: present" >&2
+    # Few retries on the CPU index, so that an unreachable one falls back soon.
+    elif ! pip_install --retries 1 --timeout 20 \
+        --index-url https://download.pytorch.org/whl/cpu torch; then
+        echo "the PyTorch CPU index is unreachable; trying PyPI torch" >&2
+        pip_install torch
     fi
 fi
 

@@ -10,9 +10,14 @@
 //! `[64,64,64]` (obs 3, act 1, Gaussian heads, `Mlp::init_normal` random
 //! weights), thesis selector (hidden 16, 132 parameters), Table A.2 CEM:
 //! 1000 samples x 10 rollouts x 200 steps = 2e6 meta-policy steps per
-//! epoch. Prints, for 1 and 2 evaluation threads, the trainer's own time
+//! epoch. Prints, for the one-at-a-time and the batched rollouts
+//! (`[execution] batched = false` / `true`, asserted to give the same state
+//! bit for bit) on 1 and 2 evaluation threads, the trainer's own time
 //! per epoch (sampling, seeds, ranking and refit) against the evaluation
-//! time, the speed-up, the extrapolated 100-epoch run, a per-step
+//! time, the speed-ups, each path's time per step against its FLOP-bound
+//! time at the FMA peak measured in the run (`caaps_core::bench::fma_peak`,
+//! with the epoch-0 population's own usage mix), the extrapolated
+//! 100-epoch run, a per-step
 //! breakdown (selector, each policy, environment) and, if the numpy peer's
 //! Python is found (`CAAPS_PEER_PYTHON`, default the venv of
 //! `scripts/setup-peers.sh`, `../peers-venv/bin/python` from the workspace
@@ -27,10 +32,11 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use caaps_cem::{Cem, CemConfig, CemState};
+use caaps_core::vector::{BatchEpisode, Execution, VecEnv, run_batch};
 use caaps_core::{
-    Activation, Agent, BlackBox, CostModel, Evaluator, Executor, ForwardBuf, Head, LogObserver,
-    Mlp, MlpSelector, Objective, Policy, PolicySet, RayonEvaluator, RolloutSpec, SelectMode,
-    Selector, SelectorTask, derive_seed, rng::rng,
+    Activation, Agent, AgentFactory, BlackBox, CostModel, EvalReport, Evaluator, Executor,
+    ForwardBuf, Head, LogObserver, Mlp, MlpSelector, Objective, Policy, PolicySet, RayonEvaluator,
+    RolloutSpec, SelectMode, Selector, SelectorTask, derive_seed, rng::rng,
 };
 
 const SEED: u64 = 42;
@@ -186,34 +192,114 @@ fn main() {
         task.num_params()
     );
 
+    // The two execution paths side by side, on 1 and 2 threads.
+    let paths = [
+        ("one at a time", Execution::one_at_a_time()),
+        ("batched", Execution::default()),
+    ];
     let mut results = Vec::new();
-    for threads in [1usize, 2] {
-        eprintln!("{threads} thread(s):");
-        let ev = RayonEvaluator::with_threads(threads).expect("pool");
-        let t = epochs(&cem, &obj, &ev, n_epochs);
-        let (own, eval) = (mean(&t.own), mean(&t.eval));
-        println!(
-            "threads {threads}: epoch {:.3} s (evaluation {:.3} s, trainer's own work {:.3} ms = {:.4}% of the epoch), {:.2} M meta-policy steps/s, {:.2} cores busy during evaluation",
-            own + eval,
-            eval,
-            1e3 * own,
-            100.0 * own / (own + eval),
-            steps_per_epoch / eval / 1e6,
-            t.cores_used
-        );
-        results.push((threads, own, eval, t.state));
+    for (label, exec) in paths {
+        let obj = obj.clone().with_execution(exec).expect("execution");
+        for threads in [1usize, 2] {
+            eprintln!("{label}, {threads} thread(s):");
+            let ev = RayonEvaluator::with_threads(threads).expect("pool");
+            let t = epochs(&cem, &obj, &ev, n_epochs);
+            let (own, eval) = (mean(&t.own), mean(&t.eval));
+            println!(
+                "{label:>13}, threads {threads}: epoch {:.3} s (evaluation {:.3} s, trainer's own work {:.3} ms = {:.4}% of the epoch), {:.2} M meta-policy steps/s, {:.2} cores busy during evaluation",
+                own + eval,
+                eval,
+                1e3 * own,
+                100.0 * own / (own + eval),
+                steps_per_epoch / eval / 1e6,
+                t.cores_used
+            );
+            results.push((label, threads, own, eval, t.state));
+        }
     }
-    let (_, _, e1, s1) = &results[0];
-    let (_, o2, e2, s2) = &results[1];
-    assert_eq!(s1, s2, "1 and 2 threads must give the same state");
+    for r in &results[1..] {
+        assert_eq!(
+            r.4, results[0].4,
+            "every path and thread count must give the same state ({}, {} threads)",
+            r.0, r.1
+        );
+    }
+    let epoch = |label: &str, threads: usize| {
+        let r = results
+            .iter()
+            .find(|r| r.0 == label && r.1 == threads)
+            .expect("measured");
+        (r.2, r.3)
+    };
+    let (_, e1) = epoch("one at a time", 1);
+    let (_, e2) = epoch("one at a time", 2);
+    let (_, b1) = epoch("batched", 1);
+    let (o2, b2) = epoch("batched", 2);
     println!(
-        "speed-up 1 -> 2 threads: {:.2}x (same state bit for bit; machine load average now {})",
+        "batched against one at a time (same run, same state bit for bit): {:.2}x on 1 thread, {:.2}x on 2 threads; speed-up 1 -> 2 threads: {:.2}x one at a time, {:.2}x batched (machine load average now {})",
+        e1 / b1,
+        e2 / b2,
         e1 / e2,
+        b1 / b2,
         std::fs::read_to_string("/proc/loadavg")
             .ok()
             .and_then(|l| l.split_whitespace().next().map(str::to_string))
             .unwrap_or_else(|| "unknown".into())
     );
+    let s2 = &results[0].4;
+    // The roofline of a step: the FLOPs the epoch-0 population spends per
+    // step (its own usage mix) at the core's measured FMA peak.
+    let peak = caaps_core::bench::fma_peak(21, 1e-4);
+    let flops_per_step = {
+        let st = cem.initial_state(obj.dim()).expect("state");
+        let mut r = rng(derive_seed(SEED, 1, 0));
+        let pop = cem.sample_population(&st, &mut r);
+        let seeds = cem.evaluation_seeds(pop.len(), &mut r);
+        let mut agent = task
+            .factory
+            .build_batch(&pop)
+            .expect("batch")
+            .expect("the selector factory batches");
+        let eps: Vec<BatchEpisode> = seeds
+            .iter()
+            .enumerate()
+            .flat_map(|(group, &s)| {
+                (0..task.rollouts).map(move |j| BatchEpisode {
+                    group,
+                    seed: derive_seed(s, caaps_core::streams::OBJECTIVE_ROLLOUT, j as u64),
+                })
+            })
+            .collect();
+        let stats = run_batch(
+            &mut VecEnv::new(task.maker.clone()),
+            agent.as_mut(),
+            &eps,
+            &task.spec,
+            256,
+        )
+        .expect("rollouts");
+        let rep = EvalReport::from_episodes(stats);
+        println!(
+            "epoch-0 population: {:.0} FLOPs per step ({:.0} in policies, {:.0} in the selector), usage {:?}",
+            rep.flops_per_step(),
+            rep.policy_flops_per_step,
+            rep.selector_flops_per_step,
+            rep.usage
+                .iter()
+                .map(|u| (u * 1000.0).round() / 10.0)
+                .collect::<Vec<_>>()
+        );
+        rep.flops_per_step()
+    };
+    let bound_ns = 1e9 * flops_per_step / peak;
+    for (label, threads, _, eval, _) in &results {
+        let ns = 1e9 * eval * *threads as f64 / steps_per_epoch;
+        println!(
+            "{label:>13}, threads {threads}: {ns:.1} ns per step per thread = {:.2}x its FLOP-bound time ({bound_ns:.1} ns at the FMA peak of {:.1} GFLOP/s per core)",
+            ns / bound_ns,
+            peak / 1e9
+        );
+    }
     let full = cfg.epochs as f64 * (o2 + e2);
     println!(
         "extrapolated Table A.2 run ({} epochs, {:.0e} steps) on 2 threads: {:.0} s = {:.1} min",
@@ -310,13 +396,14 @@ fn main() {
             .collect::<Vec<_>>()
     );
 
-    let ours_1 = steps_per_epoch / e1;
-    let ours_2 = steps_per_epoch / e2;
+    let ours_1 = steps_per_epoch / b1;
+    let ours_2 = steps_per_epoch / b2;
     match peer_steps_per_sec() {
         Some(peer) => println!(
-            "numpy peer (1 process): {peer:.0} steps/s; ours {ours_1:.0} steps/s on 1 thread = {:.0}x, {ours_2:.0} on 2 threads = {:.0}x",
+            "numpy peer (1 process): {peer:.0} steps/s; ours batched {ours_1:.0} steps/s on 1 thread = {:.0}x, {ours_2:.0} on 2 threads = {:.0}x (one at a time: {:.0}x on 1 thread)",
             ours_1 / peer,
-            ours_2 / peer
+            ours_2 / peer,
+            steps_per_epoch / e1 / peer
         ),
         None => println!("numpy peer not found (set CAAPS_PEER_PYTHON / CAAPS_PEER_SCRIPT)"),
     }

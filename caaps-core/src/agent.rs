@@ -17,6 +17,7 @@ use crate::policy::Policy;
 use crate::policy_set::PolicySet;
 use crate::rng::Rng;
 use crate::selector::{SelectMode, Selector};
+use crate::vector::BatchAgent;
 
 /// What one step of an agent did and cost.
 ///
@@ -76,6 +77,13 @@ pub trait Agent: Send {
     fn begin_episode(&mut self, _rng: &mut Rng) {}
     /// Writes the action for `obs` and says what it cost.
     fn act(&mut self, obs: &[f64], action: &mut [f64], rng: &mut Rng) -> Decision;
+    /// The agent's batched twin, which acts for many episodes at once and
+    /// gives the same numbers ([`crate::vector`]); `None` (the default):
+    /// batched rollouts keep one copy of the agent per lane
+    /// ([`crate::vector::PerLane`]).
+    fn batched(&self) -> Option<Box<dyn BatchAgent>> {
+        None
+    }
 }
 
 /// A single policy as an agent (the baselines of the report).
@@ -114,19 +122,39 @@ impl<P: Policy> SinglePolicyAgent<P> {
     }
 }
 
-impl<P: Policy> Agent for SinglePolicyAgent<P> {
-    fn num_candidates(&self) -> usize {
-        self.index + 1
+impl<P: Policy> SinglePolicyAgent<P> {
+    /// The policy.
+    pub fn policy(&self) -> &P {
+        &self.policy
     }
-    #[inline]
-    fn act(&mut self, obs: &[f64], action: &mut [f64], _rng: &mut Rng) -> Decision {
-        self.policy.act(obs, action);
+
+    /// The policy, shared.
+    pub fn policy_arc(&self) -> &Arc<P> {
+        &self.policy
+    }
+
+    /// What every step of this agent is and costs.
+    pub fn decision(&self) -> Decision {
         Decision {
             candidate: self.index,
             policy_flops: self.policy.flops(),
             selector_flops: 0,
             cost: self.cost,
         }
+    }
+}
+
+impl<P: Policy + 'static> Agent for SinglePolicyAgent<P> {
+    fn num_candidates(&self) -> usize {
+        self.index + 1
+    }
+    #[inline]
+    fn act(&mut self, obs: &[f64], action: &mut [f64], _rng: &mut Rng) -> Decision {
+        self.policy.act(obs, action);
+        self.decision()
+    }
+    fn batched(&self) -> Option<Box<dyn BatchAgent>> {
+        Some(self.batch())
     }
 }
 
@@ -161,12 +189,140 @@ pub struct MetaPolicy<S, P = Mlp> {
     set: Arc<PolicySet<P>>,
     costs: Arc<[f64]>,
     mode: SelectMode,
-    min_dwell: usize,
-    current: Option<usize>,
-    held: usize,
+    hold: Hold,
     buf: ForwardBuf,
     scores: Vec<f32>,
     probs: Vec<f32>,
+}
+
+/// When the selector runs: the hysteresis of a minimum dwell and the
+/// decision period, with the state of one episode. [`MetaPolicy`] keeps one;
+/// the batched rollouts of [`crate::vector`] keep one per lane, so both
+/// paths make the same choices.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::agent::Hold;
+/// // The selector runs every 2nd step; its choice is kept in between.
+/// let mut h = Hold::new(1, 2);
+/// let mut ran = Vec::new();
+/// for t in 0..5 {
+///     match h.held() {
+///         Some(c) => { assert_eq!(c, 7); ran.push(false) }
+///         None => { h.chose(7); ran.push(true) }
+///     }
+/// }
+/// assert_eq!(ran, [true, false, true, false, true]);
+/// h.begin_episode(); // a new episode asks the selector first
+/// assert_eq!(h.held(), None);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Hold {
+    min_dwell: usize,
+    period: usize,
+    current: Option<usize>,
+    held: usize,
+    t: usize,
+}
+
+impl Hold {
+    /// Choices kept at least `min_dwell` steps, the selector run only at
+    /// steps `t` (from 0 within the episode) that are multiples of
+    /// `period`. Values below 1 count as 1 (no hysteresis, every step).
+    pub fn new(min_dwell: usize, period: usize) -> Self {
+        Hold {
+            min_dwell: min_dwell.max(1),
+            period: period.max(1),
+            current: None,
+            held: 0,
+            t: 0,
+        }
+    }
+
+    /// The minimum dwell.
+    pub fn min_dwell(&self) -> usize {
+        self.min_dwell
+    }
+
+    /// The decision period.
+    pub fn period(&self) -> usize {
+        self.period
+    }
+
+    /// Forgets the episode's choice.
+    pub fn begin_episode(&mut self) {
+        self.current = None;
+        self.held = 0;
+        self.t = 0;
+    }
+
+    /// The step's held choice, if the selector does not run this step
+    /// (the step is counted); `None`: run the selector and call
+    /// [`Hold::chose`] with its choice.
+    #[inline]
+    pub fn held(&mut self) -> Option<usize> {
+        if let Some(c) = self.current
+            && (self.held < self.min_dwell || !self.t.is_multiple_of(self.period))
+        {
+            self.held += 1;
+            self.t += 1;
+            return Some(c);
+        }
+        None
+    }
+
+    /// Records the selector's choice `k` for this step.
+    #[inline]
+    pub fn chose(&mut self, k: usize) {
+        if self.current != Some(k) {
+            self.held = 1;
+        } else {
+            self.held += 1;
+        }
+        self.current = Some(k);
+        self.t += 1;
+    }
+}
+
+/// The choice `mode` makes from `scores`: the argmax, or for softmax a
+/// draw from `rng` (one `f32`) after dividing the scores by the temperature
+/// in place. `probs` is a scratch as long as `scores`. The one choice rule
+/// of [`MetaPolicy`] and the batched rollouts.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{SelectMode, agent::pick, rng::rng};
+/// let mut probs = [0.0f32; 3];
+/// assert_eq!(pick(SelectMode::Argmax, &mut [0.1, 2.0, 0.3], &mut probs, &mut rng(0)), 1);
+/// // A very low temperature: softmax is the argmax too.
+/// let cold = SelectMode::Softmax { temperature: 1e-3 };
+/// assert_eq!(pick(cold, &mut [0.1, 2.0, 0.3], &mut probs, &mut rng(0)), 1);
+/// ```
+#[inline]
+pub fn pick(mode: SelectMode, scores: &mut [f32], probs: &mut [f32], rng: &mut Rng) -> usize {
+    match mode {
+        SelectMode::Argmax => argmax(scores),
+        SelectMode::Softmax { temperature } => {
+            let t = temperature as f32;
+            for s in scores.iter_mut() {
+                *s /= t;
+            }
+            softmax(scores, probs);
+            let u: f32 = rng.random();
+            let mut acc = 0.0;
+            let mut pick = probs.len() - 1;
+            for (i, p) in probs.iter().enumerate() {
+                acc += p;
+                if u < acc {
+                    pick = i;
+                    break;
+                }
+            }
+            pick
+        }
+    }
 }
 
 impl<S: Selector, P: Policy> MetaPolicy<S, P> {
@@ -185,9 +341,7 @@ impl<S: Selector, P: Policy> MetaPolicy<S, P> {
             set,
             costs,
             mode,
-            min_dwell: 1,
-            current: None,
-            held: 0,
+            hold: Hold::new(1, 1),
             buf: ForwardBuf::default(),
             scores: vec![0.0; k],
             probs: vec![0.0; k],
@@ -211,8 +365,53 @@ impl<S: Selector, P: Policy> MetaPolicy<S, P> {
     /// # Ok::<(), caaps_core::CoreError>(())
     /// ```
     pub fn with_min_dwell(mut self, d: usize) -> Self {
-        self.min_dwell = d.max(1);
+        self.hold = Hold::new(d, self.hold.period());
         self
+    }
+
+    /// Runs the selector only every `k` steps of an episode (at steps 0,
+    /// k, 2k, ...; `k <= 1`: every step) and keeps its choice in between.
+    /// Only the steps at which it runs are charged its FLOPs.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use std::sync::Arc;
+    /// use caaps_core::{MetaPolicy, MlpSelector, PolicySet, RolloutSpec, SelectMode, run_episode};
+    /// use caaps_core::testing::{SignEnv, constant_policy};
+    /// let set = Arc::new(PolicySet::new(vec![("only".into(), constant_policy(&[], 1.0))])?);
+    /// let sel = MlpSelector::thesis(1, 1); // 2 * (1 * 4 + 4 * 1) = 16 FLOPs
+    /// let mut meta = MetaPolicy::new(sel, set, vec![1.0].into(), SelectMode::Argmax).with_decision_period(4);
+    /// let ep = run_episode(&mut SignEnv::new(), &mut meta, 0, &RolloutSpec::default(), None)?;
+    /// assert_eq!(ep.length, 20);
+    /// assert_eq!(ep.selector_flops, 5.0 * 16.0); // run at steps 0, 4, 8, 12, 16
+    /// # Ok::<(), caaps_core::CoreError>(())
+    /// ```
+    pub fn with_decision_period(mut self, k: usize) -> Self {
+        self.hold = Hold::new(self.hold.min_dwell(), k);
+        self
+    }
+
+    /// The minimum dwell and decision period in force.
+    pub fn hold(&self) -> Hold {
+        let mut h = self.hold;
+        h.begin_episode();
+        h
+    }
+
+    /// How scores become a choice.
+    pub fn mode(&self) -> SelectMode {
+        self.mode
+    }
+
+    /// The candidates' normalised costs.
+    pub fn costs(&self) -> &Arc<[f64]> {
+        &self.costs
+    }
+
+    /// The policy set, shared.
+    pub fn policy_set_arc(&self) -> &Arc<PolicySet<P>> {
+        &self.set
     }
 
     /// The selector.
@@ -246,53 +445,24 @@ impl<S: Selector, P: Policy> MetaPolicy<S, P> {
     /// ```
     #[inline]
     pub fn choose(&mut self, obs: &[f64], rng: &mut Rng) -> (usize, bool) {
-        if let Some(c) = self.current
-            && self.held < self.min_dwell
-        {
-            self.held += 1;
+        if let Some(c) = self.hold.held() {
             self.selector.observe(c, false);
             return (c, false);
         }
         self.selector.scores(obs, &mut self.buf, &mut self.scores);
-        let k = match self.mode {
-            SelectMode::Argmax => argmax(&self.scores),
-            SelectMode::Softmax { temperature } => {
-                let t = temperature as f32;
-                for s in self.scores.iter_mut() {
-                    *s /= t;
-                }
-                softmax(&self.scores, &mut self.probs);
-                let u: f32 = rng.random();
-                let mut acc = 0.0;
-                let mut pick = self.probs.len() - 1;
-                for (i, p) in self.probs.iter().enumerate() {
-                    acc += p;
-                    if u < acc {
-                        pick = i;
-                        break;
-                    }
-                }
-                pick
-            }
-        };
-        if self.current != Some(k) {
-            self.held = 1;
-        } else {
-            self.held += 1;
-        }
-        self.current = Some(k);
+        let k = pick(self.mode, &mut self.scores, &mut self.probs, rng);
+        self.hold.chose(k);
         self.selector.observe(k, true);
         (k, true)
     }
 }
 
-impl<S: Selector, P: Policy> Agent for MetaPolicy<S, P> {
+impl<S: Selector + Clone + 'static, P: Policy + 'static> Agent for MetaPolicy<S, P> {
     fn num_candidates(&self) -> usize {
         self.set.len()
     }
     fn begin_episode(&mut self, _rng: &mut Rng) {
-        self.current = None;
-        self.held = 0;
+        self.hold.begin_episode();
         self.selector.begin_episode();
     }
     #[inline]
@@ -306,5 +476,8 @@ impl<S: Selector, P: Policy> Agent for MetaPolicy<S, P> {
             selector_flops: if ran { self.selector.flops() } else { 0 },
             cost: self.costs[k],
         }
+    }
+    fn batched(&self) -> Option<Box<dyn BatchAgent>> {
+        Some(self.batch())
     }
 }

@@ -28,6 +28,7 @@
 //! See ARCHITECTURE.md at the workspace root for the data flow.
 
 pub mod agent;
+pub mod bench;
 pub mod config;
 pub mod cost;
 pub mod digest;
@@ -50,6 +51,7 @@ pub mod streams;
 pub mod testing;
 pub mod trained_with;
 pub mod trainer;
+pub mod vector;
 
 pub use agent::{Agent, Decision, MetaPolicy, SinglePolicyAgent};
 pub use config::{ConfigError, ConfigReason};
@@ -77,4 +79,7 @@ pub use trained_with::{FieldDiff, TrainedWith};
 pub use trainer::{
     Executor, JsonlObserver, LogObserver, Metrics, Observer, Progress, ProgressObserver, RunOutput,
     RunRecord, Termination, Trainer, write_atomic, write_json_atomic,
+};
+pub use vector::{
+    BatchAgent, BatchEpisode, Execution, MetaBatch, VecEnv, evaluate_with, run_batch,
 };

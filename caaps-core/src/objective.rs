@@ -21,6 +21,7 @@ use crate::policy_set::PolicySet;
 use crate::rng::derive_seed;
 use crate::rollout::{RolloutSpec, run_episode};
 use crate::selector::{MlpSelector, SelectMode};
+use crate::vector::{BatchAgent, BatchEpisode, Execution, MetaBatch, VecEnv, run_batch};
 
 /// Seed stream for the episodes of one fitness evaluation.
 use crate::streams::OBJECTIVE_ROLLOUT as STREAM_ROLLOUT;
@@ -55,6 +56,60 @@ pub trait Objective: Sync {
     /// The implementation's; errors of another crate travel as
     /// [`CoreError::External`].
     fn fitness(&self, params: &[f64], seed: u64) -> Result<f64>;
+    /// Fitness of several members at once (`seeds[i]` is member `i`'s),
+    /// each what [`Objective::fitness`] gives it: an objective that can
+    /// share work between members (the batched rollouts of
+    /// [`RolloutObjective`]) overrides it. The default calls `fitness`
+    /// member by member.
+    ///
+    /// # Errors
+    ///
+    /// The first member's error, as [`Objective::fitness`].
+    fn fitness_batch(&self, params: &[Vec<f64>], seeds: &[u64]) -> Result<Vec<f64>> {
+        params
+            .iter()
+            .zip(seeds)
+            .map(|(p, s)| self.fitness(p, *s))
+            .collect()
+    }
+    /// How many members [`Objective::fitness_batch`] wants at once to
+    /// share its work well (1, the default: no sharing). The evaluators
+    /// hand out chunks of at most this many members; the numbers do not
+    /// depend on it.
+    fn batch_hint(&self) -> usize {
+        1
+    }
+}
+
+/// Fitness of `population` in chunks of at most `objective.batch_hint()`
+/// members (fewer when there are few members for `workers` threads), in
+/// population order; `each` maps the chunks (serially or in parallel).
+fn chunked(
+    objective: &dyn Objective,
+    population: &[Vec<f64>],
+    seeds: &[u64],
+    workers: usize,
+    parallel: bool,
+) -> Result<Vec<f64>> {
+    let hint = objective.batch_hint().max(1);
+    let chunk = hint
+        .min(population.len().div_ceil(4 * workers.max(1)))
+        .max(1);
+    let parts: Vec<Vec<f64>> = if parallel {
+        population
+            .par_chunks(chunk)
+            .zip(seeds.par_chunks(chunk))
+            .with_max_len(1)
+            .map(|(p, s)| objective.fitness_batch(p, s))
+            .collect::<Result<_>>()?
+    } else {
+        population
+            .chunks(chunk)
+            .zip(seeds.chunks(chunk))
+            .map(|(p, s)| objective.fitness_batch(p, s))
+            .collect::<Result<_>>()?
+    };
+    Ok(parts.into_iter().flatten().collect())
 }
 
 /// An objective from a closure, for test functions and users' own problems.
@@ -161,11 +216,7 @@ impl Evaluator for SerialEvaluator {
         seeds: &[u64],
     ) -> Result<Vec<f64>> {
         check_pop(objective, population, seeds)?;
-        population
-            .iter()
-            .zip(seeds)
-            .map(|(p, s)| objective.fitness(p, *s))
-            .collect()
+        chunked(objective, population, seeds, 1, false)
     }
     fn workers(&self) -> usize {
         1
@@ -239,12 +290,13 @@ impl Evaluator for RayonEvaluator {
     ) -> Result<Vec<f64>> {
         check_pop(objective, population, seeds)?;
         let run = || {
-            population
-                .par_iter()
-                .zip(seeds.par_iter())
-                .with_max_len(1)
-                .map(|(p, s)| objective.fitness(p, *s))
-                .collect::<Result<Vec<f64>>>()
+            chunked(
+                objective,
+                population,
+                seeds,
+                rayon::current_num_threads(),
+                true,
+            )
         };
         match &self.pool {
             Some(pool) => pool.install(run),
@@ -310,6 +362,17 @@ pub trait AgentFactory: Send + Sync {
     /// The implementation's, typically [`CoreError::Dimension`] for a
     /// `params` that is not [`AgentFactory::num_params`] long.
     fn build(&self, params: &[f64]) -> Result<Box<dyn Agent>>;
+    /// The agents of several parameter vectors as one batched agent, group
+    /// `i` acting as `build(&params[i])` would ([`crate::vector`]); `None`
+    /// (the default) when the factory has no batched twin, and the
+    /// rollouts go one episode at a time.
+    ///
+    /// # Errors
+    ///
+    /// As [`AgentFactory::build`].
+    fn build_batch(&self, _params: &[Vec<f64>]) -> Result<Option<Box<dyn BatchAgent>>> {
+        Ok(None)
+    }
 }
 
 /// Makes [`MetaPolicy`]s with an [`MlpSelector`] of a fixed shape over a
@@ -328,6 +391,7 @@ pub trait AgentFactory: Send + Sync {
 ///     costs: vec![0.5, 1.0].into(),
 ///     mode: SelectMode::Argmax,
 ///     min_dwell: 1,
+///     decision_period: 1,
 /// };
 /// assert_eq!(factory.num_params(), 2 + 2);
 /// let mut meta = factory.meta_policy(&[1.0, -1.0, 0.0, 0.0])?; // scores (x, -x)
@@ -347,6 +411,8 @@ pub struct SelectorFactory {
     pub mode: SelectMode,
     /// Minimum number of steps a choice is kept.
     pub min_dwell: usize,
+    /// The selector runs every this many steps ([`MetaPolicy::with_decision_period`]).
+    pub decision_period: usize,
 }
 
 impl SelectorFactory {
@@ -374,7 +440,8 @@ impl SelectorFactory {
             self.costs.clone(),
             self.mode,
         )
-        .with_min_dwell(self.min_dwell))
+        .with_min_dwell(self.min_dwell)
+        .with_decision_period(self.decision_period))
     }
 }
 
@@ -384,6 +451,20 @@ impl AgentFactory for SelectorFactory {
     }
     fn build(&self, params: &[f64]) -> Result<Box<dyn Agent>> {
         Ok(Box::new(self.meta_policy(params)?))
+    }
+    fn build_batch(&self, params: &[Vec<f64>]) -> Result<Option<Box<dyn BatchAgent>>> {
+        let selectors = params
+            .iter()
+            .map(|p| self.selector(p))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Some(Box::new(MetaBatch::new(
+            selectors,
+            self.set.clone(),
+            self.costs.clone(),
+            self.mode,
+            self.min_dwell,
+            self.decision_period,
+        )?)))
     }
 }
 
@@ -456,6 +537,8 @@ pub struct SelectorTask {
     pub spec: RolloutSpec,
     /// Episodes per fitness evaluation.
     pub rollouts: usize,
+    /// Batched or one-at-a-time rollouts (the same numbers).
+    pub execution: Execution,
 }
 
 impl SelectorTask {
@@ -531,9 +614,11 @@ impl SelectorTask {
                 costs: costs.p.into(),
                 mode: SelectMode::Argmax,
                 min_dwell: 1,
+                decision_period: 1,
             },
             spec,
             rollouts,
+            execution: Execution::default(),
         })
     }
 
@@ -552,6 +637,7 @@ impl SelectorTask {
             factory: Arc::new(f),
             spec: self.spec,
             rollouts: self.rollouts,
+            execution: self.execution,
         }
     }
 }
@@ -577,6 +663,7 @@ impl SelectorTask {
 ///     costs: vec![0.5, 1.0].into(),
 ///     mode: SelectMode::Argmax,
 ///     min_dwell: 1,
+///     decision_period: 1,
 /// };
 /// let spec = RolloutSpec { w: 1.0, gamma: 1.0, ..RolloutSpec::default() };
 /// let obj = RolloutObjective::new(sign_registry().maker("Sign-v0")?, Arc::new(factory), spec, 4)?;
@@ -593,6 +680,7 @@ pub struct RolloutObjective {
     factory: Arc<dyn AgentFactory>,
     spec: RolloutSpec,
     rollouts: usize,
+    execution: Execution,
 }
 
 impl RolloutObjective {
@@ -631,7 +719,45 @@ impl RolloutObjective {
             factory,
             spec,
             rollouts,
+            execution: Execution::default(),
         })
+    }
+
+    /// Runs the rollouts as `execution` says (batched by default).
+    ///
+    /// # Errors
+    ///
+    /// [`CoreError::Config`] for an invalid `execution`.
+    ///
+    /// # Examples
+    ///
+    /// The two paths give the same fitness, to the bit:
+    ///
+    /// ```
+    /// use std::sync::Arc;
+    /// use caaps_core::{CostModel, Execution, Objective, PolicySet, RolloutSpec, SelectMode, SelectorTask};
+    /// use caaps_core::testing::{constant_policy, sign_registry};
+    /// let (plus, minus) = (constant_policy(&[8], 1.0), constant_policy(&[8], -1.0));
+    /// let set = Arc::new(PolicySet::new(vec![("+1".into(), plus), ("-1".into(), minus)])?);
+    /// let (reg, spec) = (sign_registry(), RolloutSpec { w: 0.5, ..RolloutSpec::default() });
+    /// let task = SelectorTask::new(&reg, "Sign-v0", set, &CostModel::Thesis, spec, 4, None)?;
+    /// let batched = task.objective(SelectMode::Argmax);
+    /// let serial = batched.clone().with_execution(Execution::one_at_a_time())?;
+    /// let pop: Vec<Vec<f64>> = (0..6).map(|i| vec![0.1 * i as f64; task.num_params()]).collect();
+    /// let seeds: Vec<u64> = (0..6).collect();
+    /// assert_eq!(batched.fitness_batch(&pop, &seeds)?, serial.fitness_batch(&pop, &seeds)?);
+    /// assert_eq!(batched.fitness_batch(&pop, &seeds)?[2], serial.fitness(&pop[2], 2)?);
+    /// # Ok::<(), caaps_core::CoreError>(())
+    /// ```
+    pub fn with_execution(mut self, execution: Execution) -> Result<Self> {
+        execution.validate()?;
+        self.execution = execution;
+        Ok(self)
+    }
+
+    /// How the rollouts run.
+    pub fn execution(&self) -> &Execution {
+        &self.execution
     }
 
     /// The rollout settings.
@@ -666,5 +792,55 @@ impl Objective for RolloutObjective {
                 run_episode(env.as_mut(), agent.as_mut(), s, &self.spec, None)?.augmented_return;
         }
         Ok(total / self.rollouts as f64)
+    }
+    fn fitness_batch(&self, params: &[Vec<f64>], seeds: &[u64]) -> Result<Vec<f64>> {
+        let batch = if self.execution.batched {
+            self.factory.build_batch(params)?
+        } else {
+            None
+        };
+        let Some(mut agent) = batch else {
+            return params
+                .iter()
+                .zip(seeds)
+                .map(|(p, s)| self.fitness(p, *s))
+                .collect();
+        };
+        let n = self.rollouts;
+        let episodes: Vec<BatchEpisode> = seeds
+            .iter()
+            .enumerate()
+            .flat_map(|(group, &seed)| {
+                (0..n).map(move |j| BatchEpisode {
+                    group,
+                    seed: derive_seed(seed, STREAM_ROLLOUT, j as u64),
+                })
+            })
+            .collect();
+        let mut envs = VecEnv::new(self.maker.clone());
+        let stats = run_batch(
+            &mut envs,
+            agent.as_mut(),
+            &episodes,
+            &self.spec,
+            self.execution.lanes,
+        )?;
+        Ok(stats
+            .chunks(n)
+            .map(|member| {
+                let mut total = 0.0;
+                for e in member {
+                    total += e.augmented_return;
+                }
+                total / n as f64
+            })
+            .collect())
+    }
+    fn batch_hint(&self) -> usize {
+        if self.execution.batched {
+            self.execution.lanes.div_ceil(self.rollouts).max(1)
+        } else {
+            1
+        }
     }
 }

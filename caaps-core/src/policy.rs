@@ -3,7 +3,8 @@
 
 use std::cell::RefCell;
 
-use crate::mlp::{ForwardBuf, Mlp};
+use crate::math::argmax;
+use crate::mlp::{BatchBuf, ForwardBuf, Head, Mlp};
 
 /// A deterministic control policy.
 ///
@@ -36,10 +37,52 @@ pub trait Policy: Send + Sync {
     fn flops(&self) -> u64;
     /// Writes the action for `obs` into `action`.
     fn act(&self, obs: &[f64], action: &mut [f64]);
+    /// Writes the actions of a batch: `obs` is `n x obs_dim` and `actions`
+    /// `n x action_dim`, both row-major, with `n = actions.len() /
+    /// action_dim`. Row `r` must be what [`Policy::act`] writes for row `r`
+    /// (the batched rollouts of [`crate::vector`] rely on it to give the
+    /// numbers of the one-at-a-time path). The default calls `act` row by
+    /// row; [`Mlp`] runs every layer once over the whole batch.
+    ///
+    /// # Panics
+    ///
+    /// If `actions` is not a whole number of rows, or `obs` is not as many
+    /// rows of `obs_dim`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{Activation, Head, Mlp, Policy, rng::rng};
+    /// let mut net = Mlp::new(3, &[64, 64], 1, Activation::Tanh, Head::Gaussian);
+    /// net.init_normal(&mut rng(0));
+    /// let obs: Vec<f64> = (0..5 * 3).map(|k| (k as f64).cos()).collect();
+    /// let mut batch = [0.0; 5];
+    /// net.act_batch(&obs, &mut batch);
+    /// let mut one = [0.0];
+    /// net.act(&obs[6..9], &mut one);
+    /// assert_eq!(batch[2].to_bits(), one[0].to_bits()); // row 2, to the bit
+    /// ```
+    fn act_batch(&self, obs: &[f64], actions: &mut [f64]) {
+        let (d, a) = (self.obs_dim(), self.action_dim());
+        if a == 0 {
+            return;
+        }
+        assert_eq!(
+            actions.len() % a,
+            0,
+            "act_batch: actions is not n x action_dim"
+        );
+        let n = actions.len() / a;
+        assert_eq!(obs.len(), n * d, "act_batch: obs is not n x obs_dim");
+        for (r, out) in actions.chunks_exact_mut(a).enumerate() {
+            self.act(&obs[r * d..(r + 1) * d], out);
+        }
+    }
 }
 
 thread_local! {
     static SCRATCH: RefCell<(ForwardBuf, Vec<f32>)> = RefCell::new((ForwardBuf::default(), Vec::new()));
+    static BATCH_SCRATCH: RefCell<(BatchBuf, Vec<f32>)> = RefCell::new((BatchBuf::default(), Vec::new()));
 }
 
 impl Policy for Mlp {
@@ -59,6 +102,41 @@ impl Policy for Mlp {
                 out.resize(self.out_dim(), 0.0);
             }
             self.act_with(obs, buf, &mut out[..self.out_dim()], action);
+        })
+    }
+    fn act_batch(&self, obs: &[f64], actions: &mut [f64]) {
+        let (d, a, o) = (self.obs_dim(), Mlp::action_dim(self), self.out_dim());
+        if a == 0 || o == 0 {
+            return;
+        }
+        assert_eq!(
+            actions.len() % a,
+            0,
+            "act_batch: actions is not n x action_dim"
+        );
+        let n = actions.len() / a;
+        assert_eq!(obs.len(), n * d, "act_batch: obs is not n x obs_dim");
+        BATCH_SCRATCH.with(|s| {
+            let (buf, out) = &mut *s.borrow_mut();
+            if out.len() < n * o {
+                out.resize(n * o, 0.0);
+            }
+            let out = &mut out[..n * o];
+            self.forward_batch(obs, buf, out);
+            match self.head() {
+                Head::Categorical => {
+                    for (act, row) in actions.iter_mut().zip(out.chunks_exact(o)) {
+                        *act = argmax(row) as f64;
+                    }
+                }
+                _ => {
+                    for (act, row) in actions.chunks_exact_mut(a).zip(out.chunks_exact(o)) {
+                        for (x, y) in act.iter_mut().zip(row) {
+                            *x = *y as f64;
+                        }
+                    }
+                }
+            }
         })
     }
 }

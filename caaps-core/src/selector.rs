@@ -9,7 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CoreError, Result};
-use crate::mlp::{Activation, ForwardBuf, Head, Mlp};
+use crate::mlp::{Activation, BatchBuf, ForwardBuf, Head, Mlp};
 use crate::normalizer::RunningNorm;
 
 /// How scores become a choice.
@@ -82,6 +82,51 @@ pub trait Selector: Send + Sync {
     /// not while a minimum dwell holds the choice), so that a stateful
     /// selector can account for what was spent. The default does nothing.
     fn observe(&mut self, _chosen: usize, _ran: bool) {}
+    /// Whether the selector keeps no per-episode state, so that one value
+    /// may score the rows of many episodes at once ([`Selector::scores_batch`]
+    /// in the batched rollouts of [`crate::vector`]). The default, `false`,
+    /// is always safe: a selector that says `false` gets a copy of its own
+    /// per episode there and is scored one row at a time. Say `true` only if
+    /// [`Selector::begin_episode`] and [`Selector::observe`] change nothing.
+    fn stateless(&self) -> bool {
+        false
+    }
+    /// Writes the scores of a batch: `obs` is `n x obs_dim` and `scores`
+    /// `n x K`, both row-major (`n = scores.len() / K`). Row `r` must be
+    /// what [`Selector::scores`] writes for row `r`. Only called on a
+    /// [`Selector::stateless`] selector. The default calls `scores` row by
+    /// row.
+    ///
+    /// # Panics
+    ///
+    /// If `scores` is not a whole number of rows of `K`.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{BatchBuf, ForwardBuf, MlpSelector, Selector, rng::rng};
+    /// let mut net = MlpSelector::thesis(3, 4).net().clone();
+    /// net.init_normal(&mut rng(5));
+    /// let sel = MlpSelector::from_mlp(net)?;
+    /// let obs: Vec<f64> = (0..6 * 3).map(|k| (k as f64 * 0.7).sin()).collect();
+    /// let mut batch = vec![0.0f32; 6 * 4];
+    /// sel.scores_batch(&obs, &mut BatchBuf::default(), &mut batch);
+    /// let mut one = [0.0f32; 4];
+    /// sel.scores(&obs[9..12], &mut ForwardBuf::default(), &mut one);
+    /// assert_eq!(batch[12..16], one); // row 3
+    /// # Ok::<(), caaps_core::CoreError>(())
+    /// ```
+    fn scores_batch(&self, obs: &[f64], _buf: &mut BatchBuf, scores: &mut [f32]) {
+        let (d, k) = (self.obs_dim(), self.num_candidates());
+        if k == 0 {
+            return;
+        }
+        assert_eq!(scores.len() % k, 0, "scores_batch: scores is not n x K");
+        let mut one = ForwardBuf::default();
+        for (r, row) in scores.chunks_exact_mut(k).enumerate() {
+            self.scores(&obs[r * d..(r + 1) * d], &mut one, row);
+        }
+    }
 }
 
 /// The thesis selector: a one-hidden-layer tanh MLP.
@@ -206,6 +251,12 @@ impl Selector for MlpSelector {
     #[inline]
     fn scores(&self, obs: &[f64], buf: &mut ForwardBuf, scores: &mut [f32]) {
         self.net.forward(obs, buf, scores)
+    }
+    fn stateless(&self) -> bool {
+        true
+    }
+    fn scores_batch(&self, obs: &[f64], buf: &mut BatchBuf, scores: &mut [f32]) {
+        self.net.forward_batch(obs, buf, scores)
     }
 }
 

@@ -43,7 +43,14 @@ pub const MAX_COUNT: u64 = 1_000_000_000;
 pub const MEMORY_LIMIT: f64 = 16.0 * 1024.0 * 1024.0 * 1024.0;
 
 /// Keys of integer values that are not sizes (seeds, flags, dwell).
-const NOT_SIZES: &[&str] = &["seed", "seeds", "validation_seed", "test_seed", "min_dwell"];
+const NOT_SIZES: &[&str] = &[
+    "seed",
+    "seeds",
+    "validation_seed",
+    "test_seed",
+    "min_dwell",
+    "decision_period",
+];
 
 /// Keys whose values are lists of hidden widths (or one list).
 const WIDTH_KEYS: &[&str] = &[
@@ -93,6 +100,14 @@ pub struct ExperimentConfig {
     /// Evaluation of baselines and meta-policies.
     #[serde(default)]
     pub evaluation: EvaluationConfig,
+    /// How rollouts run (batched by default): changes the speed, never the
+    /// numbers, so it is not part of what a trained model depends on.
+    #[serde(default, skip_serializing_if = "is_default_execution")]
+    pub execution: caaps_core::Execution,
+}
+
+fn is_default_execution(e: &caaps_core::Execution) -> bool {
+    *e == caaps_core::Execution::default()
 }
 
 /// Where the candidates come from.
@@ -146,6 +161,11 @@ pub enum SelectorConfig {
         /// Keep every choice at least this many steps (hysteresis; 1: off).
         #[serde(default = "one")]
         min_dwell: usize,
+        /// Run the selector only every this many steps and keep its choice
+        /// in between (1: every step); only the steps at which it runs are
+        /// charged its FLOPs.
+        #[serde(default = "one", skip_serializing_if = "is_one")]
+        decision_period: usize,
     },
     /// Cascade: candidates in cost order, a gate after each stage decides
     /// to act or escalate (caaps-cascade); one cascade per `w`, trained by
@@ -182,10 +202,24 @@ impl SelectorConfig {
             _ => 1,
         }
     }
+
+    /// Decision period of the plain selector (1 for the variants).
+    pub fn decision_period(&self) -> usize {
+        match self {
+            SelectorConfig::Mlp {
+                decision_period, ..
+            } => *decision_period,
+            _ => 1,
+        }
+    }
 }
 
 fn one() -> usize {
     1
+}
+
+fn is_one(n: &usize) -> bool {
+    *n == 1
 }
 
 impl Default for SelectorConfig {
@@ -193,6 +227,7 @@ impl Default for SelectorConfig {
         SelectorConfig::Mlp {
             hidden: None,
             min_dwell: 1,
+            decision_period: 1,
         }
     }
 }
@@ -403,11 +438,43 @@ impl ExperimentConfig {
     }
 
     /// Checks what serde cannot: values and their combinations.
+    ///
+    /// # Examples
+    ///
+    /// The execution switch and the decision period:
+    ///
+    /// ```
+    /// use caaps::experiment::ExperimentConfig;
+    /// let base = r#"
+    /// name = "t"
+    /// env = "Pendulum-v1"
+    /// [policies]
+    /// shapes = [[]]
+    /// [policies.trainer]
+    /// kind = "ppo"
+    /// [trainer]
+    /// kind = "cem"
+    /// [objective]
+    /// w = [1.0]
+    /// "#;
+    /// let cfg = ExperimentConfig::from_toml(&format!("{base}[execution]\nbatched = false\n"), "t")?;
+    /// assert!(!cfg.execution.batched);
+    /// // The message's chain names the key.
+    /// let refusal = |text: &str| format!("{:#}", anyhow::Error::from(ExperimentConfig::from_toml(text, "t").unwrap_err()));
+    /// let e = refusal(&format!("{base}[execution]\nlanes = 0\n"));
+    /// assert!(e.contains("`execution`: invalid config value for `lanes`"), "{e}");
+    /// let period = |k: u32| format!("{base}[selector]\nkind = \"mlp\"\ndecision_period = {k}\n");
+    /// assert_eq!(ExperimentConfig::from_toml(&period(4), "t")?.selector.decision_period(), 4);
+    /// let e = refusal(&period(0));
+    /// assert!(e.contains("selector.decision_period"), "{e}");
+    /// # Ok::<(), caaps::experiment::ExperimentError>(())
+    /// ```
     pub fn validate(&self) -> Result<()> {
         if self.name.trim().is_empty() {
             refuse!("name", "must not be empty");
         }
         self.check_sizes()?;
+        self.execution.validate().map_err(at_key("execution"))?;
         let p = &self.policies;
         match (p.files.is_empty(), &p.trainer) {
             (true, None) => refuse!("policies", "give either `files` or a `trainer`"),
@@ -505,8 +572,13 @@ impl ExperimentConfig {
             }
         }
         match &self.selector {
-            SelectorConfig::Mlp { hidden, min_dwell } => {
+            SelectorConfig::Mlp {
+                hidden,
+                min_dwell,
+                decision_period,
+            } => {
                 check::at_least_one("selector.min_dwell", *min_dwell)?;
+                check::at_least_one("selector.decision_period", *decision_period)?;
                 if let Some(h) = hidden {
                     check::hidden_widths("selector.hidden", h)?;
                 }

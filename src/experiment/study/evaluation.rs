@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use caaps_core::model::load_policy;
 use caaps_core::{
     Agent, EvalReport, MetaPolicy, PolicySet, RolloutSpec, SelectMode, SinglePolicyAgent,
-    StepRecord, evaluate, run_episode, write_json_atomic,
+    StepRecord, evaluate_with, run_episode, write_json_atomic,
 };
 
 use super::Study;
@@ -241,10 +241,15 @@ impl Study {
     ) -> Result<Vec<AgentMaker>> {
         let mut out: Vec<AgentMaker> = Vec::new();
         match &self.cfg.selector {
-            SelectorConfig::Mlp { min_dwell, .. } => {
+            SelectorConfig::Mlp {
+                min_dwell,
+                decision_period,
+                ..
+            } => {
                 for w in points {
                     let sel = self.selector(*w)?;
-                    let (set, costs, d) = (set.clone(), costs.clone(), *min_dwell);
+                    let (set, costs, d, k) =
+                        (set.clone(), costs.clone(), *min_dwell, *decision_period);
                     out.push(Box::new(move || {
                         Ok(Box::new(
                             MetaPolicy::new(
@@ -253,7 +258,8 @@ impl Study {
                                 costs.clone(),
                                 SelectMode::Argmax,
                             )
-                            .with_min_dwell(d),
+                            .with_min_dwell(d)
+                            .with_decision_period(k),
                         ) as Box<dyn Agent>)
                     }));
                 }
@@ -326,8 +332,8 @@ impl Study {
         };
         let both = |make: &(dyn Fn() -> caaps_core::Result<Box<dyn Agent>> + Sync)| -> Result<(EvalReport, EvalReport)> {
             Ok((
-                evaluate(&maker, make, &val_seeds, &spec)?,
-                evaluate(&maker, make, &test_seeds, &spec)?,
+                evaluate_with(&maker, make, &val_seeds, &spec, &self.cfg.execution)?,
+                evaluate_with(&maker, make, &test_seeds, &spec, &self.cfg.execution)?,
             ))
         };
         let timing_obs =

@@ -48,6 +48,8 @@ impl Study {
             hidden,
         )?;
         task.factory.min_dwell = min_dwell;
+        task.factory.decision_period = self.cfg.selector.decision_period();
+        task.execution = self.cfg.execution;
         Ok(task)
     }
 
