@@ -23,7 +23,8 @@
 //! `scripts/setup-peers.sh`, `../peers-venv/bin/python` from the workspace
 //! root; script `CAAPS_PEER_SCRIPT`, default
 //! `scripts/peers/caaps_numpy_peer.py`), its steps per second and the
-//! ratio. `CEM_BENCH_FULL=1` also runs the whole 100-epoch Table A.2
+//! ratio. `CEM_BENCH_ONLY=batched` (or `one`) runs one path alone and
+//! stops there (for a profiler). `CEM_BENCH_FULL=1` also runs the whole 100-epoch Table A.2
 //! training through `Executor` on 2 threads (about a minute on an idle
 //! 2-core machine).
 
@@ -197,8 +198,14 @@ fn main() {
         ("one at a time", Execution::one_at_a_time()),
         ("batched", Execution::default()),
     ];
+    // `CEM_BENCH_ONLY=batched` (or `one`) measures one path alone (for a
+    // profiler); the comparisons below then need both and are skipped.
+    let only = std::env::var("CEM_BENCH_ONLY").ok();
     let mut results = Vec::new();
     for (label, exec) in paths {
+        if only.as_deref().is_some_and(|o| !label.starts_with(o)) {
+            continue;
+        }
         let obj = obj.clone().with_execution(exec).expect("execution");
         for threads in [1usize, 2] {
             eprintln!("{label}, {threads} thread(s):");
@@ -216,6 +223,9 @@ fn main() {
             );
             results.push((label, threads, own, eval, t.state));
         }
+    }
+    if only.is_some() {
+        return;
     }
     for r in &results[1..] {
         assert_eq!(

@@ -5,11 +5,16 @@
 //! `f32::tanh` calls libm one element at a time; a `[64, 64, 64]` policy
 //! needs 192 of them per step, which would cost more than the matrix
 //! products (the forward pass per shape: docs/RESULTS.md, "MLP forward pass
-//! per shape"). [`tanh_inplace`] evaluates an odd Taylor
-//! polynomial near zero and `(1 - e) / (1 + e)` with `e = exp(-2|x|)`
-//! elsewhere, with a branch-free `exp` (Cody-Waite range reduction and a
-//! degree-7 polynomial), so LLVM vectorises it. Maximum absolute error
-//! against `f64::tanh` is below 4e-7 (tested).
+//! per shape"). [`fast_tanh`] is a rational function, `x P(x^2) / Q(x^2)`
+//! with `P` and `Q` of degree 4 in `x^2` (`P(0) = Q(0) = 1`, so the slope at
+//! 0 is exact), fitted by this project (iteratively reweighted least squares
+//! towards the minimax error on `[0, 9]`), on an argument clamped to
+//! `[-9, 9]` and a result clamped to `[-1, 1]`: eight FMAs, a product and a
+//! division, which LLVM vectorises over eight lanes. Maximum absolute error
+//! against `f64::tanh` below 3.6e-7 and against `f32::tanh` below 4e-7
+//! (tested on a grid of 240 000 points), odd down to the zero's sign, NaN in
+//! NaN out. It replaced an `exp`-based form (error 4e-7), being 3.0x to 3.3x
+//! faster per value (docs/RESULTS.md, "Batched rollouts").
 
 /// `tanh` of one `f32`, vectorisable when called in a loop.
 ///
@@ -25,39 +30,15 @@
 /// ```
 #[inline(always)]
 pub fn fast_tanh(x: f32) -> f32 {
-    let a = x.abs().min(9.0);
-    // exp(-2a) by range reduction: -2a = n ln2 + r, |r| <= ln2 / 2.
-    let y = -2.0 * a;
-    const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: rounds to nearest integer
-    // t holds n in its low mantissa bits: 1.5 * 2^23 + n, exactly.
-    let t = y * LOG2E + MAGIC;
-    let n = t - MAGIC;
-    const LN2_HI: f32 = 0.693_359_4;
-    const LN2_LO: f32 = -2.121_944_4e-4;
-    let r = (y - n * LN2_HI) - n * LN2_LO;
+    // Beyond 9, tanh is 1 to within f32's half ulp of 1 (3e-8).
+    let x = x.clamp(-9.0, 9.0);
+    let x2 = x * x;
     let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (1.0 / 6.0
-                    + r * (1.0 / 24.0
-                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
-    // 2^n from the bits of t: no float-to-int conversion, whose saturating
-    // semantics would keep LLVM from vectorising the loop.
-    let scale = f32::from_bits(t.to_bits().wrapping_sub(0x4B40_0000).wrapping_add(127) << 23);
-    let e = p * scale;
-    let big = (1.0 - e) / (1.0 + e);
-    // Odd Taylor series of tanh for |x| < 0.4, where 1 - e would cancel.
-    let a2 = a * a;
-    let small = a
-        * (1.0
-            + a2 * (-1.0 / 3.0
-                + a2 * (2.0 / 15.0
-                    + a2 * (-17.0 / 315.0
-                        + a2 * (62.0 / 2835.0
-                            + a2 * (-1382.0 / 155_925.0 + a2 * (21_844.0 / 6_081_075.0)))))));
-    let t = if a < 0.4 { small } else { big };
-    t.copysign(x)
+        + x2 * (0.133_803_26
+            + x2 * (0.003_494_768_6 + x2 * (2.059_624_4e-5 + x2 * 1.333_826_3e-8)));
+    let q =
+        1.0 + x2 * (0.467_136_44 + x2 * (0.025_873_832 + x2 * (3.284_321e-4 + x2 * 7.769_546e-7)));
+    (x * p / q).clamp(-1.0, 1.0)
 }
 
 /// Applies [`fast_tanh`] to every element.
@@ -74,9 +55,8 @@ pub fn fast_tanh(x: f32) -> f32 {
 pub fn tanh_inplace(x: &mut [f32]) {
     // Blocks of 32 (four 8-lane vectors side by side): each element's
     // arithmetic is that of `fast_tanh`, to the bit (tested), but the four
-    // vectors' long dependency chains (two Horner polynomials and a
-    // division) can overlap; measured 7% faster than one vector at a time
-    // (docs/RESULTS.md, "Batched forward: the roofline").
+    // vectors' dependency chains (two Horner polynomials and a division)
+    // can overlap.
     let mut blocks = x.chunks_exact_mut(32);
     for blk in &mut blocks {
         let blk: &mut [f32; 32] = blk.try_into().expect("block of 32");
@@ -550,7 +530,19 @@ mod tests {
             worst = worst.max(e);
             x += 1e-3;
         }
-        assert!(worst < 4e-7, "max abs error {worst}");
+        assert!(worst < 3.6e-7, "max abs error {worst}");
+        // Against f32's own tanh (libm, correctly rounded to within an ulp).
+        let mut worst32 = 0.0f32;
+        let mut x = -12.0f32;
+        while x < 12.0 {
+            worst32 = worst32.max((fast_tanh(x) - x.tanh()).abs());
+            x += 1e-4;
+        }
+        assert!(worst32 < 4e-7, "max abs error against f32::tanh {worst32}");
+        // Never outside [-1, 1], saturated far out, NaN kept.
+        assert!((-200..=200).all(|k| fast_tanh(k as f32 * 0.1).abs() <= 1.0));
+        assert_eq!((fast_tanh(50.0), fast_tanh(-1e30)), (1.0, -1.0));
+        assert!(fast_tanh(f32::NAN).is_nan());
         assert_eq!(fast_tanh(0.0), 0.0);
         assert!(fast_tanh(-0.0).is_sign_negative());
         // tiny arguments keep their relative accuracy

@@ -48,6 +48,7 @@ pub enum SelectMode {
 /// use std::sync::Arc;
 /// use caaps_core::{ForwardBuf, MetaPolicy, PolicySet, RolloutSpec, SelectMode, Selector, run_episode};
 /// use caaps_core::testing::{SignEnv, constant_policy};
+/// #[derive(Clone)]
 /// struct BySign; // candidate 0 (+1) exactly when x > 0
 /// impl Selector for BySign {
 ///     fn obs_dim(&self) -> usize { 1 }

@@ -45,11 +45,11 @@ use crate::streams::ROLLOUT_AGENT;
 ///
 /// ```
 /// use caaps_core::vector::Execution;
-/// let e: Execution = toml::from_str("batched = false").unwrap();
+/// let e: Execution = serde_json::from_str(r#"{"batched": false}"#).unwrap();
 /// assert_eq!(e, Execution { batched: false, ..Execution::default() });
 /// assert_eq!(Execution::default().lanes, 256);
 /// assert!(Execution { lanes: 0, ..Execution::default() }.validate().is_err());
-/// assert!(toml::from_str::<Execution>("batch = true").is_err()); // unknown key
+/// assert!(serde_json::from_str::<Execution>(r#"{"batch": true}"#).is_err()); // unknown key
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -911,8 +911,10 @@ mod tests {
     }
 
     /// The student and report of a small run (trimmed data, a teacher and
-    /// student mixture), as digests taken before `distill` became a
-    /// [`caaps_core::Trainer`]: the trainer must give the same bits.
+    /// student mixture), as digests: taken before `distill` became a
+    /// [`caaps_core::Trainer`] (the trainer gave the same bits), and taken
+    /// again when the tanh became the rational one of
+    /// `caaps_core::math::fast_tanh` (the only change of those bits since).
     #[test]
     fn distill_gives_the_recorded_student() {
         use caaps_core::digest::Digest;
@@ -937,7 +939,7 @@ mod tests {
         let report = Digest::new().f64s(&rep.mse).u64(rep.states as u64).finish();
         assert_eq!(
             (params, report),
-            (0x3bf6d77ae67542fe, 0x9c97596ce360f64a),
+            (0x9818727b06c66ccc, 0x9ae80c2a4ea22026),
             "{params:#018x} {report:#018x} {rep:?}"
         );
     }

@@ -38,8 +38,8 @@ use std::time::Instant;
 
 use caaps_core::rng::{Rng, derive_seed};
 use caaps_core::{
-    Activation, Agent, Env, EnvMaker, EnvRegistry, EvalReport, ForwardBuf, Head, Metrics, Mlp,
-    RolloutSpec, RunningNorm, SinglePolicyAgent, Space, Trainer, evaluate,
+    Activation, Agent, BatchBuf, Env, EnvMaker, EnvRegistry, EvalReport, ForwardBuf, Head, Metrics,
+    Mlp, RolloutSpec, RunningNorm, SinglePolicyAgent, Space, Trainer, evaluate,
 };
 use rand::RngExt;
 use rand_distr::StandardNormal;
@@ -563,7 +563,6 @@ impl Ppo {
         let (mut returns_done, mut lengths_done) = (Vec::new(), Vec::new());
         let policy = &state.policy;
         let value = &state.value;
-        let mut pbuf = ForwardBuf::for_mlp(policy);
         let mut vbuf = ForwardBuf::for_mlp(value);
         let mut out = vec![0.0f32; out_dim];
         let mut probs = vec![0.0f32; out_dim];
@@ -572,17 +571,30 @@ impl Ppo {
         let mut action = vec![0.0f64; envs[0].action_space().flat_dim()];
         let std: Vec<f32> = policy.log_std.iter().map(|l| l.exp()).collect();
         let log_std_sum: f64 = policy.log_std.iter().map(|l| *l as f64).sum();
+        // The policy and value networks run once per step over all
+        // environments (`forward_batch_f32`, bit-identical row by row to the
+        // one-row pass); sampling and stepping then go environment by
+        // environment, in the order that fixes the generator's draws.
+        let mut xb = vec![0.0f32; ne * od];
+        let mut outb = vec![0.0f32; ne * out_dim];
+        let mut voutb = vec![0.0f32; ne];
+        let (mut pbb, mut vbb) = (BatchBuf::for_mlp(policy, ne), BatchBuf::for_mlp(value, ne));
         for t in 0..t_len {
-            for (e, env) in envs.iter_mut().enumerate() {
+            for e in 0..ne {
                 let i = e * t_len + t;
-                policy.prepare_input(&cur[e], &mut x);
-                b.obs[i * od..(i + 1) * od].copy_from_slice(&x);
+                let xe = &mut xb[e * od..(e + 1) * od];
+                policy.prepare_input(&cur[e], xe);
+                b.obs[i * od..(i + 1) * od].copy_from_slice(xe);
                 if cfg.normalize_obs {
                     raw_obs[i * od..(i + 1) * od].copy_from_slice(&cur[e]);
                 }
-                policy.forward_f32(&x, &mut pbuf, &mut out);
-                value.forward_f32(&x, &mut vbuf, &mut vout);
-                b.values[i] = vout[0];
+            }
+            policy.forward_batch_f32(&xb, &mut pbb, &mut outb);
+            value.forward_batch_f32(&xb, &mut vbb, &mut voutb);
+            for (e, env) in envs.iter_mut().enumerate() {
+                let i = e * t_len + t;
+                out.copy_from_slice(&outb[e * out_dim..(e + 1) * out_dim]);
+                b.values[i] = voutb[e];
                 match head {
                     Head::Categorical => {
                         caaps_core::math::softmax(&out, &mut probs);
