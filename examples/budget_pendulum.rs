@@ -11,10 +11,13 @@
 //! with PPO, 30 updates of 8000 frames per shape). Budgets are fractions
 //! of the largest candidate's FLOPs per step, selector FLOPs included.
 //!
-//! Measured (`-- 150 200 100`, default pacing gain 1 over 10 steps): the
-//! realised cost is within 1.7% of the request at every budget from 0.1 to
-//! 0.9, and the return never decreases as the budget grows (-823 at 0.1,
-//! -161 at 0.9 against -151 for the largest policy alone).
+//! Measured (2026-12-20 with the rational tanh, `-- 150 200 100`, default
+//! pacing gain 1 over 10 steps): the realised cost is within 1.5% of the
+//! request at every budget from 0.1 to 0.9, and the return drops by at most
+//! 1.2 as the budget grows (-757 at 0.1, -157 at 0.6, -156 at 0.9 against
+//! -154 for the largest policy alone). Before the rational tanh (other
+//! candidates): within 1.7%, never decreasing, -823 at 0.1 and -161 at 0.9
+//! against -151.
 
 use std::path::Path;
 use std::sync::Arc;

@@ -11,14 +11,15 @@
 //! selector examples). Costs use the `ln` model (the thesis' Algorithm 1
 //! gives `[64,64]` and `[64,64,64]` the same cost on Pendulum).
 //!
-//! Expected (measured, seed 0, w = 2, 20 epochs of 300 samples x 5
-//! episodes: about 5 s of training on two cores, plus about 10 s to train
-//! the candidates the first time): the meta-policy returns -154.0 +- 17.1
-//! at 9233 policy + 224 selector FLOPs per step, running `[64,64]` on 93.5%
-//! of the steps and `[64,64,64]` on the rest; the single policies return
-//! -1097.1 (`[]`), -759.0 (`[64]`), -173.5 (`[64,64]`, 8704 FLOPs) and
-//! -150.6 (`[64,64,64]`, 16896 FLOPs). So the meta-policy runs the large
-//! policy only where it matters: 56% of its FLOPs at a return 2.3% below.
+//! Expected (measured 2026-12-20 with the rational tanh, seed 0, w = 2, 20
+//! epochs of 300 samples x 5 episodes: about 4 s of training on two cores,
+//! plus about 10 s to train the candidates the first time): the meta-policy
+//! returns -160.7 +- 16.9 at 9535 policy + 224 selector FLOPs per step,
+//! running `[64,64]` on 89.9% of the steps and `[64,64,64]` on the rest;
+//! the single policies return -1093.2 (`[]`), -769.7 (`[64]`), -184.1
+//! (`[64,64]`, 8704 FLOPs) and -154.1 (`[64,64,64]`, 16896 FLOPs). So the
+//! meta-policy runs the large policy only where it matters: 58% of its
+//! FLOPs at a return 4.3% below, and 13% above the `[64,64]` it mostly runs.
 //!
 //! The `caaps run` command does the same with every stage checkpointed;
 //! this example shows the pieces: `SelectorTask`, its black-box objective,

@@ -15,11 +15,14 @@
 //! take 2 REINFORCE steps of 2 episodes (16000 per generation). Each
 //! method is scored at B/2 and at B.
 //!
-//! Expected (measured, B = 480000, about 10 s on two cores once the
-//! candidates exist): mean augmented return over the three seeds at 480000
-//! steps: CEM -250.6, REINFORCE -253.7 (one run at -319.5), hybrid -229.5
-//! (all three within -229.0..-229.9); full table in the caaps-pg crate
-//! docs. Optional second argument: a JSON `HybridConfig` to try variants
+//! Expected (measured 2026-12-20 with the rational tanh, B = 480000, about
+//! 10 s on two cores once the candidates exist): mean augmented return over
+//! the three seeds at 480000 steps: CEM -247.6, REINFORCE -230.9, hybrid
+//! -231.1 (REINFORCE and the hybrid within -228.1..-233.6 on every seed;
+//! CEM, with this small budget, stays with the large policy and a worse
+//! mix). Before the rational tanh (other candidates): CEM -250.6,
+//! REINFORCE -253.7 (one run at -319.5), hybrid -229.5 (docs/RESULTS.md,
+//! "REINFORCE and the hybrid"). Optional second argument: a JSON `HybridConfig` to try variants
 //! (its `cem` part is replaced by the comparison's); a third argument runs
 //! the hybrid only.
 

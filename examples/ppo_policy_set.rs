@@ -12,10 +12,11 @@
 //! the budget. Writes `OUT_DIR/policy_{linear,64,64x64,64x64x64}.safetensors`
 //! with `.jsonl` training curves and checkpoints (a rerun resumes or skips).
 //!
-//! Expected (measured, seed 0, one thread per shape): CartPole-v1 with 15
-//! updates of 32000 frames: `[64]`, `[64,64]` and `[64,64,64]` score
-//! 500.0 +- 0.0 over 100 episodes (about 10-20 s per shape); Pendulum-v1
-//! with 30 updates of 8000 frames: `[64,64]` scores about -160.
+//! Expected (measured 2026-12-20 with the rational tanh, seed 0, one thread
+//! per shape): CartPole-v1 with 15 updates of 32000 frames: all four
+//! shapes score 500.0 +- 0.0 over 100 episodes (50 s for the four);
+//! Pendulum-v1 with 30 updates of 8000 frames: `[64,64]` scores about -184
+//! (about -174 before the rational tanh).
 
 use std::path::PathBuf;
 

@@ -11,15 +11,15 @@
 //! The selector maximises the augmented return `sum gamma^t (r_t - w p)`
 //! with the thesis cost model.
 //!
-//! Expected (measured, seed 0, w = 1, 150 iterations of 8 episodes: 0.4 s
-//! of training, plus about 10 s to train the candidates the first time):
-//! the argmax selector returns -150.2 +- 17.0 (augmented -214.6) at 16224
-//! policy + 224 selector FLOPs per step, choosing `[64,64,64]` 92% of the
-//! time; the single policies return -1097.1 (`[]`), -759.0 (`[64]`),
-//! -173.5 (`[64,64]`, augmented -229.1) and -150.6 (`[64,64,64]`,
-//! augmented -215.3). So REINFORCE matches the best single policy here,
-//! with a little less compute, but does not find a cheap mix; other seeds
-//! can do worse (see the caaps-pg docs on its instability).
+//! Expected (measured 2026-12-20 with the rational tanh, seed 0, w = 1, 150
+//! iterations of 8 episodes: 0.5 s of training, plus about 10 s to train the
+//! candidates the first time): the argmax selector returns -154.1 +- 17.1
+//! (augmented -216.6) at 16732 policy + 224 selector FLOPs per step,
+//! choosing `[64,64,64]` 98% of the time; the single policies return
+//! -1093.2 (`[]`), -769.7 (`[64]`), -184.1 (`[64,64]`, augmented -232.6) and
+//! -154.1 (`[64,64,64]`, augmented -216.5). So REINFORCE matches the best
+//! single policy here, at about its compute, and does not find a cheap mix;
+//! other seeds can do worse (see the caaps-pg docs on its instability).
 
 use std::path::Path;
 use std::sync::Arc;

@@ -274,9 +274,11 @@ fn main() {
             .iter()
             .enumerate()
             .flat_map(|(group, &s)| {
-                (0..task.rollouts).map(move |j| BatchEpisode {
-                    group,
-                    seed: derive_seed(s, caaps_core::streams::OBJECTIVE_ROLLOUT, j as u64),
+                (0..task.rollouts).map(move |j| {
+                    BatchEpisode::new(
+                        group,
+                        derive_seed(s, caaps_core::streams::OBJECTIVE_ROLLOUT, j as u64),
+                    )
                 })
             })
             .collect();

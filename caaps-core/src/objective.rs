@@ -811,9 +811,8 @@ impl Objective for RolloutObjective {
             .iter()
             .enumerate()
             .flat_map(|(group, &seed)| {
-                (0..n).map(move |j| BatchEpisode {
-                    group,
-                    seed: derive_seed(seed, STREAM_ROLLOUT, j as u64),
+                (0..n).map(move |j| {
+                    BatchEpisode::new(group, derive_seed(seed, STREAM_ROLLOUT, j as u64))
                 })
             })
             .collect();

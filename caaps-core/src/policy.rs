@@ -64,20 +64,40 @@ pub trait Policy: Send + Sync {
     /// ```
     fn act_batch(&self, obs: &[f64], actions: &mut [f64]) {
         let (d, a) = (self.obs_dim(), self.action_dim());
-        if a == 0 {
+        if batch_rows(obs.len(), d, actions.len(), a).is_none() {
             return;
         }
-        assert_eq!(
-            actions.len() % a,
-            0,
-            "act_batch: actions is not n x action_dim"
-        );
-        let n = actions.len() / a;
-        assert_eq!(obs.len(), n * d, "act_batch: obs is not n x obs_dim");
         for (r, out) in actions.chunks_exact_mut(a).enumerate() {
             self.act(&obs[r * d..(r + 1) * d], out);
         }
     }
+}
+
+/// The rows of a batch of `obs_len` observations of `obs_dim` and
+/// `actions_len` actions of `action_dim` (`None` without actions: nothing to
+/// compute).
+///
+/// # Panics
+///
+/// If the actions are not a whole number of rows, or the observations not
+/// as many rows.
+fn batch_rows(
+    obs_len: usize,
+    obs_dim: usize,
+    actions_len: usize,
+    action_dim: usize,
+) -> Option<usize> {
+    if action_dim == 0 {
+        return None;
+    }
+    assert_eq!(
+        actions_len % action_dim,
+        0,
+        "act_batch: actions is not n x action_dim"
+    );
+    let n = actions_len / action_dim;
+    assert_eq!(obs_len, n * obs_dim, "act_batch: obs is not n x obs_dim");
+    Some(n)
 }
 
 thread_local! {
@@ -106,16 +126,12 @@ impl Policy for Mlp {
     }
     fn act_batch(&self, obs: &[f64], actions: &mut [f64]) {
         let (d, a, o) = (self.obs_dim(), Mlp::action_dim(self), self.out_dim());
-        if a == 0 || o == 0 {
+        let Some(n) = batch_rows(obs.len(), d, actions.len(), a) else {
+            return;
+        };
+        if o == 0 {
             return;
         }
-        assert_eq!(
-            actions.len() % a,
-            0,
-            "act_batch: actions is not n x action_dim"
-        );
-        let n = actions.len() / a;
-        assert_eq!(obs.len(), n * d, "act_batch: obs is not n x obs_dim");
         BATCH_SCRATCH.with(|s| {
             let (buf, out) = &mut *s.borrow_mut();
             if out.len() < n * o {

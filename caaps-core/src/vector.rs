@@ -34,7 +34,9 @@ use crate::mlp::{BatchBuf, ForwardBuf, Mlp};
 use crate::policy::Policy;
 use crate::policy_set::PolicySet;
 use crate::rng::{Rng, derive_seed, rng};
-use crate::rollout::{EpisodeRecorder, EpisodeStats, EvalReport, RolloutSpec, evaluate};
+use crate::rollout::{
+    EpisodeRecorder, EpisodeStats, EvalReport, RecordedStep, RolloutSpec, evaluate,
+};
 use crate::selector::{SelectMode, Selector};
 use crate::streams::ROLLOUT_AGENT;
 
@@ -167,14 +169,57 @@ impl VecEnv {
 }
 
 /// One episode of a batch: which of the agent's groups acts (for
-/// [`MetaBatch`]: which selector), and the seed (the environment's reset and
-/// the agent's generator, as for [`run_episode`](crate::run_episode)).
+/// [`MetaBatch`]: which selector), the seed the environment is reset with,
+/// and the seed of the agent's generator.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::vector::BatchEpisode;
+/// use caaps_core::{derive_seed, streams::ROLLOUT_AGENT};
+/// // As `run_episode` derives them from one seed:
+/// let e = BatchEpisode::new(3, 42);
+/// assert_eq!((e.group, e.env_seed, e.agent_seed), (3, 42, derive_seed(42, ROLLOUT_AGENT, 0)));
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct BatchEpisode {
     /// The group (selector) index.
     pub group: usize,
-    /// The episode's seed.
-    pub seed: u64,
+    /// The seed of the environment's reset.
+    pub env_seed: u64,
+    /// The seed of the agent's generator for the episode.
+    pub agent_seed: u64,
+}
+
+impl BatchEpisode {
+    /// The episode [`run_episode`](crate::run_episode) runs with `seed`:
+    /// the environment reset with `seed`, the agent's generator from
+    /// [`crate::streams::ROLLOUT_AGENT`].
+    pub fn new(group: usize, seed: u64) -> Self {
+        BatchEpisode {
+            group,
+            env_seed: seed,
+            agent_seed: derive_seed(seed, ROLLOUT_AGENT, 0),
+        }
+    }
+}
+
+/// One step of one lane, as [`run_batch_with`] reports it to its
+/// observer.
+#[derive(Clone, Copy, Debug)]
+pub struct LaneStep<'a> {
+    /// The episode's index in the batch.
+    pub episode: usize,
+    /// The step's index within the episode (0 for the first).
+    pub t: usize,
+    /// The observation the agent acted on.
+    pub obs: &'a [f64],
+    /// What acted and what it cost.
+    pub decision: &'a Decision,
+    /// The environment's reward.
+    pub reward: f64,
+    /// The augmented reward and whether the candidate switched.
+    pub recorded: RecordedStep,
 }
 
 /// An agent that acts for many episodes (lanes) at once.
@@ -195,13 +240,13 @@ pub struct BatchEpisode {
 /// use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
 /// let agent = SinglePolicyAgent::new(Arc::new(constant_policy(&[4], 1.0)), 0, 0.5);
 /// let mut batch = agent.batched().expect("a single policy batches");
-/// let eps: Vec<BatchEpisode> = (0..5).map(|s| BatchEpisode { group: 0, seed: s }).collect();
+/// let eps: Vec<BatchEpisode> = (0..5).map(|s| BatchEpisode::new(0, s)).collect();
 /// let mut envs = VecEnv::new(sign_registry().maker(SignEnv::ID)?);
 /// let spec = RolloutSpec::default();
 /// let batched = run_batch(&mut envs, batch.as_mut(), &eps, &spec, 2)?;
 /// for (e, b) in eps.iter().zip(&batched) {
 ///     let mut one = agent.clone();
-///     assert_eq!(b, &run_episode(&mut SignEnv::new(), &mut one, e.seed, &spec, None)?);
+///     assert_eq!(b, &run_episode(&mut SignEnv::new(), &mut one, e.env_seed, &spec, None)?);
 /// }
 /// # Ok::<(), caaps_core::CoreError>(())
 /// ```
@@ -255,8 +300,8 @@ impl Lanes<'_> {
             let i = self.next;
             self.next += 1;
             let e = self.episodes[i];
-            self.rngs[lane] = rng(derive_seed(e.seed, ROLLOUT_AGENT, 0));
-            let first = envs.env_mut(lane).reset(Some(e.seed));
+            self.rngs[lane] = rng(e.agent_seed);
+            let first = envs.env_mut(lane).reset(Some(e.env_seed));
             let od = self.od;
             self.obs[lane * od..(lane + 1) * od].copy_from_slice(first);
             agent.begin_lane(lane, e.group, &mut self.rngs[lane])?;
@@ -293,6 +338,47 @@ pub fn run_batch(
     episodes: &[BatchEpisode],
     spec: &RolloutSpec,
     lanes: usize,
+) -> Result<Vec<EpisodeStats>> {
+    run_batch_with(envs, agent, episodes, spec, lanes, &mut |_| {})
+}
+
+/// [`run_batch`], calling `on_step` after every step of every lane (in
+/// lane order within a step of the batch; the steps of one episode in
+/// order), for trainers that keep more of an episode than its
+/// [`EpisodeStats`] (REINFORCE's decisions).
+///
+/// # Errors
+///
+/// As [`run_batch`].
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::vector::{BatchEpisode, VecEnv, run_batch_with};
+/// use caaps_core::{Agent, RolloutSpec, SinglePolicyAgent};
+/// use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// let agent = SinglePolicyAgent::new(Arc::new(constant_policy(&[], 1.0)), 0, 0.5);
+/// let eps: Vec<BatchEpisode> = (0..3).map(|s| BatchEpisode::new(0, s)).collect();
+/// let mut envs = VecEnv::new(sign_registry().maker(SignEnv::ID)?);
+/// let mut rewards = vec![Vec::new(); 3];
+/// let stats = run_batch_with(&mut envs, agent.batched().unwrap().as_mut(), &eps,
+///     &RolloutSpec::default(), 2, &mut |s| {
+///         assert_eq!(s.t, rewards[s.episode].len()); // in order within an episode
+///         rewards[s.episode].push(s.reward);
+///     })?;
+/// for (r, st) in rewards.iter().zip(&stats) {
+///     assert_eq!(r.iter().sum::<f64>(), st.task_return);
+/// }
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
+pub fn run_batch_with(
+    envs: &mut VecEnv,
+    agent: &mut dyn BatchAgent,
+    episodes: &[BatchEpisode],
+    spec: &RolloutSpec,
+    lanes: usize,
+    on_step: &mut dyn FnMut(LaneStep<'_>),
 ) -> Result<Vec<EpisodeStats>> {
     let width = lanes.max(1).min(episodes.len());
     if width == 0 {
@@ -336,7 +422,16 @@ pub fn run_batch(
                 .env_mut(lane)
                 .step(&actions[lane * ad..(lane + 1) * ad])?;
             let (i, rec) = st.running[lane].as_mut().expect("an active lane runs");
-            rec.step(&decisions[lane], step.reward);
+            let t = rec.length();
+            let recorded = rec.step(&decisions[lane], step.reward);
+            on_step(LaneStep {
+                episode: *i,
+                t,
+                obs: &st.obs[lane * od..(lane + 1) * od],
+                decision: &decisions[lane],
+                reward: step.reward,
+                recorded,
+            });
             let ended = step.terminated || step.truncated || !rec.within_limit();
             let terminated = step.terminated;
             let i = *i;
@@ -469,13 +564,13 @@ struct MetaLane<S> {
 /// let mode = SelectMode::Softmax { temperature: 0.5 };
 /// let mut batch = MetaBatch::new(selectors.clone(), set.clone(), costs.clone(), mode, 1, 1)?;
 /// let eps: Vec<BatchEpisode> =
-///     (0..24).map(|i| BatchEpisode { group: i / 3, seed: 100 + i as u64 }).collect();
+///     (0..24).map(|i| BatchEpisode::new(i / 3, 100 + i as u64)).collect();
 /// let mut envs = VecEnv::new(sign_registry().maker(SignEnv::ID)?);
 /// let spec = RolloutSpec { w: 0.3, ..RolloutSpec::default() };
 /// let got = run_batch(&mut envs, &mut batch, &eps, &spec, 10)?;
 /// for (e, g) in eps.iter().zip(&got) {
 ///     let mut meta = MetaPolicy::new(selectors[e.group].clone(), set.clone(), costs.clone(), mode);
-///     assert_eq!(g, &run_episode(&mut SignEnv::new(), &mut meta, e.seed, &spec, None)?);
+///     assert_eq!(g, &run_episode(&mut SignEnv::new(), &mut meta, e.env_seed, &spec, None)?);
 /// }
 /// # Ok::<(), caaps_core::CoreError>(())
 /// ```
@@ -837,7 +932,7 @@ where
             let mut envs = VecEnv::new(maker.clone());
             let eps: Vec<BatchEpisode> = part
                 .iter()
-                .map(|&seed| BatchEpisode { group: 0, seed })
+                .map(|&seed| BatchEpisode::new(0, seed))
                 .collect();
             let proto = make()?;
             match proto.batched() {
@@ -912,10 +1007,7 @@ mod tests {
                     )
                     .unwrap();
                     let eps: Vec<BatchEpisode> = (0..23)
-                        .map(|i| BatchEpisode {
-                            group: (i * 7) % 5,
-                            seed: 1000 + i as u64,
-                        })
+                        .map(|i| BatchEpisode::new((i * 7) % 5, 1000 + i as u64))
                         .collect();
                     let mut envs = VecEnv::new(maker.clone());
                     let got = run_batch(&mut envs, &mut b, &eps, &spec, 6).unwrap();
@@ -929,7 +1021,8 @@ mod tests {
                         .with_min_dwell(dwell)
                         .with_decision_period(period);
                         let want =
-                            run_episode(&mut SignEnv::new(), &mut m, e.seed, &spec, None).unwrap();
+                            run_episode(&mut SignEnv::new(), &mut m, e.env_seed, &spec, None)
+                                .unwrap();
                         assert_eq!(g, &want, "{mode:?} dwell {dwell} period {period}");
                     }
                 }
@@ -978,12 +1071,12 @@ mod tests {
         let meta = MetaPolicy::new(sel, set, costs, SelectMode::Argmax).with_min_dwell(2);
         let maker = sign_registry().maker(SignEnv::ID).unwrap();
         let mut b = meta.batch();
-        let eps: Vec<BatchEpisode> = (0..9).map(|s| BatchEpisode { group: 0, seed: s }).collect();
+        let eps: Vec<BatchEpisode> = (0..9).map(|s| BatchEpisode::new(0, s)).collect();
         let spec = RolloutSpec::default();
         let got = run_batch(&mut VecEnv::new(maker), b.as_mut(), &eps, &spec, 4).unwrap();
         for (e, g) in eps.iter().zip(&got) {
             let mut m = meta.clone();
-            let want = run_episode(&mut SignEnv::new(), &mut m, e.seed, &spec, None).unwrap();
+            let want = run_episode(&mut SignEnv::new(), &mut m, e.env_seed, &spec, None).unwrap();
             assert_eq!(g, &want);
         }
     }
@@ -999,7 +1092,7 @@ mod tests {
             1,
         )
         .unwrap();
-        let eps = [BatchEpisode { group: 2, seed: 0 }];
+        let eps = [BatchEpisode::new(2, 0)];
         let maker = sign_registry().maker(SignEnv::ID).unwrap();
         let e = run_batch(
             &mut VecEnv::new(maker),
@@ -1037,13 +1130,14 @@ mod tests {
             Ok(Box::new(m))
         };
         let maker = sign_registry().maker(SignEnv::ID).unwrap();
-        let eps: Vec<BatchEpisode> = (0..7).map(|s| BatchEpisode { group: 0, seed: s }).collect();
+        let eps: Vec<BatchEpisode> = (0..7).map(|s| BatchEpisode::new(0, s)).collect();
         let spec = RolloutSpec::default();
         let mut pl = PerLane::new(&make).unwrap();
         let got = run_batch(&mut VecEnv::new(maker), &mut pl, &eps, &spec, 3).unwrap();
         for (e, g) in eps.iter().zip(&got) {
             let mut a = make().unwrap();
-            let want = run_episode(&mut SignEnv::new(), a.as_mut(), e.seed, &spec, None).unwrap();
+            let want =
+                run_episode(&mut SignEnv::new(), a.as_mut(), e.env_seed, &spec, None).unwrap();
             assert_eq!(g, &want);
         }
     }

@@ -290,13 +290,7 @@ fn evaluate_members(
     let jobs: Vec<(usize, u64)> = (0..members.len())
         .flat_map(|m| (0..r).map(move |j| (m, derive_seed(seeds[m], STREAM_EVAL, j as u64))))
         .collect();
-    let eps: Vec<SelectorEpisode> = jobs
-        .par_iter()
-        .with_max_len(1)
-        .map(|(m, s)| {
-            crate::reinforce::run_selector_episode(task, &members[*m], SelectMode::Argmax, *s)
-        })
-        .collect::<Result<_>>()?;
+    let eps = crate::reinforce::run_member_episodes(task, members, SelectMode::Argmax, &jobs)?;
     let fitness = eps
         .chunks(r)
         .map(|c| c.iter().map(|e| e.augmented_return).sum::<f64>() / r as f64)

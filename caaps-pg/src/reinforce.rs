@@ -67,7 +67,7 @@ use caaps_core::streams::{REINFORCE_AGENT as STREAM_AGENT, REINFORCE_ENV as STRE
 /// assert!((ep.augmented_return - (1.0 + 0.9 * 0.5)).abs() < 1e-12);
 /// assert_eq!(ep.returns.len(), ep.choices.len());
 /// ```
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct SelectorEpisode {
     /// Normalised selector inputs, one row of `obs_dim` per decision.
     pub inputs: Vec<f32>,
@@ -214,7 +214,8 @@ pub fn run_selector_episode(
 ) -> Result<SelectorEpisode> {
     let f = &task.factory;
     let mut meta = MetaPolicy::new(selector.clone(), f.set.clone(), f.costs.clone(), mode)
-        .with_min_dwell(f.min_dwell);
+        .with_min_dwell(f.min_dwell)
+        .with_decision_period(f.decision_period);
     let mut env: Box<dyn Env> = (task.maker)()?;
     let mut r = rng(derive_seed(seed, STREAM_AGENT, 0));
     let od = selector.net().obs_dim();
@@ -289,11 +290,155 @@ pub fn run_selector_episodes(
     mode: SelectMode,
     seeds: &[u64],
 ) -> Result<Vec<SelectorEpisode>> {
-    seeds
-        .par_iter()
+    let jobs: Vec<(usize, u64)> = seeds.iter().map(|s| (0, *s)).collect();
+    run_member_episodes(task, std::slice::from_ref(selector), mode, &jobs)
+}
+
+/// Runs one episode per job `(member, seed)`: member `members[member]`,
+/// the episode [`run_selector_episode`] runs with that seed; results in job
+/// order, the same whatever the number of threads. Under the task's
+/// [`caaps_core::Execution`] (`task.execution`), batched: each worker
+/// thread steps a chunk of the jobs in lockstep
+/// ([`caaps_core::vector::run_batch_with`], every member's lanes scored
+/// at once, each candidate once per step), with the same episodes, to the
+/// bit, as one at a time.
+///
+/// # Errors
+///
+/// As [`run_selector_episode`]; [`caaps_core::CoreError::Dimension`] for a
+/// member index out of range.
+///
+/// # Examples
+///
+/// ```
+/// # use std::sync::Arc;
+/// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+/// # let set = PolicySet::new(vec![
+/// #     ("+1".into(), constant_policy(&[], 1.0)),
+/// #     ("-1".into(), constant_policy(&[], -1.0)),
+/// # ])?;
+/// # let task = SelectorTask::new(
+/// #     &sign_registry(), SignEnv::ID, Arc::new(set), &CostModel::Thesis, RolloutSpec::default(), 1, None,
+/// # )?;
+/// use caaps_core::{Execution, SelectMode};
+/// use caaps_pg::reinforce::{run_member_episodes, run_selector_episode};
+///
+/// let mut other = task.factory.template.clone();
+/// let mut p = other.params_flat();
+/// p.iter_mut().enumerate().for_each(|(i, v)| *v = (i as f64 * 0.37).sin());
+/// other.set_params_flat(&p)?;
+/// let members = [task.factory.template.clone(), other];
+/// let mode = SelectMode::Softmax { temperature: 1.0 };
+/// let jobs: Vec<(usize, u64)> = (0..40).map(|i| (i % 2, 100 + i as u64)).collect();
+/// let mut task = task;
+/// task.factory.min_dwell = 2;
+/// task.execution.lanes = 7; // fewer lanes than episodes: lanes are reused
+/// let batched = run_member_episodes(&task, &members, mode, &jobs)?;
+/// let mut serial_task = task.clone();
+/// serial_task.execution = Execution::one_at_a_time();
+/// let serial = run_member_episodes(&serial_task, &members, mode, &jobs)?;
+/// assert_eq!(batched, serial); // to the bit
+/// assert_eq!(batched[3], run_selector_episode(&task, &members[1], mode, 103)?);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn run_member_episodes(
+    task: &SelectorTask,
+    members: &[MlpSelector],
+    mode: SelectMode,
+    jobs: &[(usize, u64)],
+) -> Result<Vec<SelectorEpisode>> {
+    if let Some((m, _)) = jobs.iter().find(|(m, _)| *m >= members.len()) {
+        return Err(caaps_core::CoreError::Dimension {
+            what: "members for the episodes".into(),
+            expected: members.len(),
+            got: m + 1,
+        }
+        .into());
+    }
+    // The batched path tells a decision by the selector's FLOPs charged at
+    // it, so it needs selectors that cost something (every real one does).
+    let batched = task.execution.batched && members.iter().all(|m| m.net().flops() > 0);
+    if !batched {
+        return jobs
+            .par_iter()
+            .with_max_len(1)
+            .map(|(m, s)| run_selector_episode(task, &members[*m], mode, *s))
+            .collect();
+    }
+    let threads = rayon::current_num_threads().max(1);
+    let chunk = jobs
+        .len()
+        .div_ceil(4 * threads)
+        .clamp(1, task.execution.lanes.max(1));
+    let parts = jobs
+        .par_chunks(chunk)
         .with_max_len(1)
-        .map(|s| run_selector_episode(task, selector, mode, *s))
-        .collect()
+        .map(|part| batched_episodes(task, members, mode, part))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(parts.into_iter().flatten().collect())
+}
+
+/// One chunk of [`run_member_episodes`]' jobs, batched.
+fn batched_episodes(
+    task: &SelectorTask,
+    members: &[MlpSelector],
+    mode: SelectMode,
+    jobs: &[(usize, u64)],
+) -> Result<Vec<SelectorEpisode>> {
+    use caaps_core::vector::{BatchEpisode, MetaBatch, VecEnv, run_batch_with};
+    let f = &task.factory;
+    // The members this chunk uses, as the batch's groups.
+    let mut used: Vec<usize> = jobs.iter().map(|(m, _)| *m).collect();
+    used.sort_unstable();
+    used.dedup();
+    let group_of = |m: usize| used.binary_search(&m).expect("a used member");
+    let selectors: Vec<MlpSelector> = used.iter().map(|m| members[*m].clone()).collect();
+    let mut agent = MetaBatch::new(
+        selectors,
+        f.set.clone(),
+        f.costs.clone(),
+        mode,
+        f.min_dwell,
+        f.decision_period,
+    )?;
+    let episodes: Vec<BatchEpisode> = jobs
+        .iter()
+        .map(|(m, s)| BatchEpisode {
+            group: group_of(*m),
+            env_seed: derive_seed(*s, STREAM_ENV, 0),
+            agent_seed: derive_seed(*s, STREAM_AGENT, 0),
+        })
+        .collect();
+    let mut eps: Vec<(SelectorEpisode, Vec<f64>)> = vec![Default::default(); jobs.len()];
+    let mut x = vec![0.0f32; f.set.obs_dim()];
+    let stats = run_batch_with(
+        &mut VecEnv::new(task.maker.clone()),
+        &mut agent,
+        &episodes,
+        &task.spec,
+        task.execution.lanes,
+        &mut |st| {
+            let (ep, rewards) = &mut eps[st.episode];
+            if st.decision.selector_flops > 0 {
+                members[jobs[st.episode].0]
+                    .net()
+                    .prepare_input(st.obs, &mut x);
+                ep.inputs.extend_from_slice(&x);
+                ep.choices.push(st.decision.candidate);
+                ep.steps.push(st.t);
+            }
+            rewards.push(st.recorded.augmented);
+        },
+    )?;
+    Ok(eps
+        .into_iter()
+        .zip(&stats)
+        .map(|((mut ep, rewards), st)| {
+            ep.finish(st, &rewards, task.spec.gamma);
+            ep
+        })
+        .collect())
 }
 
 /// A learned state-value baseline `V(s, t / horizon)` fitted by least
