@@ -7,6 +7,7 @@
 
 use std::sync::Arc;
 
+use caaps_core::agent::Hold;
 use caaps_core::rng::Rng;
 use caaps_core::{
     Activation, Agent, AgentFactory, Decision, ForwardBuf, Head, Mlp, Policy, PolicySet,
@@ -187,9 +188,9 @@ pub struct Cascade<P = Mlp> {
     costs: Arc<[f64]>,
     gate_cost: f64,
     mode: GateMode,
-    min_dwell: usize,
-    current: Option<usize>,
-    held: usize,
+    /// The minimum dwell over the exit stage (core's rule, as the
+    /// meta-policy's).
+    hold: Hold,
     buf: ForwardBuf,
     raw: Vec<f64>,
     input: Vec<f32>,
@@ -302,9 +303,7 @@ impl<P: Policy> Cascade<P> {
             costs,
             gate_cost,
             mode,
-            min_dwell: 1,
-            current: None,
-            held: 0,
+            hold: Hold::new(1, 1),
             buf: ForwardBuf::default(),
             raw: vec![0.0; d],
             input: vec![0.0; d],
@@ -351,7 +350,7 @@ impl<P: Policy> Cascade<P> {
     /// # Ok::<(), Box<dyn std::error::Error>>(())
     /// ```
     pub fn with_min_dwell(mut self, d: usize) -> Self {
-        self.min_dwell = d.max(1);
+        self.hold = Hold::new(d, 1);
         self
     }
 
@@ -377,10 +376,7 @@ impl<P: Policy> Cascade<P> {
         rng: &mut Rng,
         mut trace: Option<&mut Vec<GateRecord>>,
     ) -> (Decision, bool) {
-        if let Some(k) = self.current
-            && self.held < self.min_dwell
-        {
-            self.held += 1;
+        if let Some(k) = self.hold.held() {
             let c = self.stages[k];
             let p = self.set.get(c);
             p.act(obs, action);
@@ -435,12 +431,7 @@ impl<P: Policy> Cascade<P> {
             }
         }
         d.candidate = self.stages[exit];
-        if self.current != Some(exit) {
-            self.held = 1;
-        } else {
-            self.held += 1;
-        }
-        self.current = Some(exit);
+        self.hold.chose(exit);
         (d, true)
     }
 }
@@ -450,8 +441,7 @@ impl<P: Policy> Agent for Cascade<P> {
         self.set.len()
     }
     fn begin_episode(&mut self, _rng: &mut Rng) {
-        self.current = None;
-        self.held = 0;
+        self.hold.begin_episode();
     }
     #[inline]
     fn act(&mut self, obs: &[f64], action: &mut [f64], rng: &mut Rng) -> Decision {
