@@ -83,7 +83,8 @@ pub trait Objective: Sync {
 
 /// Fitness of `population` in chunks of at most `objective.batch_hint()`
 /// members (fewer when there are few members for `workers` threads), in
-/// population order; `each` maps the chunks (serially or in parallel).
+/// population order; the chunks are scored in parallel on the current
+/// rayon pool when `parallel`, else one after the other.
 fn chunked(
     objective: &dyn Objective,
     population: &[Vec<f64>],
@@ -91,10 +92,7 @@ fn chunked(
     workers: usize,
     parallel: bool,
 ) -> Result<Vec<f64>> {
-    let hint = objective.batch_hint().max(1);
-    let chunk = hint
-        .min(population.len().div_ceil(4 * workers.max(1)))
-        .max(1);
+    let chunk = crate::vector::chunk_len(population.len(), objective.batch_hint(), workers);
     let parts: Vec<Vec<f64>> = if parallel {
         population
             .par_chunks(chunk)

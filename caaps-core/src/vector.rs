@@ -922,7 +922,7 @@ where
     }
     spec.validate()?;
     execution.validate()?;
-    let chunk = chunk_len(seeds.len(), execution.lanes);
+    let chunk = chunk_len(seeds.len(), execution.lanes, rayon::current_num_threads());
     let make: &(dyn Fn() -> Result<Box<dyn Agent>> + Sync) = &make_agent;
     let parts = seeds
         .par_chunks(chunk)
@@ -949,11 +949,24 @@ where
     ))
 }
 
-/// The chunk of `n` independent units that keeps `lanes` lanes busy and
-/// still gives each worker thread a few chunks to balance the load.
-pub(crate) fn chunk_len(n: usize, lanes: usize) -> usize {
-    let threads = rayon::current_num_threads().max(1);
-    n.div_ceil(4 * threads).clamp(1, lanes.max(1))
+/// How many of `n` independent units (episodes, population members) one
+/// chunk of a batched run takes: at most `most` (the lanes, or an
+/// objective's [`crate::Objective::batch_hint`]), and few enough that each
+/// of `workers` threads gets about four chunks to balance the load. The one
+/// chunking rule of the evaluators, [`evaluate_with`] and REINFORCE's
+/// batched episodes; it changes the speed, never the numbers.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::vector::chunk_len;
+/// assert_eq!(chunk_len(1000, 26, 2), 26); // capped by the lanes
+/// assert_eq!(chunk_len(40, 256, 2), 5); // four chunks per thread
+/// assert_eq!(chunk_len(3, 256, 2), 1);
+/// assert_eq!(chunk_len(0, 0, 0), 1);
+/// ```
+pub fn chunk_len(n: usize, most: usize, workers: usize) -> usize {
+    n.div_ceil(4 * workers.max(1)).clamp(1, most.max(1))
 }
 
 #[cfg(test)]

@@ -366,11 +366,11 @@ pub fn run_member_episodes(
             .map(|(m, s)| run_selector_episode(task, &members[*m], mode, *s))
             .collect();
     }
-    let threads = rayon::current_num_threads().max(1);
-    let chunk = jobs
-        .len()
-        .div_ceil(4 * threads)
-        .clamp(1, task.execution.lanes.max(1));
+    let chunk = caaps_core::vector::chunk_len(
+        jobs.len(),
+        task.execution.lanes,
+        rayon::current_num_threads(),
+    );
     let parts = jobs
         .par_chunks(chunk)
         .with_max_len(1)
