@@ -296,7 +296,6 @@ impl Lanes<'_> {
     fn fill(&mut self, lane: usize, envs: &mut VecEnv, agent: &mut dyn BatchAgent) -> Result<()> {
         self.running[lane] = None;
         while self.next < self.episodes.len() {
-            crate::stop::check("rollouts")?;
             let i = self.next;
             self.next += 1;
             let e = self.episodes[i];
@@ -326,8 +325,11 @@ impl Lanes<'_> {
 ///
 /// The environment constructor's, [`BatchAgent::begin_lane`]'s, the first
 /// error of an [`Env::step`] (an action of the wrong length or with NaN, a
-/// non-finite observation or reward), and [`crate::CoreError::Interrupted`]
-/// when a stop is requested ([`crate::stop`]) before an episode starts.
+/// non-finite observation or reward). A stop request ([`crate::stop`]) is
+/// not checked here, as [`run_episode`](crate::run_episode) does not check
+/// it: a trainer's iteration runs to its end and the `Executor` stops
+/// between iterations, with a checkpoint ([`evaluate_with`] checks it
+/// between chunks).
 ///
 /// # Examples
 ///
