@@ -9,8 +9,10 @@
 //! with `P` and `Q` of degree 4 in `x^2` (`P(0) = Q(0) = 1`, so the slope at
 //! 0 is exact), fitted by this project (iteratively reweighted least squares
 //! towards the minimax error on `[0, 9]`), on an argument clamped to
-//! `[-9, 9]` and a result clamped to `[-1, 1]`: eight FMAs, a product and a
-//! division, which LLVM vectorises over eight lanes. Maximum absolute error
+//! `[-9, 9]` and a result clamped to `[-1, 1]`: eight products and eight
+//! sums (written `a + x2 * b`, which Rust never contracts into a fused
+//! multiply-add, so the bits do not depend on the target's FMA), two more
+//! products and a division, which LLVM vectorises over eight lanes. Maximum absolute error
 //! against `f64::tanh` below 3.6e-7 and against `f32::tanh` below 4e-7
 //! (tested on a grid of 240 000 points), odd down to the zero's sign, NaN in
 //! NaN out. It replaced an `exp`-based form (error 4e-7), being 3.0x to 3.3x
