@@ -55,6 +55,12 @@ enum Command {
         #[arg(long, default_value = "runs/rover")]
         out: PathBuf,
     },
+    /// List the model zoo's sets under FOLDER (default `models`) with
+    /// their manifests' numbers, checking every file's sha256.
+    Zoo {
+        /// A zoo folder, or one set's folder.
+        folder: Option<PathBuf>,
+    },
     /// Show a model file's architecture, parameter count and FLOPs.
     Info {
         /// A `.safetensors` policy or selector file.
@@ -113,6 +119,14 @@ impl StudyObserver for Printer {
             E::SeedStarted { seed, dir } => {
                 println!("[seeds] training seed {seed}: {}", dir.display())
             }
+            E::ZooSeeded {
+                set,
+                copied,
+                shipped,
+            } => println!(
+                "[zoo] {}: {shipped} files match the manifest, {copied} copied in",
+                set.display()
+            ),
             E::PolicyFilesChecked { count } => {
                 println!("[policies] {count} given model files checked")
             }
@@ -232,6 +246,34 @@ fn study(args: &StudyArgs) -> Result<(Study, Printer)> {
     };
     s.open(&mut printer)?;
     Ok((s, printer))
+}
+
+/// `caaps zoo`: every set under `folder`, with its files' numbers and
+/// sha256 checks; fails if any file does not match its manifest.
+fn zoo(folder: &std::path::Path) -> Result<()> {
+    use caaps::experiment::zoo::ZooSet;
+    let sets = ZooSet::find(folder)?;
+    if sets.is_empty() {
+        anyhow::bail!(
+            "{}: no model zoo set (a folder with a MANIFEST.toml) under it",
+            folder.display()
+        );
+    }
+    let mut bad = 0;
+    for set in &sets {
+        print!("{}", set.describe());
+        if set.verify().is_err() {
+            bad += 1;
+        }
+    }
+    if bad > 0 {
+        anyhow::bail!(
+            "{bad} of {} sets have files that do not match their manifest",
+            sets.len()
+        );
+    }
+    println!("{} sets, every file as its manifest says", sets.len());
+    Ok(())
 }
 
 fn rover(experiment: &str, config: Option<&std::path::Path>, out: &std::path::Path) -> Result<()> {
@@ -391,6 +433,7 @@ fn command(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Envs) => envs(),
         Some(Command::Info { file, json }) => info(&file, json),
+        Some(Command::Zoo { folder }) => zoo(folder.as_deref().unwrap_or("models".as_ref())),
         Some(Command::Run(a)) => {
             let (s, mut p) = study(&a)?;
             Ok(s.run(&mut p)?)

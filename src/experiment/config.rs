@@ -100,6 +100,14 @@ pub struct ExperimentConfig {
     /// Evaluation of baselines and meta-policies.
     #[serde(default)]
     pub evaluation: EvaluationConfig,
+    /// A model zoo folder to start from ([`super::zoo`]): the shipped
+    /// models of this study, checked against their manifest's sha256 and
+    /// copied into the study's folder when it is opened, so that only what
+    /// is not shipped is trained. One set (`MANIFEST.toml` in the folder)
+    /// for a study of one training seed; one per seed (`seed<k>/`) with
+    /// `seeds`. Relative to the config file's folder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zoo: Option<PathBuf>,
     /// How rollouts run (batched by default): changes the speed, never the
     /// numbers, so it is not part of what a trained model depends on.
     #[serde(default, skip_serializing_if = "is_default_execution")]
@@ -429,7 +437,7 @@ impl ExperimentConfig {
             std::fs::read_to_string(path).map_err(|e| ExperimentError::io("reading", path, e))?;
         let mut cfg = Self::from_toml(&text, &path.display().to_string())?;
         let base = path.parent().unwrap_or(Path::new("."));
-        for f in &mut cfg.policies.files {
+        for f in cfg.policies.files.iter_mut().chain(cfg.zoo.as_mut()) {
             if f.is_relative() {
                 *f = base.join(&*f);
             }

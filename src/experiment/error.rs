@@ -173,6 +173,18 @@ pub enum ExperimentError {
         /// The study's environment.
         env: String,
     },
+    /// A model zoo set that cannot be used: its manifest does not load, a
+    /// file is not what the manifest says (its sha256), or the set was made
+    /// for another environment or training seed ([`super::zoo`]).
+    #[error("zoo set {}: {}{message}", .set.display(), .file.as_ref().map(|f| format!("{}: ", f.display())).unwrap_or_default())]
+    Zoo {
+        /// The set's folder.
+        set: PathBuf,
+        /// The file concerned, inside the set's folder (none: the set).
+        file: Option<PathBuf>,
+        /// What is wrong.
+        message: String,
+    },
     /// A trained selector that would be reused was trained with other
     /// settings than the config's.
     #[error(

@@ -41,6 +41,7 @@ pub mod protocol;
 pub mod report;
 pub mod similarity;
 pub mod study;
+pub mod zoo;
 
 /// The former name of [`study`].
 pub use study as pipeline;

@@ -137,6 +137,7 @@ impl Study {
             .map_err(|e| ExperimentError::io("creating", &self.out, e))?;
         self.lock = Some(Arc::new(FolderLock::acquire(&self.out, obs)?));
         self.sweep(obs)?;
+        self.start_from_zoo(obs)?;
         // `config.toml` records the config of the files in the folder, so
         // it is written only once the files already there are known to
         // agree with this config.
@@ -147,6 +148,29 @@ impl Study {
             s.write_config()?;
         }
         self.write_config()
+    }
+
+    /// With `zoo`: per training seed, the set's files checked against its
+    /// manifest and those the folder lacks copied in (before the files of
+    /// the folder are checked against the config, so a shipped model
+    /// trained otherwise than the config asks is refused like any other).
+    fn start_from_zoo(&self, obs: &mut dyn StudyObserver) -> Result<()> {
+        let Some(zoo) = &self.cfg.zoo else {
+            return Ok(());
+        };
+        let multi = self.is_multi();
+        self.per_seed(|s| {
+            let set = super::zoo::set_for(zoo, s.cfg.seed, multi)?;
+            set.check_for(&s.cfg.env, s.cfg.seed)?;
+            let copied = set.seed_into(&s.out)?;
+            obs.event(&StudyEvent::ZooSeeded {
+                set: &set.dir,
+                copied,
+                shipped: set.manifest.model.len(),
+            });
+            Ok(())
+        })
+        .map(|_| ())
     }
 
     /// Refuses to run a stage on a study that was not opened.

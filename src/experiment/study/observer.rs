@@ -70,6 +70,16 @@ pub enum StudyEvent<'a> {
         /// Its wall-clock time.
         seconds: f64,
     },
+    /// The study starts from a model zoo set (`zoo`): its files were
+    /// checked against the manifest and the missing ones copied in.
+    ZooSeeded {
+        /// The set's folder.
+        set: &'a Path,
+        /// Files copied into the study's folder.
+        copied: usize,
+        /// Files the set holds.
+        shipped: usize,
+    },
     /// Stage 1 with given model files (`policies.files`): they were read.
     PolicyFilesChecked {
         /// How many.
