@@ -55,10 +55,14 @@ enum Command {
         #[arg(long, default_value = "runs/rover")]
         out: PathBuf,
     },
-    /// List the model zoo's sets under FOLDER (default `models`) with
-    /// their manifests' numbers, checking every file's sha256.
+    /// The model zoo: list the sets under FOLDER (default `models`) with
+    /// their manifests' numbers, checking every file's sha256; or `zoo add
+    /// STUDY DEST`, ship an evaluated study's models as sets.
     Zoo {
-        /// A zoo folder, or one set's folder.
+        /// `add`: ship a study's models.
+        #[command(subcommand)]
+        action: Option<ZooAction>,
+        /// A zoo folder, or one set's folder, to list.
         folder: Option<PathBuf>,
     },
     /// Show a model file's architecture, parameter count and FLOPs.
@@ -68,6 +72,20 @@ enum Command {
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
+    },
+}
+
+/// What `caaps zoo` does besides listing.
+#[derive(Subcommand)]
+enum ZooAction {
+    /// Ship an evaluated study's single policies and selectors as zoo sets
+    /// (one per training seed), with manifests written from the files and
+    /// from evaluation.json.
+    Add {
+        /// The study's folder (`runs/NAME`).
+        study: PathBuf,
+        /// Where the set goes (`models/NAME`); must not hold a set yet.
+        dest: PathBuf,
     },
 }
 
@@ -433,7 +451,19 @@ fn command(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Envs) => envs(),
         Some(Command::Info { file, json }) => info(&file, json),
-        Some(Command::Zoo { folder }) => zoo(folder.as_deref().unwrap_or("models".as_ref())),
+        Some(Command::Zoo {
+            action: Some(ZooAction::Add { study, dest }),
+            ..
+        }) => {
+            for set in caaps::experiment::zoo::ship(&study, &dest)? {
+                print!("{}", set.describe());
+            }
+            Ok(())
+        }
+        Some(Command::Zoo {
+            action: None,
+            folder,
+        }) => zoo(folder.as_deref().unwrap_or("models".as_ref())),
         Some(Command::Run(a)) => {
             let (s, mut p) = study(&a)?;
             Ok(s.run(&mut p)?)

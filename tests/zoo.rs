@@ -216,3 +216,49 @@ fn a_changed_file_or_a_foreign_set_is_refused_by_name() {
         assert!(e.contains(want), "{text:?}: {e}");
     }
 }
+
+#[test]
+fn a_fresh_evaluation_of_a_shipped_set_ships_the_same_manifest() {
+    // The main job's config on the shipped seed-0 set: nothing is trained,
+    // the evaluation is redone, and `zoo add` writes a manifest whose
+    // files and returns are those of the shipped one, entry by entry.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("study");
+    let shipped = root().join("models/pendulum_seeds/seed0");
+    let mut cfg =
+        ExperimentConfig::from_file(&root().join("examples/configs/pendulum.toml")).unwrap();
+    cfg.out_dir = Some(out.clone());
+    cfg.zoo = Some(shipped.clone());
+    let mut study = Study::new(cfg, false).unwrap();
+    study.open(&mut Quiet).unwrap();
+    study.evaluate(&mut Quiet).unwrap();
+    let dest = tmp.path().join("set");
+    let sets = caaps::experiment::zoo::ship(&out, &dest).unwrap();
+    assert_eq!(sets.len(), 1);
+    let old = ZooSet::load(&shipped).unwrap().manifest;
+    let new = &sets[0].manifest;
+    assert_eq!(new.env, old.env);
+    assert_eq!(new.training_seed, Some(0));
+    assert_eq!(new.model.len(), old.model.len());
+    for m in &old.model {
+        let n = new.model.iter().find(|n| n.file == m.file).unwrap();
+        assert_eq!(n.sha256, m.sha256, "{}", m.file.display());
+        assert_eq!(
+            (n.test_return, n.test_ci95, n.validation_return),
+            (m.test_return, m.test_ci95, m.validation_return),
+            "{}",
+            m.file.display()
+        );
+        assert_eq!((&n.kind, &n.shape), (&m.kind, &m.shape));
+    }
+    // A set is not shipped over another.
+    let e = caaps::experiment::zoo::ship(&out, &dest)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not overwritten"), "{e}");
+    // A study that was not evaluated has nothing to ship.
+    let e = caaps::experiment::zoo::ship(tmp.path(), &tmp.path().join("x"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("run `caaps evaluate`"), "{e}");
+}

@@ -719,15 +719,22 @@ impl Mlp {
 
     /// Full forward pass from a raw observation: normalisation, layers.
     ///
-    /// `obs` must be [`Mlp::obs_dim`] long (a shorter one is not detected).
     /// See [`ForwardBuf`] for an example.
     ///
     /// # Panics
     ///
-    /// With debug assertions on, if `out` is not `out_dim` long; in any
-    /// build, if it is shorter.
+    /// If `obs` is not [`Mlp::obs_dim`] long (naming both lengths); with
+    /// debug assertions on, if `out` is not `out_dim` long; in any build,
+    /// if it is shorter.
     #[inline]
     pub fn forward(&self, obs: &[f64], buf: &mut ForwardBuf, out: &mut [f32]) {
+        assert_eq!(
+            obs.len(),
+            self.obs_dim,
+            "Mlp::forward: an observation of {} values for a network of {} inputs",
+            obs.len(),
+            self.obs_dim
+        );
         buf.ensure(self);
         let mut input = std::mem::take(&mut buf.input);
         self.prepare_input(obs, &mut input[..self.obs_dim]);
@@ -935,6 +942,19 @@ fn orthogonal(rows: usize, cols: usize, rng: &mut Rng) -> Vec<f32> {
 mod tests {
     use super::*;
     use crate::rng::rng;
+
+    #[test]
+    #[should_panic(expected = "an observation of 2 values for a network of 3 inputs")]
+    fn a_short_observation_is_refused() {
+        let net = Mlp::new(3, &[4], 1, Activation::Tanh, Head::Linear);
+        net.forward(&[0.0, 1.0], &mut ForwardBuf::default(), &mut [0.0]);
+    }
+
+    #[test]
+    #[should_panic(expected = "5 values are not whole rows of 2")]
+    fn a_partial_row_of_normaliser_statistics_is_refused() {
+        RunningNorm::new(2).update(&[1.0, 2.0, 3.0, 4.0, 5.0]);
+    }
 
     /// A network of the given shape with random weights and biases (weights
     /// scaled up so that the tanh sees its whole range) and, optionally, a

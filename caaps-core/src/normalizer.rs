@@ -158,6 +158,11 @@ impl RunningNorm {
 
     /// Merges a batch of observations (rows of `batch`, each `dim` long).
     ///
+    /// # Panics
+    ///
+    /// If `batch` is not a whole number of rows (a partial row would be
+    /// counted in some columns and not in others).
+    ///
     /// # Examples
     ///
     /// Two batches give the statistics of their union:
@@ -177,6 +182,12 @@ impl RunningNorm {
         if d == 0 || batch.is_empty() {
             return;
         }
+        assert_eq!(
+            batch.len() % d,
+            0,
+            "RunningNorm::update: {} values are not whole rows of {d}",
+            batch.len()
+        );
         let n = (batch.len() / d) as f64;
         for j in 0..d {
             let col = batch.iter().skip(j).step_by(d);

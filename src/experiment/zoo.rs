@@ -14,7 +14,8 @@
 //! holds one set per seed, `seed<k>/MANIFEST.toml`.
 //!
 //! `caaps zoo [FOLDER]` lists the sets under a folder (default `models`)
-//! with their manifests' numbers and checks every file.
+//! with their manifests' numbers and checks every file; `caaps zoo add
+//! STUDY DEST` ships an evaluated study's models as sets ([`ship`]).
 //!
 //! ```
 //! use caaps::experiment::zoo::{ZooSet, sha256_hex};
@@ -371,4 +372,193 @@ pub fn set_for(zoo: &Path, seed: u64, multi: bool) -> Result<ZooSet> {
             per_seed.join(MANIFEST).display()
         ),
     ))
+}
+
+/// Ships a study's trained models as zoo sets: `caaps zoo add STUDY DEST`.
+///
+/// For a study of one training seed (`STUDY/evaluation.json`), one set in
+/// `dest`; for a multi-seed study, one per seed (`dest/seed<k>`). Each set
+/// holds every single policy and selector the evaluation measured, at the
+/// study's own paths, the study's `config.toml`, and a `MANIFEST.toml`
+/// written from the files (sha256, what trained them, from their
+/// `trained_with` record) and from `evaluation.json` (test and
+/// validation returns). The sets are loaded back and verified before
+/// returning.
+///
+/// # Errors
+///
+/// A study without an evaluation (run `caaps evaluate` first), a model
+/// file outside the study's folder (given by `policies.files`: ship those
+/// files themselves), a file that cannot be read or written, or `dest`
+/// already holding a manifest (a shipped set is not overwritten).
+pub fn ship(study: &Path, dest: &Path) -> Result<Vec<ZooSet>> {
+    if study.join("evaluation.json").is_file() {
+        return Ok(vec![ship_one(study, dest)?]);
+    }
+    let mut seeds = Vec::new();
+    if let Ok(entries) = std::fs::read_dir(study) {
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if let Some(k) = name
+                .strip_prefix("seed")
+                .and_then(|k| k.parse::<u64>().ok())
+                && e.path().join("evaluation.json").is_file()
+            {
+                seeds.push((k, name));
+            }
+        }
+    }
+    if seeds.is_empty() {
+        return Err(zoo_error(
+            study,
+            None,
+            "holds no evaluation.json, nor do seed<k> folders in it: run `caaps evaluate` on the study first".into(),
+        ));
+    }
+    seeds.sort();
+    seeds
+        .iter()
+        .map(|(_, name)| ship_one(&study.join(name), &dest.join(name)))
+        .collect()
+}
+
+/// One model of a set being shipped: its path in the study and what the
+/// manifest says of it.
+struct Shipped {
+    file: PathBuf,
+    kind: &'static str,
+    name: String,
+    validation: f64,
+    test: (f64, f64),
+}
+
+fn ship_one(study: &Path, dest: &Path) -> Result<ZooSet> {
+    use super::study::Evaluation;
+    if dest.join(MANIFEST).exists() {
+        return Err(zoo_error(
+            dest,
+            Some(Path::new(MANIFEST)),
+            "exists: a shipped set is not overwritten (remove it first)".into(),
+        ));
+    }
+    let eval_path = study.join("evaluation.json");
+    let text =
+        std::fs::read(&eval_path).map_err(|e| ExperimentError::io("reading", &eval_path, e))?;
+    let eval: Evaluation = serde_json::from_slice(&text)?;
+    let cfg_path = study.join(super::study::layout::CONFIG);
+    let cfg_text = std::fs::read_to_string(&cfg_path).ok();
+    let seed = cfg_text
+        .as_deref()
+        .and_then(|t| super::ExperimentConfig::from_toml(t, &cfg_path.display().to_string()).ok())
+        .map(|c| c.seed);
+
+    let mut models: Vec<Shipped> = eval
+        .baselines
+        .iter()
+        .map(|b| Shipped {
+            file: b.file.clone(),
+            kind: "policy",
+            name: b.name.clone(),
+            validation: b.validation.task_return.mean,
+            test: (b.report.task_return.mean, b.report.task_return.ci95),
+        })
+        .collect();
+    for c in &eval.caaps {
+        if let Some(f) = &c.selector_file {
+            models.push(Shipped {
+                file: f.clone(),
+                kind: "selector",
+                name: format!("selector w{}", c.w),
+                validation: c.validation.task_return.mean,
+                test: (c.report.task_return.mean, c.report.task_return.ci95),
+            });
+        }
+    }
+    models.dedup_by(|a, b| a.file == b.file);
+
+    let mut manifest = String::new();
+    let _ = writeln!(
+        manifest,
+        "# Trained models of the study in {}, shipped by `caaps zoo add`.\n\
+         # Returns: the study's test episodes ({} from seed {}) and validation episodes\n\
+         # ({} from seed {}), undiscounted; test_ci95 is the 95% half-width (Student t).\n",
+        study.display(),
+        eval.protocol.test_episodes,
+        eval.protocol.test_seed,
+        eval.protocol.validation_episodes,
+        eval.protocol.validation_seed,
+    );
+    let _ = writeln!(manifest, "env = {:?}", eval.env);
+    if let Some(s) = seed {
+        let _ = writeln!(manifest, "training_seed = {s}");
+    }
+    let mut copies = Vec::new();
+    for m in &models {
+        let inside = m.file.is_relative()
+            && m.file
+                .components()
+                .all(|c| matches!(c, std::path::Component::Normal(_)));
+        if !inside {
+            return Err(zoo_error(
+                study,
+                Some(&m.file),
+                "is outside the study's folder (given by `policies.files`?): ship those files themselves".into(),
+            ));
+        }
+        let src = study.join(&m.file);
+        let bytes = std::fs::read(&src).map_err(|e| ExperimentError::io("reading", &src, e))?;
+        let info = caaps_core::model::inspect(&src)
+            .map_err(|e| ExperimentError::from(e).on_file("reading", &src))?;
+        let tw = info.meta.trained_with.as_ref();
+        let _ = writeln!(manifest, "\n[[model]]");
+        let _ = writeln!(
+            manifest,
+            "file = {:?}",
+            m.file.to_string_lossy().replace('\\', "/")
+        );
+        let _ = writeln!(manifest, "sha256 = {:?}", sha256_hex(&bytes));
+        let _ = writeln!(manifest, "kind = {:?}", m.kind);
+        let _ = writeln!(manifest, "name = {:?}", m.name);
+        let _ = writeln!(manifest, "shape = {:?}", info.hidden);
+        if let Some(t) = tw.and_then(|t| t.trainer.as_deref()) {
+            let _ = writeln!(manifest, "trainer = {t:?}");
+        }
+        if let Some(s) = tw.and_then(|t| t.seed) {
+            let _ = writeln!(manifest, "trainer_seed = {s}");
+        }
+        if let Some(f) = info
+            .meta
+            .extra
+            .get("frames")
+            .and_then(|f| f.parse::<u64>().ok())
+        {
+            let _ = writeln!(manifest, "frames = {f}");
+        }
+        let _ = writeln!(manifest, "test_return = {:.2}", m.test.0);
+        let _ = writeln!(manifest, "test_ci95 = {:.2}", m.test.1);
+        let _ = writeln!(manifest, "validation_return = {:.2}", m.validation);
+        let _ = writeln!(
+            manifest,
+            "# the full training settings: the file's `trained_with` record (`caaps info FILE`)"
+        );
+        copies.push((dest.join(&m.file), bytes));
+    }
+    if let Some(t) = &cfg_text {
+        copies.push((
+            dest.join(super::study::layout::CONFIG),
+            t.clone().into_bytes(),
+        ));
+    }
+    copies.push((dest.join(MANIFEST), manifest.into_bytes()));
+    for (target, bytes) in &copies {
+        if let Some(parent) = target.parent() {
+            std::fs::create_dir_all(parent)
+                .map_err(|e| ExperimentError::io("creating", parent, e))?;
+        }
+        caaps_core::write_atomic(target, bytes)
+            .map_err(|e| ExperimentError::from(e).on_file("writing", target))?;
+    }
+    let set = ZooSet::load(dest)?;
+    set.verify()?;
+    Ok(set)
 }
