@@ -12,6 +12,22 @@ use caaps_core::CoreError;
 use pyo3::PyErr;
 use pyo3::exceptions::{PyFileNotFoundError, PyKeyboardInterrupt, PyOSError, PyValueError};
 
+/// The message of `e` with its causes, `: `-separated (what the `caaps`
+/// command prints).
+pub fn chain(e: &dyn std::error::Error) -> String {
+    let mut msg = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let m = c.to_string();
+        if !msg.contains(&m) {
+            msg.push_str(": ");
+            msg.push_str(&m);
+        }
+        cause = c.source();
+    }
+    msg
+}
+
 /// A `ValueError` with `msg`.
 pub fn value_error(msg: impl Into<String>) -> PyErr {
     PyValueError::new_err(msg.into())
@@ -20,9 +36,9 @@ pub fn value_error(msg: impl Into<String>) -> PyErr {
 /// The Python exception of a core error.
 pub fn core(e: CoreError) -> PyErr {
     match &e {
-        CoreError::Io { source, .. } => io(source.kind(), e.to_string()),
-        CoreError::Interrupted { .. } => PyKeyboardInterrupt::new_err(e.to_string()),
-        _ => value_error(e.to_string()),
+        CoreError::Io { source, .. } => io(source.kind(), chain(&e)),
+        CoreError::Interrupted { .. } => PyKeyboardInterrupt::new_err(chain(&e)),
+        _ => value_error(chain(&e)),
     }
 }
 
@@ -30,7 +46,7 @@ pub fn core(e: CoreError) -> PyErr {
 pub fn cem(e: CemError) -> PyErr {
     match e {
         CemError::Core(c) => core(c),
-        other => value_error(other.to_string()),
+        other => value_error(chain(&other)),
     }
 }
 
@@ -39,8 +55,8 @@ pub fn experiment(e: ExperimentError) -> PyErr {
     match e {
         ExperimentError::Core(c) => core(c),
         ExperimentError::Cem(c) => cem(c),
-        ExperimentError::Io { ref source, .. } => io(source.kind(), e.to_string()),
-        other => value_error(other.to_string()),
+        ExperimentError::Io { ref source, .. } => io(source.kind(), chain(&e)),
+        other => value_error(chain(&other)),
     }
 }
 

@@ -76,7 +76,9 @@ pub fn parse_cost(cost: Option<&Bound<'_, PyAny>>) -> PyResult<CostModel> {
         };
     }
     let values: Vec<f64> = c.extract().map_err(|_| {
-        value_error("cost: expected \"thesis\", \"ln\", \"linear\" or a list of one cost per candidate")
+        value_error(
+            "cost: expected \"thesis\", \"ln\", \"linear\" or a list of one cost per candidate",
+        )
     })?;
     Ok(CostModel::Table { values })
 }
@@ -107,22 +109,25 @@ pub fn candidate_set(candidates: &[Bound<'_, PyAny>]) -> PyResult<Arc<PolicySet<
     }
     let mut members = Vec::with_capacity(candidates.len());
     for (i, c) in candidates.iter().enumerate() {
-        let p: PyRef<'_, Policy> = match c.cast::<Policy>() {
-            Ok(p) => p.borrow(),
-            Err(_) => {
-                let path: std::path::PathBuf = c.extract().map_err(|_| {
+        let p: PyRef<'_, Policy> =
+            match c.cast::<Policy>() {
+                Ok(p) => p.borrow(),
+                Err(_) => {
+                    let path: std::path::PathBuf = c.extract().map_err(|_| {
                     value_error(format!(
                         "candidates[{i}]: expected a caaps.Policy or a model file's path, got {}",
                         c.get_type().name().map(|n| n.to_string()).unwrap_or_default()
                     ))
                 })?;
-                let loaded = Bound::new(c.py(), models::load_policy(path)?)?;
-                loaded.borrow()
-            }
-        };
+                    let loaded = Bound::new(c.py(), models::load_policy(path)?)?;
+                    loaded.borrow()
+                }
+            };
         members.push((p.display_name(), p.net.clone()));
     }
-    Ok(Arc::new(PolicySet::from_arcs(members).map_err(error::core)?))
+    Ok(Arc::new(
+        PolicySet::from_arcs(members).map_err(error::core)?,
+    ))
 }
 
 /// A meta-policy: at every call the selector scores the candidates for the

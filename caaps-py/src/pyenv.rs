@@ -34,7 +34,9 @@ pub struct PyEnv {
 
 fn flat_f64(x: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
     let np = x.py().import("numpy")?;
-    let a = np.call_method1("asarray", (x, "float64"))?.call_method0("ravel")?;
+    let a = np
+        .call_method1("asarray", (x, "float64"))?
+        .call_method0("ravel")?;
     let a = a.cast_into::<numpy::PyArray1<f64>>()?;
     let ro = a.readonly();
     Ok(ro.as_array().iter().copied().collect())
@@ -74,7 +76,8 @@ impl PyEnv {
     /// `ValueError` for an observation space that is not a Box, or an
     /// action space that is neither a Box nor a Discrete space from 0.
     pub fn new(obj: &Bound<'_, PyAny>, failure: Failure) -> PyResult<Self> {
-        let (observation_space, _) = space_of(&obj.getattr("observation_space")?, "observation_space")?;
+        let (observation_space, _) =
+            space_of(&obj.getattr("observation_space")?, "observation_space")?;
         if observation_space.is_discrete() {
             return Err(crate::error::value_error(
                 "observation_space: a Discrete observation space is not supported (the selector reads a vector)",
@@ -115,10 +118,7 @@ impl PyEnv {
     }
 
     fn pending(&self) -> bool {
-        self.failure
-            .lock()
-            .map(|s| s.is_some())
-            .unwrap_or(true)
+        self.failure.lock().map(|s| s.is_some()).unwrap_or(true)
     }
 
     fn reset_py(&mut self, seed: Option<u64>) -> PyResult<()> {

@@ -39,9 +39,8 @@ pub fn run_study(
     progress: bool,
 ) -> PyResult<(String, String)> {
     let mut cfg = if is_json {
-        let cfg: ExperimentConfig = serde_json::from_str(text).map_err(|e| {
-            error::value_error(format!("{origin}: {e}"))
-        })?;
+        let cfg: ExperimentConfig =
+            serde_json::from_str(text).map_err(|e| error::value_error(format!("{origin}: {e}")))?;
         cfg.validate()
             .map_err(|e| ExperimentError::InvalidConfig {
                 origin: origin.to_string(),

@@ -20,8 +20,7 @@ use caaps_core::trainer::Observer;
 use caaps_core::vector::Execution;
 use caaps_core::{
     BlackBox, CoreError, Env, EnvRegistry, Evaluator, Executor, Metrics, ModelMeta, Progress,
-    RayonEvaluator, RolloutSpec, RunRecord, SelectMode, SelectorTask, SerialEvaluator,
-    TrainedWith,
+    RayonEvaluator, RolloutSpec, RunRecord, SelectMode, SelectorTask, SerialEvaluator, TrainedWith,
 };
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
@@ -216,9 +215,5 @@ pub fn train_selector_cem<'py>(
     info.set_item("env_id", env_name)?;
     info.set_item("w", w)?;
     info.set_item("seed", seed)?;
-    Ok((
-        Selector { sel, meta },
-        metrics.unbind(),
-        info.unbind(),
-    ))
+    Ok((Selector { sel, meta }, metrics.unbind(), info.unbind()))
 }

@@ -1,0 +1,150 @@
+"""CEM selector training from Python: on a caaps env id (Rust) and on
+Python gymnasium.Env objects, which give the same selector for the same
+seed when their observations are the same."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import caaps
+from conftest import CANDIDATES
+
+#: A budget that takes about a second on the Python path.
+TINY = dict(samples=12, elites=3, epochs=3, init_var=1.0, rollouts=2, seed=4, progress=False)
+#: The linear and the [64,64] candidates.
+TWO = [CANDIDATES[0], CANDIDATES[2]]
+
+
+class Delegate(gym.Env):
+    """A plain Python gymnasium.Env of its own, around a caaps env."""
+
+    def __init__(self):
+        self.inner = caaps.make("Pendulum-v1")
+        self.observation_space = self.inner.observation_space
+        self.action_space = self.inner.action_space
+        self.calls = 0
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.inner.reset(seed=seed)
+        return np.array(obs), info
+
+    def step(self, action):
+        self.calls += 1
+        obs, r, te, tr, info = self.inner.step(action)
+        return np.array(obs), float(r), bool(te), bool(tr), info
+
+
+@pytest.fixture(scope="module")
+def rust_run():
+    return caaps.train_selector("Pendulum-v1", TWO, w=1.0, **TINY)
+
+
+def test_the_env_id_path_trains_a_selector(rust_run):
+    sel, metrics = rust_run
+    assert (sel.obs_dim, sel.num_candidates, sel.hidden) == (3, 2, [8])
+    assert metrics["path"] == "rust" and metrics["iters"] == 3 and len(metrics["curve"]) == 3
+    assert [m["iter"] for m in metrics["curve"]] == [0, 1, 2]
+    assert all(np.isfinite(m["best"]) for m in metrics["curve"]), metrics["curve"][0]
+    assert sel.candidates == ["[]", "[64,64]"] and sel.env_id == "Pendulum-v1"
+
+
+def test_the_same_seed_gives_the_same_selector(rust_run):
+    again, _ = caaps.train_selector("caaps/Pendulum-v1", TWO, w=1.0, **TINY)
+    assert np.array_equal(again.params(), rust_run[0].params())
+    serial, _ = caaps.train_selector("Pendulum-v1", TWO, w=1.0, batched=False, threads=1, **TINY)
+    assert np.array_equal(serial.params(), rust_run[0].params())
+    other, _ = caaps.train_selector("Pendulum-v1", TWO, w=1.0, **{**TINY, "seed": 5})
+    assert not np.array_equal(other.params(), rust_run[0].params())
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: caaps.make("Pendulum-v1"),
+        lambda: gym.make("caaps/Pendulum-v1"),
+        Delegate,
+    ],
+    ids=["caaps.make", "gymnasium.make", "python-subclass"],
+)
+def test_python_envs_give_the_same_selector_as_the_env_id(rust_run, make):
+    env = make()
+    sel, metrics = caaps.train_selector(env, TWO, w=1.0, **TINY)
+    assert metrics["path"] == "python"
+    assert np.array_equal(sel.params(), rust_run[0].params())
+    assert [m["mean"] for m in metrics["curve"]] == [m["mean"] for m in rust_run[1]["curve"]]
+
+
+def test_a_factory_is_called_once():
+    made = []
+
+    def factory():
+        made.append(1)
+        return Delegate()
+
+    sel, _ = caaps.train_selector(factory, TWO, w=1.0, **{**TINY, "epochs": 1})
+    assert len(made) == 1 and sel.num_candidates == 2
+
+
+def test_gymnasiums_own_pendulum_trains():
+    env = gym.make("Pendulum-v1")
+    sel, metrics = caaps.train_selector(env, TWO, w=0.5, **{**TINY, "epochs": 2})
+    assert metrics["path"] == "python" and metrics["env_id"] == "Pendulum-v1"
+    # random actions score about -1200 per 200 steps; the candidates do better
+    assert -2000 < metrics["curve"][-1]["best"] < 0
+
+
+def test_a_python_exception_in_step_comes_back_unchanged():
+    class Broken(Delegate):
+        def step(self, action):
+            if self.calls >= 30:
+                raise RuntimeError("the simulator fell over")
+            return super().step(action)
+
+    with pytest.raises(RuntimeError, match="the simulator fell over"):
+        caaps.train_selector(Broken(), TWO, w=1.0, **TINY)
+
+
+def test_a_nan_observation_from_python_stops_the_run():
+    class Nan(Delegate):
+        def step(self, action):
+            obs, r, te, tr, info = super().step(action)
+            if self.calls == 10:
+                obs[1] = np.nan
+            return obs, r, te, tr, info
+
+    with pytest.raises(ValueError, match="non-finite observation at step 10"):
+        caaps.train_selector(Nan(), TWO, w=1.0, **TINY)
+
+
+def test_bad_settings_raise_value_error():
+    with pytest.raises(ValueError, match="unknown field `sample`"):
+        caaps.train_selector("Pendulum-v1", TWO, w=1.0, sample=10)
+    with pytest.raises(ValueError, match="elites"):
+        caaps.train_selector("Pendulum-v1", TWO, w=1.0, samples=4, elites=8)
+    with pytest.raises(ValueError, match="w"):
+        caaps.train_selector("Pendulum-v1", TWO, w=-1.0, **TINY)
+    with pytest.raises(ValueError, match="rollouts_per_sample"):
+        caaps.train_selector("Pendulum-v1", TWO, w=1.0, **{**TINY, "rollouts": 0})
+    with pytest.raises(ValueError, match="unknown environment id"):
+        caaps.train_selector("Pendulum-v9", TWO, w=1.0, **TINY)
+    with pytest.raises(ValueError, match="policy observation size for CartPole-v1: expected 4, got 3"):
+        caaps.train_selector("CartPole-v1", TWO, w=1.0, **TINY)
+    with pytest.raises(ValueError, match="only 'cem'"):
+        caaps.train_selector("Pendulum-v1", TWO, w=1.0, trainer="ppo")
+    with pytest.raises(ValueError, match="Discrete observation space"):
+        caaps.train_selector(gym.make("FrozenLake-v1"), TWO, w=1.0, **TINY)
+
+
+def test_the_trained_selector_acts_in_a_meta_policy(rust_run, tmp_path):
+    sel = rust_run[0]
+    path = tmp_path / "sel.safetensors"
+    sel.save(str(path))
+    meta = caaps.MetaPolicy(caaps.load_selector(str(path)), TWO)
+    env = caaps.make("Pendulum-v1")
+    obs, _ = env.reset(seed=0)
+    for _ in range(200):
+        action, _ = meta.act(obs)
+        obs, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            break
+    assert trunc and meta.steps == 200
