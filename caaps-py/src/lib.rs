@@ -34,6 +34,7 @@ fn _caaps(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(models::load_selector, m)?)?;
     m.add_function(wrap_pyfunction!(env::env_ids, m)?)?;
     m.add_function(wrap_pyfunction!(train::train_selector_cem, m)?)?;
+    m.add_function(wrap_pyfunction!(train::study_selector_seed, m)?)?;
     m.add_function(wrap_pyfunction!(study::run_study, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -83,6 +83,14 @@ fn python_registry(obj: &Bound<'_, PyAny>, failure: &Failure) -> PyResult<EnvReg
     Ok(reg)
 }
 
+/// The seed the study (`caaps run`) trains the selector of its `index`-th
+/// `w` with, from the study's `seed`: with it, `train_selector` on the same
+/// candidates and settings reproduces the study's selector.
+#[pyfunction]
+pub fn study_selector_seed(seed: u64, index: u64) -> u64 {
+    caaps_core::derive_seed(seed, caaps_core::streams::STUDY_SELECTOR, index)
+}
+
 /// Trains the argmax selector over `candidates` on `env` by CEM; returns
 /// `(selector, metrics, info)`: the metrics one dict per iteration
 /// (`iter` and CEM's metrics), `info` the termination, the iteration
