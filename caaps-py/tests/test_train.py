@@ -93,6 +93,27 @@ def test_gymnasiums_own_pendulum_trains():
     assert -2000 < metrics["curve"][-1]["best"] < 0
 
 
+def test_a_gymnasium_id_that_caaps_lacks_takes_the_python_path():
+    class Small(gym.Env):
+        observation_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+        action_space = gym.spaces.Box(-2.0, 2.0, (1,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            self.t = 0
+            return self.np_random.uniform(-1, 1, 3).astype(np.float32), {}
+
+        def step(self, action):
+            self.t += 1
+            obs = self.np_random.uniform(-1, 1, 3).astype(np.float32)
+            return obs, -float(np.abs(action[0] - obs[0])), False, self.t >= 20, {}
+
+    gym.register("test/Small-v0", entry_point=lambda: Small())
+    sel, metrics = caaps.train_selector("test/Small-v0", TWO, w=0.0, **TINY)
+    assert metrics["path"] == "python" and metrics["env_id"] == "test/Small-v0"
+    assert sel.num_candidates == 2
+
+
 def test_a_python_exception_in_step_comes_back_unchanged():
     class Broken(Delegate):
         def step(self, action):

@@ -26,6 +26,8 @@ import json
 import os
 from typing import Any, Dict, Iterable, Mapping, Optional, Tuple, Union
 
+import gymnasium as _gym
+
 from ._caaps import (
     MetaPolicy,
     Policy,
@@ -78,7 +80,8 @@ def train_selector(env, candidates: Iterable, w: float, trainer: str = "cem", **
 
     ``env``: a caaps environment id (``"Pendulum-v1"`` or
     ``"caaps/Pendulum-v1"``: the fast path, all in Rust with the GIL
-    released, on every core) or any ``gymnasium.Env`` with a Box observation
+    released, on every core; another Gymnasium id is made with
+    ``gymnasium.make`` and takes the general path) or any ``gymnasium.Env`` with a Box observation
     space and a Box or Discrete action space (the general path: the Rust CEM
     steps that one Python object on one worker, resetting it with a seed
     before every episode); a callable returning such an env is called once.
@@ -107,6 +110,8 @@ def train_selector(env, candidates: Iterable, w: float, trainer: str = "cem", **
     task = {k: settings.pop(k) for k in list(settings) if k in _TASK_KEYS}
     if isinstance(env, str):
         env = env[len("caaps/"):] if env.startswith("caaps/") else env
+        if env not in {i for i, _ in env_ids()} and env in _gym.registry:
+            env = _gym.make(env)
     elif callable(env) and not hasattr(env, "step"):
         env = env()
     sel, curve, info = _caaps.train_selector_cem(env, list(candidates), float(w), json.dumps(settings), **task)
