@@ -80,6 +80,12 @@ struct StudyArgs {
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
+    /// Spread the black-box stages' populations and the evaluation's
+    /// episodes over the ranks of an MPI job (`mpirun -np N caaps run
+    /// CONFIG --mpi`), as `[execution] evaluator = "mpi"` does; the same
+    /// numbers as a local run. Needs a binary built with `--features mpi`.
+    #[arg(long)]
+    mpi: bool,
 }
 
 /// The main job's config, embedded so that `cargo run --release` needs no
@@ -91,11 +97,16 @@ const DEFAULT_CONFIG: &str = include_str!("../examples/configs/pendulum.toml");
 /// progress bars unless `--quiet`.
 struct Printer {
     progress: bool,
+    /// Prints nothing (the ranks of an MPI job other than 0).
+    silent: bool,
 }
 
 impl StudyObserver for Printer {
     fn event(&mut self, event: &StudyEvent<'_>) {
         use StudyEvent as E;
+        if self.silent {
+            return;
+        }
         match event {
             E::LockTakenOver { lock, holder } => eprintln!(
                 "[lock] {}: the run that held it ({holder}) is gone; taking it over",
@@ -213,9 +224,11 @@ fn selector_label(kind: &str, w: f64) -> String {
     }
 }
 
-/// The study of `args`, opened (its folder claimed and checked), with the
-/// printer of its events.
-fn study(args: &StudyArgs) -> Result<(Study, Printer)> {
+/// Runs `f` on the study of `args`, opened (its folder claimed and
+/// checked), with the printer of its events: on this machine, or as one
+/// rank of an MPI job (`--mpi` or `[execution] evaluator = "mpi"`, see
+/// [`cluster`]).
+fn with_study(args: &StudyArgs, f: impl FnOnce(&Study, &mut Printer) -> Result<()>) -> Result<()> {
     let mut cfg = match &args.config {
         Some(p) => ExperimentConfig::from_file(p)?,
         None => ExperimentConfig::from_toml(
@@ -226,12 +239,168 @@ fn study(args: &StudyArgs) -> Result<(Study, Printer)> {
     if let Some(o) = &args.out {
         cfg.out_dir = Some(o.clone());
     }
-    let mut s = Study::new(cfg, args.force)?;
     let mut printer = Printer {
         progress: !args.quiet,
+        silent: false,
     };
+    if args.mpi || !cfg.execution.evaluator.is_local() {
+        let why = if args.mpi {
+            "--mpi"
+        } else {
+            "[execution] evaluator = \"mpi\""
+        };
+        return cluster::run(cfg, args.force, why, &mut printer, f);
+    }
+    let mut s = Study::new(cfg, args.force)?;
     s.open(&mut printer)?;
-    Ok((s, printer))
+    f(&s, &mut printer)
+}
+
+/// The study as one rank of an MPI job (the `mpi` feature).
+///
+/// Every rank runs the same study (SPMD, a replicated trainer): the
+/// black-box stages and the evaluation stage go through caaps-mpi's
+/// `MpiEvaluator`, whose collective steps make rank 0's population the one
+/// every rank evaluates a block of and give every rank the same
+/// fitnesses, so all ranks hold the same state. Rank 0 alone works in the
+/// study folder: it opens it (lock, sweep, refusal of files trained
+/// otherwise); then every other rank copies that folder (the shared
+/// filesystem of a cluster; on one machine, the same disk) to a scratch
+/// folder of its own under the temporary directory, which it works in and
+/// removes at the end. So rank `k` starts from rank 0's checkpoints and
+/// model files, a resumed MPI run continues a local run's checkpoint and
+/// the reverse, and nothing but rank 0 writes to the study folder. Stages
+/// that are not black-box (PPO, DAgger, REINFORCE) run on every rank, to
+/// the same result (they are deterministic).
+#[cfg(feature = "mpi")]
+mod cluster {
+    use std::path::{Path, PathBuf};
+    use std::sync::Arc;
+
+    use anyhow::{Context, Result};
+    use caaps::experiment::{ExperimentConfig, Study};
+
+    use super::Printer;
+
+    /// The rank prefix of this process' error lines (empty off MPI).
+    pub static RANK: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
+    pub fn run(
+        cfg: ExperimentConfig,
+        force: bool,
+        _why: &str,
+        printer: &mut Printer,
+        f: impl FnOnce(&Study, &mut Printer) -> Result<()>,
+    ) -> Result<()> {
+        let mpi = caaps_mpi::init().context("initialising MPI")?;
+        let (rank, size) = (mpi.rank(), mpi.size());
+        let _ = RANK.set(format!("[rank {rank} of {size}] "));
+        // On an error MPI is not finalised: the process exits non-zero and
+        // mpirun ends the job (fail-stop), instead of a finalise that
+        // could wait on a rank still in a collective step.
+        let mpi = std::mem::ManuallyDrop::new(mpi);
+        let scratch = (rank != 0).then(|| scratch_dir(rank));
+        let out = run_rank(&mpi, cfg, force, scratch.as_deref(), printer, f);
+        if let Some(d) = &scratch {
+            let _ = std::fs::remove_dir_all(d);
+        }
+        if out.is_ok() {
+            drop(std::mem::ManuallyDrop::into_inner(mpi));
+        }
+        out
+    }
+
+    /// This rank's scratch folder: the temporary directory, the pid.
+    fn scratch_dir(rank: usize) -> PathBuf {
+        std::env::temp_dir().join(format!("caaps-mpi-{}-rank{rank}", std::process::id()))
+    }
+
+    fn run_rank(
+        mpi: &caaps_mpi::Mpi,
+        mut cfg: ExperimentConfig,
+        force: bool,
+        scratch: Option<&Path>,
+        printer: &mut Printer,
+        f: impl FnOnce(&Study, &mut Printer) -> Result<()>,
+    ) -> Result<()> {
+        let shared = cfg.out_dir();
+        // Rank 0 opens the study folder; the others wait for its outcome.
+        let opened = if mpi.is_root() {
+            Study::new(cfg.clone(), force).and_then(|mut s| s.open(printer).map(|()| s))
+        } else {
+            Study::new(cfg.clone(), force)
+        };
+        let status = opened.as_ref().map(|_| ()).map_err(|e| format!("{e}"));
+        mpi.agree(status.clone())?;
+        let mut study = opened?;
+        if let Some(dir) = scratch {
+            printer.silent = true;
+            printer.progress = false;
+            let prepared = (|| -> Result<Study> {
+                if dir.exists() {
+                    std::fs::remove_dir_all(dir)
+                        .with_context(|| format!("removing {}", dir.display()))?;
+                }
+                copy_folder(&shared, dir)?;
+                cfg.out_dir = Some(dir.to_path_buf());
+                let mut s = Study::new(cfg, force)?;
+                s.open(printer)?;
+                Ok(s)
+            })();
+            mpi.agree(prepared.as_ref().map(|_| ()).map_err(|e| format!("{e:#}")))?;
+            study = prepared?;
+        } else {
+            mpi.agree(Ok(()))?;
+        }
+        let evaluator = mpi.evaluator(None)?;
+        let study = study.with_evaluator(Arc::new(evaluator));
+        f(&study, printer)
+    }
+
+    /// Copies the folder `from` to `to`, less its lock.
+    fn copy_folder(from: &Path, to: &Path) -> Result<()> {
+        std::fs::create_dir_all(to).with_context(|| format!("creating {}", to.display()))?;
+        for entry in
+            std::fs::read_dir(from).with_context(|| format!("reading {}", from.display()))?
+        {
+            let entry = entry?;
+            let (src, dst) = (entry.path(), to.join(entry.file_name()));
+            if entry.file_name() == caaps::experiment::study::layout::LOCK {
+                continue;
+            }
+            if entry.file_type()?.is_dir() {
+                copy_folder(&src, &dst)?;
+            } else {
+                std::fs::copy(&src, &dst)
+                    .with_context(|| format!("copying {} to {}", src.display(), dst.display()))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Without the `mpi` feature: a clear refusal.
+#[cfg(not(feature = "mpi"))]
+mod cluster {
+    use anyhow::{Result, bail};
+    use caaps::experiment::{ExperimentConfig, Study};
+
+    use super::Printer;
+
+    /// The rank prefix of this process' error lines (empty off MPI).
+    pub static RANK: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
+    pub fn run(
+        _cfg: ExperimentConfig,
+        _force: bool,
+        why: &str,
+        _printer: &mut Printer,
+        _f: impl FnOnce(&Study, &mut Printer) -> Result<()>,
+    ) -> Result<()> {
+        bail!(
+            "{why} asks for the MPI evaluator, but this caaps was built without the `mpi` feature: rebuild with `cargo build --release --features mpi` (OpenMPI must be installed: scripts/setup-mpi.sh), or drop {why} to run on this machine"
+        )
+    }
 }
 
 fn rover(experiment: &str, config: Option<&std::path::Path>, out: &std::path::Path) -> Result<()> {
@@ -372,7 +541,8 @@ fn main() -> std::process::ExitCode {
                 .and_then(ExperimentError::interrupted)
         }) {
             Some(sig) => {
-                eprintln!("caaps: {e:#}");
+                let rank = cluster::RANK.get().map_or("", String::as_str);
+                eprintln!("caaps: {rank}{e:#}");
                 eprintln!(
                     "caaps: stopped by {}; everything finished so far is kept. Run the same command again to resume.",
                     caaps::core::stop::signal_name(sig)
@@ -380,7 +550,8 @@ fn main() -> std::process::ExitCode {
                 std::process::ExitCode::from((128 + sig).min(255) as u8)
             }
             None => {
-                eprintln!("Error: {e:?}");
+                let rank = cluster::RANK.get().map_or("", String::as_str);
+                eprintln!("{rank}Error: {e:?}");
                 std::process::ExitCode::FAILURE
             }
         },
@@ -391,28 +562,17 @@ fn command(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Envs) => envs(),
         Some(Command::Info { file, json }) => info(&file, json),
-        Some(Command::Run(a)) => {
-            let (s, mut p) = study(&a)?;
-            Ok(s.run(&mut p)?)
-        }
-        Some(Command::TrainPolicies(a)) => {
-            let (s, mut p) = study(&a)?;
-            s.train_policies(&mut p)?;
+        Some(Command::Run(a)) => with_study(&a, |s, p| Ok(s.run(p)?)),
+        Some(Command::TrainPolicies(a)) => with_study(&a, |s, p| {
+            s.train_policies(p)?;
             Ok(())
-        }
-        Some(Command::TrainSelector(a)) => {
-            let (s, mut p) = study(&a)?;
-            Ok(s.train_selectors(&mut p)?)
-        }
-        Some(Command::Evaluate(a)) => {
-            let (s, mut p) = study(&a)?;
-            s.evaluate(&mut p)?;
+        }),
+        Some(Command::TrainSelector(a)) => with_study(&a, |s, p| Ok(s.train_selectors(p)?)),
+        Some(Command::Evaluate(a)) => with_study(&a, |s, p| {
+            s.evaluate(p)?;
             Ok(())
-        }
-        Some(Command::Report(a)) => {
-            let (s, mut p) = study(&a)?;
-            Ok(s.report(&mut p)?)
-        }
+        }),
+        Some(Command::Report(a)) => with_study(&a, |s, p| Ok(s.report(p)?)),
         Some(Command::Rover {
             experiment,
             config,
@@ -422,13 +582,14 @@ fn command(cli: Cli) -> Result<()> {
             println!(
                 "caaps: no command given, running the main job (the embedded Pendulum study; `caaps --help` lists the commands)"
             );
-            let (s, mut p) = study(&StudyArgs {
+            let args = StudyArgs {
                 config: None,
                 force: false,
                 out: None,
                 quiet: false,
-            })?;
-            Ok(s.run(&mut p)?)
+                mpi: false,
+            };
+            with_study(&args, |s, p| Ok(s.run(p)?))
         }
     }
 }

@@ -78,11 +78,12 @@ pub mod error;
 pub use budget::{
     BudgetCurve, BudgetObjective, BudgetPoint, BudgetSelector, BudgetTask, TrainedBudget,
     budget_agent, evaluate_at_budget, evaluate_budget_curve, load_budget, train_budget,
+    train_budget_on,
 };
 pub use cascade::{
     Cascade, CascadeEpisode, CascadeFactory, CascadeReinforce, CascadeReinforceState, CascadeTask,
     GateMode, GateRecord, TrainedCascade, gate_gradient, gate_path, load_cascade,
-    run_cascade_episode, train_cascade,
+    run_cascade_episode, train_cascade, train_cascade_on,
 };
 pub use config::{BudgetConfig, CascadeConfig, CascadeTrainer, SelectorVariant};
 pub use error::{CascadeError, Result};

@@ -63,8 +63,8 @@ pub use mlp::{Activation, BatchBuf, ForwardBuf, Head, Layer, Mlp};
 pub use model::{ModelKind, ModelMeta};
 pub use normalizer::RunningNorm;
 pub use objective::{
-    AgentFactory, BlackBox, Evaluator, FnObjective, Objective, RayonEvaluator, RolloutObjective,
-    SelectorFactory, SelectorTask, SerialEvaluator,
+    AgentFactory, BlackBox, EpisodeBlock, Evaluator, FnObjective, Objective, RayonEvaluator,
+    RolloutObjective, SelectorFactory, SelectorTask, SerialEvaluator,
 };
 pub use policy::Policy;
 pub use policy_set::PolicySet;
@@ -81,5 +81,5 @@ pub use trainer::{
     RunRecord, Termination, Trainer, write_atomic, write_json_atomic,
 };
 pub use vector::{
-    BatchAgent, BatchEpisode, Execution, MetaBatch, VecEnv, evaluate_with, run_batch,
+    BatchAgent, BatchEpisode, Execution, MetaBatch, VecEnv, evaluate_on, evaluate_with, run_batch,
 };

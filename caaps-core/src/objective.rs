@@ -19,7 +19,7 @@ use crate::error::{CoreError, Result};
 use crate::mlp::Mlp;
 use crate::policy_set::PolicySet;
 use crate::rng::derive_seed;
-use crate::rollout::{RolloutSpec, run_episode};
+use crate::rollout::{EpisodeStats, RolloutSpec, run_episode};
 use crate::selector::{MlpSelector, SelectMode};
 use crate::vector::{BatchAgent, BatchEpisode, Execution, MetaBatch, VecEnv, run_batch};
 
@@ -186,6 +186,52 @@ pub trait Evaluator: Send + Sync {
     ) -> Result<Vec<f64>>;
     /// Number of parallel workers (for reports).
     fn workers(&self) -> usize;
+    /// The episodes `0..n` of an evaluation, in order: `run` gives the
+    /// episodes of a contiguous block of them (`run(a..b)` is `b - a` long).
+    /// The default runs the whole range on this process; a distributed
+    /// evaluator (caaps-mpi) hands each process a block and gathers the
+    /// blocks, so, as every episode is seeded by its own seed, the result
+    /// is the same.
+    ///
+    /// # Errors
+    ///
+    /// `run`'s, and [`CoreError::Dimension`] when it gives a block of
+    /// another length.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{EpisodeStats, Evaluator, SerialEvaluator};
+    /// let ep = |i: usize| EpisodeStats { task_return: i as f64, ..EpisodeStats::default() };
+    /// let eps = SerialEvaluator.episodes(3, &|r| Ok(r.map(ep).collect()))?;
+    /// assert_eq!(eps.iter().map(|e| e.task_return).collect::<Vec<_>>(), [0.0, 1.0, 2.0]);
+    /// assert!(SerialEvaluator.episodes(3, &|_| Ok(vec![])).is_err());
+    /// # Ok::<(), caaps_core::CoreError>(())
+    /// ```
+    fn episodes(&self, n: usize, run: &EpisodeBlock<'_>) -> Result<Vec<EpisodeStats>> {
+        let eps = run(0..n)?;
+        check_block(0..n, &eps)?;
+        Ok(eps)
+    }
+}
+
+/// What [`Evaluator::episodes`] runs: the episodes of a block of indices.
+pub type EpisodeBlock<'a> = dyn Fn(std::ops::Range<usize>) -> Result<Vec<EpisodeStats>> + Sync + 'a;
+
+/// Refuses a block of episodes that is not as long as its range.
+///
+/// # Errors
+///
+/// [`CoreError::Dimension`].
+pub fn check_block(range: std::ops::Range<usize>, eps: &[EpisodeStats]) -> Result<()> {
+    if eps.len() != range.len() {
+        return Err(CoreError::Dimension {
+            what: format!("episodes of the block {range:?}"),
+            expected: range.len(),
+            got: eps.len(),
+        });
+    }
+    Ok(())
 }
 
 /// One member after the other on the calling thread.
@@ -306,6 +352,15 @@ impl Evaluator for RayonEvaluator {
             Some(p) => p.current_num_threads(),
             None => rayon::current_num_threads(),
         }
+    }
+    /// The whole range, on this evaluator's pool.
+    fn episodes(&self, n: usize, run: &EpisodeBlock<'_>) -> Result<Vec<EpisodeStats>> {
+        let eps = match &self.pool {
+            Some(pool) => pool.install(|| run(0..n))?,
+            None => run(0..n)?,
+        };
+        check_block(0..n, &eps)?;
+        Ok(eps)
     }
 }
 

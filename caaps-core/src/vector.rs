@@ -31,11 +31,12 @@ use crate::agent::{Agent, Decision, Hold, MetaPolicy, SinglePolicyAgent, pick};
 use crate::env::{Env, EnvMaker};
 use crate::error::Result;
 use crate::mlp::{BatchBuf, ForwardBuf, Mlp};
+use crate::objective::Evaluator;
 use crate::policy::Policy;
 use crate::policy_set::PolicySet;
 use crate::rng::{Rng, derive_seed, rng};
 use crate::rollout::{
-    EpisodeRecorder, EpisodeStats, EvalReport, RecordedStep, RolloutSpec, evaluate,
+    EpisodeRecorder, EpisodeStats, EvalReport, RecordedStep, RolloutSpec, run_episode,
 };
 use crate::selector::{SelectMode, Selector};
 use crate::streams::ROLLOUT_AGENT;
@@ -881,7 +882,7 @@ impl BatchAgent for PerLane<'_> {
     }
 }
 
-/// [`evaluate`] under an [`Execution`]: batched, each worker thread runs a
+/// [`evaluate`](crate::evaluate) under an [`Execution`]: batched, each worker thread runs a
 /// chunk of the seeds on its own [`VecEnv`] with the agent's batched twin
 /// ([`Agent::batched`], else [`PerLane`]); or one episode at a time. The
 /// report is the same either way, to the bit, and in seed order whatever the
@@ -889,7 +890,7 @@ impl BatchAgent for PerLane<'_> {
 ///
 /// # Errors
 ///
-/// As [`evaluate`], and [`crate::CoreError::Config`] for an invalid
+/// As [`evaluate`](crate::evaluate), and [`crate::CoreError::Config`] for an invalid
 /// `execution`.
 ///
 /// # Examples
@@ -919,13 +920,84 @@ pub fn evaluate_with<F>(
 where
     F: Fn() -> Result<Box<dyn Agent>> + Sync,
 {
-    if !execution.batched {
-        return evaluate(maker, make_agent, seeds, spec);
-    }
+    Ok(EvalReport::from_episodes(episodes_with(
+        maker,
+        &make_agent,
+        seeds,
+        spec,
+        execution,
+    )?))
+}
+
+/// [`evaluate_with`] with its episodes run by `evaluator`
+/// ([`Evaluator::episodes`]): on this process for the built-in
+/// evaluators, spread over the processes of a distributed one. The report
+/// is the same, to the bit, whatever the evaluator, since every episode is
+/// seeded by its own seed.
+///
+/// # Errors
+///
+/// As [`evaluate_with`], and the evaluator's.
+///
+/// # Examples
+///
+/// ```
+/// use std::sync::Arc;
+/// use caaps_core::vector::{Execution, evaluate_on, evaluate_with};
+/// use caaps_core::{Agent, RayonEvaluator, RolloutSpec, SerialEvaluator, SinglePolicyAgent};
+/// use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+/// let maker = sign_registry().maker(SignEnv::ID)?;
+/// let policy = Arc::new(constant_policy(&[4], 1.0));
+/// let agent = || Ok(Box::new(SinglePolicyAgent::new(policy.clone(), 0, 1.0)) as Box<dyn Agent>);
+/// let seeds: Vec<u64> = (0..40).collect();
+/// let (spec, ex) = (RolloutSpec::default(), Execution::default());
+/// let local = evaluate_with(&maker, agent, &seeds, &spec, &ex)?;
+/// assert_eq!(evaluate_on(&SerialEvaluator, &maker, agent, &seeds, &spec, &ex)?, local);
+/// let two = RayonEvaluator::with_threads(2)?;
+/// assert_eq!(evaluate_on(&two, &maker, agent, &seeds, &spec, &ex)?, local);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
+pub fn evaluate_on<F>(
+    evaluator: &dyn Evaluator,
+    maker: &EnvMaker,
+    make_agent: F,
+    seeds: &[u64],
+    spec: &RolloutSpec,
+    execution: &Execution,
+) -> Result<EvalReport>
+where
+    F: Fn() -> Result<Box<dyn Agent>> + Sync,
+{
+    let run =
+        |r: std::ops::Range<usize>| episodes_with(maker, &make_agent, &seeds[r], spec, execution);
+    Ok(EvalReport::from_episodes(
+        evaluator.episodes(seeds.len(), &run)?,
+    ))
+}
+
+/// The episodes of [`evaluate_with`], in seed order.
+fn episodes_with(
+    maker: &EnvMaker,
+    make_agent: &(dyn Fn() -> Result<Box<dyn Agent>> + Sync),
+    seeds: &[u64],
+    spec: &RolloutSpec,
+    execution: &Execution,
+) -> Result<Vec<EpisodeStats>> {
     spec.validate()?;
+    if !execution.batched {
+        return seeds
+            .par_iter()
+            .map(|s| {
+                crate::stop::check("evaluation")?;
+                let mut env = maker()?;
+                let mut agent = make_agent()?;
+                run_episode(env.as_mut(), agent.as_mut(), *s, spec, None)
+            })
+            .collect();
+    }
     execution.validate()?;
     let chunk = chunk_len(seeds.len(), execution.lanes, rayon::current_num_threads());
-    let make: &(dyn Fn() -> Result<Box<dyn Agent>> + Sync) = &make_agent;
+    let make = make_agent;
     let parts = seeds
         .par_chunks(chunk)
         .with_max_len(1)
@@ -946,9 +1018,7 @@ where
             }
         })
         .collect::<Result<Vec<_>>>()?;
-    Ok(EvalReport::from_episodes(
-        parts.into_iter().flatten().collect(),
-    ))
+    Ok(parts.into_iter().flatten().collect())
 }
 
 /// How many of `n` independent units (episodes, population members) one

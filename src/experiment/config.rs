@@ -103,11 +103,80 @@ pub struct ExperimentConfig {
     /// How rollouts run (batched by default): changes the speed, never the
     /// numbers, so it is not part of what a trained model depends on.
     #[serde(default, skip_serializing_if = "is_default_execution")]
-    pub execution: caaps_core::Execution,
+    pub execution: ExecutionConfig,
 }
 
-fn is_default_execution(e: &caaps_core::Execution) -> bool {
-    *e == caaps_core::Execution::default()
+fn is_default_execution(e: &ExecutionConfig) -> bool {
+    *e == ExecutionConfig::default()
+}
+
+/// The `[execution]` section: how rollouts run (core's
+/// [`caaps_core::Execution`]) and where the black-box stages evaluate
+/// their populations and the evaluation stage its episodes. None of it
+/// changes a number.
+///
+/// # Examples
+///
+/// ```
+/// use caaps::experiment::config::{EvaluatorChoice, ExecutionConfig};
+/// let e: ExecutionConfig = toml::from_str("evaluator = \"mpi\"\nlanes = 8").unwrap();
+/// assert_eq!((e.evaluator, e.core().lanes, e.core().batched), (EvaluatorChoice::Mpi, 8, true));
+/// assert_eq!(ExecutionConfig::default().evaluator, EvaluatorChoice::Local);
+/// let bad = toml::from_str::<ExecutionConfig>("evaluator = \"grid\"").unwrap_err();
+/// assert!(bad.to_string().contains("local") && bad.to_string().contains("mpi"), "{bad}");
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExecutionConfig {
+    /// Batched rollouts (`true`, the default) or the one-at-a-time path.
+    pub batched: bool,
+    /// Environment instances stepped in lockstep per worker thread.
+    pub lanes: usize,
+    /// Where populations and evaluation episodes are run: `local` (this
+    /// machine's rayon pool, the default) or `mpi` (spread over the ranks
+    /// of an `mpirun`; the binary must be built with the `mpi` feature).
+    #[serde(skip_serializing_if = "EvaluatorChoice::is_local")]
+    pub evaluator: EvaluatorChoice,
+}
+
+impl Default for ExecutionConfig {
+    fn default() -> Self {
+        let core = caaps_core::Execution::default();
+        ExecutionConfig {
+            batched: core.batched,
+            lanes: core.lanes,
+            evaluator: EvaluatorChoice::Local,
+        }
+    }
+}
+
+impl ExecutionConfig {
+    /// Core's rollout switch.
+    pub fn core(&self) -> caaps_core::Execution {
+        caaps_core::Execution {
+            batched: self.batched,
+            lanes: self.lanes,
+        }
+    }
+}
+
+/// `[execution] evaluator`: where the study's populations and evaluation
+/// episodes run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EvaluatorChoice {
+    /// This machine's rayon pool.
+    #[default]
+    Local,
+    /// The ranks of an MPI job (caaps-mpi).
+    Mpi,
+}
+
+impl EvaluatorChoice {
+    /// Whether it is [`EvaluatorChoice::Local`].
+    pub fn is_local(&self) -> bool {
+        *self == EvaluatorChoice::Local
+    }
 }
 
 /// Where the candidates come from.
@@ -474,7 +543,10 @@ impl ExperimentConfig {
             refuse!("name", "must not be empty");
         }
         self.check_sizes()?;
-        self.execution.validate().map_err(at_key("execution"))?;
+        self.execution
+            .core()
+            .validate()
+            .map_err(at_key("execution"))?;
         let p = &self.policies;
         match (p.files.is_empty(), &p.trainer) {
             (true, None) => refuse!("policies", "give either `files` or a `trainer`"),

@@ -115,4 +115,4 @@ pub use curve::{
 pub use file::{TrainedBudget, load_budget};
 pub use selector::BudgetSelector;
 pub use task::{BudgetObjective, BudgetTask};
-pub use train::train_budget;
+pub use train::{train_budget, train_budget_on};

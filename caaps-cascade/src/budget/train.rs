@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use caaps_cem::{Cem, CemConfig};
-use caaps_core::{BlackBox, RayonEvaluator, SelectorTask};
+use caaps_core::{BlackBox, Evaluator, RayonEvaluator, SelectorTask};
 
 use super::file::TrainedBudget;
 use super::task::BudgetTask;
@@ -74,10 +74,35 @@ pub fn train_budget(
     checkpoint: Option<&Path>,
     metrics: Option<&Path>,
 ) -> Result<TrainedBudget> {
+    train_budget_on(
+        &RayonEvaluator::global(),
+        cfg,
+        task,
+        cem,
+        seed,
+        checkpoint,
+        metrics,
+    )
+}
+
+/// [`train_budget`] with CEM's populations scored by `evaluator` (a
+/// distributed one, caaps-mpi's, gives the same selector to the bit).
+///
+/// # Errors
+///
+/// As [`train_budget`].
+pub fn train_budget_on(
+    evaluator: &dyn Evaluator,
+    cfg: &BudgetConfig,
+    task: &SelectorTask,
+    cem: &CemConfig,
+    seed: u64,
+    checkpoint: Option<&Path>,
+    metrics: Option<&Path>,
+) -> Result<TrainedBudget> {
     let bt = BudgetTask::new(cfg, task)?;
     let objective = bt.objective();
-    let evaluator = RayonEvaluator::global();
-    let bb = BlackBox::new(&objective, &evaluator);
+    let bb = BlackBox::new(&objective, evaluator);
     let out = executor(Cem::new(cem.clone())?, seed, checkpoint, metrics).run(&bb)?;
     let mut selector = bt.template.clone();
     selector.set_params_flat(out.trainer.solution(&out.state))?;

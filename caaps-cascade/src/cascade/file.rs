@@ -10,8 +10,8 @@ use std::path::Path;
 use caaps_cem::Cem;
 use caaps_core::model::{ModelKind, ModelMeta, load_mlp, save_mlp};
 use caaps_core::{
-    Agent, BlackBox, EnvMaker, Executor, Metrics, RayonEvaluator, RolloutSpec, RunRecord,
-    SelectorTask, Trainer,
+    Agent, BlackBox, EnvMaker, Evaluator, Executor, Metrics, RayonEvaluator, RolloutSpec,
+    RunRecord, SelectorTask, Trainer,
 };
 
 use super::agent::{Cascade, CascadeFactory};
@@ -365,14 +365,40 @@ pub fn train_cascade(
     checkpoint: Option<&Path>,
     metrics: Option<&Path>,
 ) -> Result<TrainedCascade> {
+    train_cascade_on(
+        &RayonEvaluator::global(),
+        cfg,
+        task,
+        trainer,
+        seed,
+        checkpoint,
+        metrics,
+    )
+}
+
+/// [`train_cascade`] with CEM's populations scored by `evaluator` (a
+/// distributed one, caaps-mpi's, gives the same cascade to the bit;
+/// REINFORCE does not use it).
+///
+/// # Errors
+///
+/// As [`train_cascade`].
+pub fn train_cascade_on(
+    evaluator: &dyn Evaluator,
+    cfg: &CascadeConfig,
+    task: &SelectorTask,
+    trainer: &CascadeTrainer,
+    seed: u64,
+    checkpoint: Option<&Path>,
+    metrics: Option<&Path>,
+) -> Result<TrainedCascade> {
     cfg.validate()?;
     trainer.validate()?;
     let problem = CascadeTask::new(cfg, task)?;
     match trainer {
         CascadeTrainer::Cem(c) => {
             let objective = problem.objective()?;
-            let evaluator = RayonEvaluator::global();
-            let bb = BlackBox::new(&objective, &evaluator);
+            let bb = BlackBox::new(&objective, evaluator);
             let out = executor(Cem::new(c.clone())?, seed, checkpoint, metrics).run(&bb)?;
             Ok(TrainedCascade {
                 factory: problem.factory.clone(),

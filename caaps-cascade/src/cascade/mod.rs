@@ -62,7 +62,7 @@ mod trainer;
 
 pub use agent::{Cascade, CascadeFactory, GateMode, GateRecord};
 pub(crate) use file::executor;
-pub use file::{TrainedCascade, gate_path, load_cascade, train_cascade};
+pub use file::{TrainedCascade, gate_path, load_cascade, train_cascade, train_cascade_on};
 pub use trainer::{
     CascadeEpisode, CascadeReinforce, CascadeReinforceState, CascadeTask, gate_gradient,
     run_cascade_episode,

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use caaps_core::model::load_policy;
 use caaps_core::{
     Agent, EvalReport, MetaPolicy, PolicySet, RolloutSpec, SelectMode, SinglePolicyAgent,
-    StepRecord, evaluate_with, run_episode, write_json_atomic,
+    StepRecord, evaluate_on, run_episode, write_json_atomic,
 };
 
 use super::Study;
@@ -330,10 +330,13 @@ impl Study {
             switch_penalty: 0.0,
             max_steps: None,
         };
+        // The episodes go through the study's evaluator: on this machine,
+        // or spread over the ranks of an MPI job, with the same numbers.
+        let (ev_on, execution) = (self.evaluator.as_ref(), self.cfg.execution.core());
         let both = |make: &(dyn Fn() -> caaps_core::Result<Box<dyn Agent>> + Sync)| -> Result<(EvalReport, EvalReport)> {
             Ok((
-                evaluate_with(&maker, make, &val_seeds, &spec, &self.cfg.execution)?,
-                evaluate_with(&maker, make, &test_seeds, &spec, &self.cfg.execution)?,
+                evaluate_on(ev_on, &maker, make, &val_seeds, &spec, &execution)?,
+                evaluate_on(ev_on, &maker, make, &test_seeds, &spec, &execution)?,
             ))
         };
         let timing_obs =

@@ -25,7 +25,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
-use caaps_core::EnvRegistry;
+use caaps_core::{EnvRegistry, Evaluator, RayonEvaluator};
 
 use super::config::ExperimentConfig;
 use super::error::{ExperimentError, Result};
@@ -101,6 +101,12 @@ pub struct Study {
     /// pid): a second run on the same folder is refused while this one
     /// lives. `None` until [`Study::open`].
     pub lock: Option<Arc<FolderLock>>,
+    /// What scores the black-box stages' populations (CEM's, the
+    /// cascade's and the budget selector's) and runs the evaluation
+    /// stage's episodes: rayon's global pool unless
+    /// [`Study::with_evaluator`] says otherwise (caaps-mpi's
+    /// `MpiEvaluator` for `caaps run --mpi`). It changes no number.
+    pub evaluator: Arc<dyn Evaluator>,
 }
 
 impl Study {
@@ -120,9 +126,17 @@ impl Study {
             registry,
             force,
             lock: None,
+            evaluator: Arc::new(RayonEvaluator::global()),
         };
         study.check_memory()?;
         Ok(study)
+    }
+
+    /// The study with its populations and evaluation episodes run by
+    /// `evaluator` (see [`Study::evaluator`]).
+    pub fn with_evaluator(mut self, evaluator: Arc<dyn Evaluator>) -> Self {
+        self.evaluator = evaluator;
+        self
     }
 
     /// Claims the folder for this run and makes it ready for the stages:
@@ -189,6 +203,7 @@ impl Study {
             registry: self.registry.clone(),
             force: self.force,
             lock: self.lock.clone(),
+            evaluator: self.evaluator.clone(),
         }
     }
 

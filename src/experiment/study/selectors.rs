@@ -15,8 +15,8 @@ use std::time::Instant;
 use caaps_cem::Cem;
 use caaps_core::model::{load_selector, save_selector};
 use caaps_core::{
-    BlackBox, Executor, MlpSelector, PolicySet, Progress, RayonEvaluator, RolloutSpec, RunRecord,
-    SelectMode, SelectorTask, derive_seed,
+    BlackBox, Executor, MlpSelector, PolicySet, Progress, RolloutSpec, RunRecord, SelectMode,
+    SelectorTask, derive_seed,
 };
 
 use super::Study;
@@ -49,7 +49,7 @@ impl Study {
         )?;
         task.factory.min_dwell = min_dwell;
         task.factory.decision_period = self.cfg.selector.decision_period();
-        task.execution = self.cfg.execution;
+        task.execution = self.cfg.execution.core();
         Ok(task)
     }
 
@@ -90,7 +90,8 @@ impl Study {
                     let t = Instant::now();
                     let task = self.task(set.clone(), *w)?;
                     let seed = derive_seed(self.cfg.seed, STREAM_SELECTOR, i as u64);
-                    let trained = caaps_cascade::train_cascade(
+                    let trained = caaps_cascade::train_cascade_on(
+                        self.evaluator.as_ref(),
                         cc,
                         &task,
                         &trainer,
@@ -132,7 +133,8 @@ impl Study {
                 let t = Instant::now();
                 let task = self.task(set.clone(), 0.0)?;
                 let seed = derive_seed(self.cfg.seed, STREAM_SELECTOR, 0);
-                let trained = caaps_cascade::train_budget(
+                let trained = caaps_cascade::train_budget_on(
+                    self.evaluator.as_ref(),
                     bc,
                     &task,
                     cem,
@@ -213,8 +215,7 @@ impl Study {
         match &self.cfg.trainer {
             SelectorTrainerConfig::Cem(c) => {
                 let objective = task.objective(SelectMode::Argmax);
-                let evaluator = RayonEvaluator::global();
-                let problem = BlackBox::new(&objective, &evaluator);
+                let problem = BlackBox::new(&objective, self.evaluator.as_ref());
                 let out = Executor::new(Cem::new(c.clone())?, seed)
                     .record(record(1))
                     .run(&problem)?;
