@@ -299,7 +299,7 @@ mod cluster {
         // mpirun ends the job (fail-stop), instead of a finalise that
         // could wait on a rank still in a collective step.
         let mpi = std::mem::ManuallyDrop::new(mpi);
-        let scratch = (rank != 0).then(|| scratch_dir(rank));
+        let scratch = (rank != 0).then(|| scratch_dir(&cfg.out_dir(), rank));
         let out = run_rank(&mpi, cfg, force, scratch.as_deref(), printer, f);
         if let Some(d) = &scratch {
             let _ = std::fs::remove_dir_all(d);
@@ -310,9 +310,16 @@ mod cluster {
         out
     }
 
-    /// This rank's scratch folder: the temporary directory, the pid.
-    fn scratch_dir(rank: usize) -> PathBuf {
-        std::env::temp_dir().join(format!("caaps-mpi-{}-rank{rank}", std::process::id()))
+    /// This rank's scratch folder for the study folder `shared`: one name
+    /// per folder and rank (a run that was killed left its folder, which
+    /// the next run on the study replaces; rank 0's lock keeps two jobs
+    /// off one study).
+    fn scratch_dir(shared: &Path, rank: usize) -> PathBuf {
+        use std::hash::{Hash, Hasher};
+        let abs = std::path::absolute(shared).unwrap_or_else(|_| shared.to_path_buf());
+        let mut h = std::hash::DefaultHasher::new();
+        abs.hash(&mut h);
+        std::env::temp_dir().join(format!("caaps-mpi-{:016x}-rank{rank}", h.finish()))
     }
 
     fn run_rank(
