@@ -8,7 +8,8 @@
 # 2. a small study (PPO candidates, CEM selectors, evaluation, report)
 #    run locally and under `mpirun -np 2` and `-np 3 caaps run --mpi`: the
 #    same report.json numbers (timings aside), the same files in the study
-#    folder and no scratch folder left behind;
+#    folder and no scratch folder left behind; and the cascade's and the
+#    budget selector's CEM, locally and over 3 and 2 ranks;
 # 3. faults: rank 1 killed (SIGKILL) in the middle of CEM: mpirun returns,
 #    non-zero, naming rank 1 (a hang would be caught by `timeout`), and
 #    the study resumed on this machine from rank 0's checkpoint gives the
@@ -115,6 +116,24 @@ check "np 2 report.json = local" same_report local np2
 check "np 3 report.json = local" same_report local np3
 check "np 2 wrote the local run's files, no more" same_files local np2
 check "no rank left a scratch folder" no_scratch
+
+# The cascade's and the budget selector's CEM, on the local run's
+# candidates: the same report.json over 3 and 2 ranks.
+variant() { # name, [selector] table
+    study_config 3 | sed "s/^name = \"mpi\"/name = \"$1\"/" >"$1.toml"
+    printf '[selector]\n%b\n' "$2" >>"$1.toml"
+}
+variant cascade 'kind = "cascade"\ngate_hidden = [4]'
+variant budget 'kind = "budget"\nbudget_min = 0.2\nbudget_max = 0.8\ncurve_points = 3'
+for v in cascade:3 budget:2; do
+    name=${v%:*}
+    n=${v#*:}
+    with_policies local "$name-local"
+    with_policies local "$name-np$n"
+    check "$name study, local" logged "$name-local.log" "$caaps" run --quiet "$name.toml" --out "$name-local"
+    check "$name study under mpirun -np $n" logged "$name-np$n.log" timeout 300 "${mpirun[@]}" -np "$n" "$caaps" run --quiet --mpi "$name.toml" --out "$name-np$n"
+    check "$name np $n report.json = local" same_report "$name-local" "$name-np$n"
+done
 
 # 3. Faults.
 with_policies local whole

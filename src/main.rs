@@ -82,7 +82,8 @@ struct StudyArgs {
     quiet: bool,
     /// Spread the black-box stages' populations and the evaluation's
     /// episodes over the ranks of an MPI job (`mpirun -np N caaps run
-    /// CONFIG --mpi`), as `[execution] evaluator = "mpi"` does; the same
+    /// CONFIG --mpi`), as `[execution] evaluator = "mpi"` does, and as a
+    /// start by `mpirun` with more than one rank does without it; the same
     /// numbers as a local run. Needs a binary built with `--features mpi`.
     #[arg(long)]
     mpi: bool,
@@ -243,9 +244,17 @@ fn with_study(args: &StudyArgs, f: impl FnOnce(&Study, &mut Printer) -> Result<(
         progress: !args.quiet,
         silent: false,
     };
-    if args.mpi || !cfg.execution.evaluator.is_local() {
+    // Started by `mpirun -np N` with N > 1: the ranks are one job, never N
+    // studies on one folder.
+    let launched = ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE"]
+        .iter()
+        .filter_map(|v| std::env::var(v).ok())
+        .any(|n| n.trim().parse::<usize>().is_ok_and(|n| n > 1));
+    if args.mpi || launched || !cfg.execution.evaluator.is_local() {
         let why = if args.mpi {
             "--mpi"
+        } else if launched {
+            "a start by mpirun with more than one rank"
         } else {
             "[execution] evaluator = \"mpi\""
         };
@@ -405,7 +414,7 @@ mod cluster {
         _f: impl FnOnce(&Study, &mut Printer) -> Result<()>,
     ) -> Result<()> {
         bail!(
-            "{why} asks for the MPI evaluator, but this caaps was built without the `mpi` feature: rebuild with `cargo build --release --features mpi` (OpenMPI must be installed: scripts/setup-mpi.sh), or drop {why} to run on this machine"
+            "{why} asks for the MPI evaluator, but this caaps was built without the `mpi` feature: rebuild with `cargo build --release --features mpi` (OpenMPI must be installed: scripts/setup-mpi.sh), or run the study without MPI"
         )
     }
 }

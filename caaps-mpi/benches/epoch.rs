@@ -3,7 +3,7 @@
 //! evaluation over MPI").
 //!
 //! ```text
-//! mpirun -np RANKS target/release/deps/epoch-* ENV THREADS_PER_RANK [EPOCHS]
+//! mpirun -np RANKS target/release/deps/epoch-* ENV THREADS_PER_RANK [EPOCHS [SAMPLES]]
 //! ```
 //!
 //! `ENV` is `Pendulum-v1` (the main job's CEM: 1000 samples x 10 rollouts
@@ -86,10 +86,13 @@ fn main() {
     let epochs: usize = args.get(2).map_or(3, |e| e.parse().expect("EPOCHS"));
     let mpi = caaps_mpi::init().expect("MPI");
     let ev = mpi.evaluator(Some(threads)).expect("evaluator");
-    let (samples, rollouts) = match env.as_str() {
+    let (mut samples, rollouts) = match env.as_str() {
         "Hopper-v5" => (100, 3),
         _ => (1000, 10),
     };
+    if let Some(n) = args.get(3) {
+        samples = n.parse().expect("SAMPLES");
+    }
     let task = task(&env, rollouts);
     let dim = task.num_params();
     if env == "Humanoid-v5" {
@@ -124,7 +127,7 @@ fn main() {
     let objective = task.objective(SelectMode::Argmax);
     let cfg = CemConfig::default()
         .samples(samples)
-        .elites(20)
+        .elites(20.min(samples))
         .epochs(epochs);
     mpi.barrier();
     let before = ev.comm_stats();
