@@ -182,13 +182,13 @@ fn worker_error(ev: &MpiEvaluator) -> std::result::Result<String, String> {
     Ok(format!("rank {failing}'s error reached every rank"))
 }
 
+/// One check: what it showed, or what went wrong, on this rank.
+type Check = fn(&MpiEvaluator) -> std::result::Result<String, String>;
+
 fn main() {
     let mpi: Mpi = caaps_mpi::init().expect("MPI");
     let ev = mpi.evaluator(Some(1)).expect("evaluator");
-    let checks: [(
-        &str,
-        fn(&MpiEvaluator) -> std::result::Result<String, String>,
-    ); 3] = [
+    let checks: [(&str, Check); 3] = [
         ("cem_run_bit_identical", cem_run),
         ("evaluation_bit_identical", evaluation),
         ("worker_error_named_on_every_rank", worker_error),
