@@ -1,6 +1,6 @@
 //! Batched rollouts: many episodes stepped in lockstep.
 //!
-//! The one-at-a-time path ([`run_episode`](crate::run_episode)) steps one
+//! The one-at-a-time path ([`run_episode`]) steps one
 //! environment and runs one forward pass at a time, so the small networks
 //! (the selector, the small candidates) are dominated by fixed costs. Here a
 //! [`VecEnv`] holds `lanes` environment instances; every step, a
@@ -15,7 +15,7 @@
 //!
 //! **The numbers are those of the one-at-a-time path, to the bit**: each
 //! episode has its own environment reset with its seed, its own generator
-//! ([`crate::streams::ROLLOUT_AGENT`], as [`run_episode`](crate::run_episode)
+//! ([`crate::streams::ROLLOUT_AGENT`], as [`run_episode`]
 //! derives it), its own [`Hold`] state, and the batched forward passes are
 //! bit-identical per row ([`Mlp::forward_batch`](crate::Mlp::forward_batch)).
 //! Which episodes share a batch changes only the speed; the tests compare
@@ -193,7 +193,7 @@ pub struct BatchEpisode {
 }
 
 impl BatchEpisode {
-    /// The episode [`run_episode`](crate::run_episode) runs with `seed`:
+    /// The episode [`run_episode`] runs with `seed`:
     /// the environment reset with `seed`, the agent's generator from
     /// [`crate::streams::ROLLOUT_AGENT`].
     pub fn new(group: usize, seed: u64) -> Self {
@@ -319,7 +319,7 @@ impl Lanes<'_> {
 /// Runs `episodes` on up to `lanes` instances of `envs` in lockstep, with
 /// `agent` acting for all of them at once. Returns the episodes' statistics
 /// in the order of `episodes`: the same, to the bit, as
-/// [`run_episode`](crate::run_episode) of the corresponding agent with the
+/// [`run_episode`] of the corresponding agent with the
 /// same seed. `spec` is not validated here.
 ///
 /// # Errors
@@ -327,7 +327,7 @@ impl Lanes<'_> {
 /// The environment constructor's, [`BatchAgent::begin_lane`]'s, the first
 /// error of an [`Env::step`] (an action of the wrong length or with NaN, a
 /// non-finite observation or reward). A stop request ([`crate::stop`]) is
-/// not checked here, as [`run_episode`](crate::run_episode) does not check
+/// not checked here, as [`run_episode`] does not check
 /// it: a trainer's iteration runs to its end and the `Executor` stops
 /// between iterations, with a checkpoint ([`evaluate_with`] checks it
 /// between chunks).
