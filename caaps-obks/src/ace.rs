@@ -9,7 +9,10 @@
 //!    computed once by sampling the envelope. Per map, square min/max
 //!    filters of the contact map with that half-width give, for any query,
 //!    an interval `[z_min, z_max]` that contains every height a wheel can
-//!    rest on.
+//!    rest on. The wheel-drop bound is the largest height range of one
+//!    contact patch anywhere in the box (a range filter of the raw map,
+//!    then a max filter; `ace.wheel_drop = "box"` takes the range over the
+//!    whole box instead, which also counts a rock beside the patch).
 //! 2. **Side chains.** Along one side the bogie (rear, middle wheel, bogie
 //!    pivot) and the rocker (bogie pivot, front wheel, rocker pivot) are
 //!    rigid links. In the plane of the side a link with nominal offset
@@ -37,10 +40,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{AceConfig, AceEnvelope, RoverConfig, SafetyLimits, SolverBounds};
+use crate::config::{
+    AceConfig, AceEnvelope, RoverConfig, SafetyLimits, SolverBounds, WheelDropBound,
+};
 use crate::error::{ObksError, Result};
 use crate::rover::{PlanarPose, Rover, SafetyQuantities, UnsafeReason, Verdict};
-use crate::terrain::Terrain;
+use crate::terrain::{HeightMap, Terrain};
 
 /// One rigid planar link: `a` -> `b` measured, `c` derived.
 #[derive(Clone, Copy, Debug)]
@@ -178,6 +183,16 @@ pub struct AceReport {
     pub verdict: Verdict,
 }
 
+/// The bound terms ACE judges a pose by, in [`Ace::crossed_terms`] order.
+pub const ACE_TERMS: [&str; 6] = [
+    "tilt",
+    "rocker",
+    "bogie",
+    "clearance",
+    "wheel_drop",
+    "triangle",
+];
+
 /// Per-map filtered height maps ACE reads.
 ///
 /// The four per-wheel filters are interleaved per cell so a wheel costs one
@@ -187,14 +202,33 @@ pub struct AceReport {
 /// with random queries, cache misses dominated ACE's time.
 #[derive(Clone, Debug)]
 pub struct AceMaps {
-    /// `[contact_min, contact_max, raw_min_patch, raw_max_patch]` per cell.
-    wheel: Vec<[f64; 4]>,
+    /// One set of filters per attitude level of the [`Ace`] that made them.
+    levels: Vec<LevelMaps>,
     nx: usize,
     ny: usize,
     res: f64,
-    belly_max: Vec<f64>,
     bnx: usize,
     bny: usize,
+}
+
+/// The filters of one attitude level.
+#[derive(Clone, Debug)]
+struct LevelMaps {
+    /// `[contact_min, contact_max, drop_bound]` per cell.
+    wheel: Vec<[f64; 3]>,
+    /// Max filter under the belly, every [`BELLY_STRIDE`]-th cell.
+    belly_max: Vec<f64>,
+}
+
+/// `hi - lo` cell by cell.
+fn range_map(hi: &HeightMap, lo: &HeightMap) -> HeightMap {
+    let d = hi
+        .data()
+        .iter()
+        .zip(lo.data())
+        .map(|(h, l)| h - l)
+        .collect();
+    HeightMap::new(hi.nx(), hi.ny(), hi.resolution(), d).expect("same shape as the raw map")
 }
 
 /// Subsampling stride of the belly max filter.
@@ -202,20 +236,20 @@ pub const BELLY_STRIDE: usize = 4;
 
 impl AceMaps {
     #[inline]
-    fn wheel_at(&self, x: f64, y: f64) -> [f64; 4] {
+    fn wheel_at(&self, level: usize, x: f64, y: f64) -> [f64; 3] {
         // `(v + 0.5) as usize` rounds (and saturates at 0): libm's round is
         // an out-of-line call and showed up in profiles.
         let ix = ((x / self.res + 0.5) as usize).min(self.nx - 1);
         let iy = ((y / self.res + 0.5) as usize).min(self.ny - 1);
-        self.wheel[iy * self.nx + ix]
+        self.levels[level].wheel[iy * self.nx + ix]
     }
 
     #[inline]
-    fn belly_at(&self, x: f64, y: f64) -> f64 {
+    fn belly_at(&self, level: usize, x: f64, y: f64) -> f64 {
         let step = self.res * BELLY_STRIDE as f64;
         let ix = ((x / step + 0.5) as usize).min(self.bnx - 1);
         let iy = ((y / step + 0.5) as usize).min(self.bny - 1);
-        self.belly_max[iy * self.bnx + ix]
+        self.levels[level].belly_max[iy * self.bnx + ix]
     }
 }
 
@@ -227,19 +261,101 @@ pub struct Ace {
     limits: SafetyLimits,
     bogie: Link,
     rocker: Link,
-    /// Largest horizontal wheel shift over the envelope (m).
-    margin: f64,
-    /// Largest horizontal belly-corner shift over the envelope (m).
-    belly_shift: f64,
-    /// |z| bound of each side wheel (front, middle, rear) in the body frame.
-    zmax: [f64; 3],
+    /// The envelope (level 0) and its tighter attitude levels, loosest
+    /// first.
+    levels: Vec<Level>,
     /// |y| of each side wheel.
     ywheel: [f64; 3],
     y_ref: f64,
     pivot: [f64; 3],
-    roll_env: f64,
     cover: Vec<[f64; 2]>,
+}
+
+/// One attitude level: a box of roll, pitch, differential and bogie
+/// ranges inside the envelope, and what bounds the wheels and belly of
+/// every state in it.
+#[derive(Clone, Debug)]
+struct Level {
+    /// |roll| bound (rad).
+    roll: f64,
+    /// |pitch| bound (rad).
+    pitch: f64,
+    /// |differential| bound (rad).
+    delta: f64,
+    /// |bogie| bound (rad).
+    bogie: f64,
+    /// Largest horizontal wheel shift over the level (m, padded).
+    margin: f64,
+    /// Largest horizontal belly-corner shift over the level (m, padded).
+    belly_shift: f64,
+    /// |z| bound of each side wheel (front, middle, rear) in the body frame.
+    zmax: [f64; 3],
+    /// Radius of the discs that cover the belly at any state of the level.
     cover_radius: f64,
+}
+
+/// Samples the states with |roll|, |pitch|, |delta|, |bogie| within
+/// `ranges` (and tilt within `tilt_m`): the largest horizontal wheel shift,
+/// the largest horizontal belly-corner shift and the |z| bound of each side
+/// wheel in the body frame, each padded for what sampling can miss between
+/// grid points.
+fn extent(
+    rover: &Rover,
+    safety: &SafetyLimits,
+    ranges: [f64; 4],
+    tilt_m: f64,
+) -> (f64, f64, [f64; 3]) {
+    let [roll_m, pitch_m, delta_m, bogie_m] = ranges;
+    let w = rover.wheels_body();
+    let n = 9;
+    let mut margin: f64 = 0.0;
+    let mut zmax = [0.0f64; 3];
+    let mut belly_shift: f64 = 0.0;
+    let zb = safety.belly_height - rover.geometry().middle_wheel[2];
+    let corners = [
+        [safety.belly_x_min, safety.belly_half_width],
+        [safety.belly_x_min, -safety.belly_half_width],
+        [safety.belly_x_max, safety.belly_half_width],
+        [safety.belly_x_max, -safety.belly_half_width],
+    ];
+    let pose = PlanarPose::new(0.0, 0.0, 0.0);
+    for roll in lin(n, roll_m) {
+        for pitch in lin(n, pitch_m) {
+            if crate::rover::tilt(roll, pitch) > tilt_m + 1e-12 {
+                continue;
+            }
+            let (sr, cr) = roll.sin_cos();
+            let (sp, cp) = pitch.sin_cos();
+            for c in corners {
+                // Horizontal part of Ry(pitch) Rx(roll) (bx, by, zb).
+                let y1 = cr * c[1] - sr * zb;
+                let z1 = sr * c[1] + cr * zb;
+                let x2 = cp * c[0] + sp * z1;
+                belly_shift = belly_shift.max((x2 - c[0]).hypot(y1 - c[1]));
+            }
+            for delta in lin(5, delta_m) {
+                for bl in lin(5, bogie_m) {
+                    for br in lin(5, bogie_m) {
+                        let u = [0.0, roll, pitch, delta, bl, br];
+                        let wc = rover.wheel_centres(&pose, &u);
+                        for i in 0..6 {
+                            let nom = w[i % 3];
+                            let ny = if i < 3 { nom[1] } else { -nom[1] };
+                            margin = margin.max((wc[i][0] - nom[0]).hypot(wc[i][1] - ny));
+                            let q = rover.wheel_body(i, delta, bl, br);
+                            zmax[i % 3] = zmax[i % 3].max(q[2].abs());
+                        }
+                    }
+                }
+            }
+        }
+    }
+    // Sampling can miss the exact extreme between grid points: pad.
+    (
+        margin * 1.03 + 0.005,
+        belly_shift * 1.03 + 0.005,
+        zmax.map(|z| z * 1.05 + 0.005),
+    )
 }
 
 fn envelope_ranges(
@@ -281,55 +397,35 @@ impl Ace {
         let rocker = Link::new(b, w[0], p);
         let (roll_m, pitch_m, delta_m, bogie_m, tilt_m) =
             envelope_ranges(cfg.ace.envelope, &cfg.safety, &cfg.obks.bounds);
-        // Sample the envelope: wheel shifts, body-frame wheel heights, belly
-        // corner shifts.
-        let n = 9;
-        let mut margin: f64 = 0.0;
-        let mut zmax = [0.0f64; 3];
-        let mut belly_shift: f64 = 0.0;
-        let zb = cfg.safety.belly_height - cfg.geometry.middle_wheel[2];
-        let corners = [
-            [cfg.safety.belly_x_min, cfg.safety.belly_half_width],
-            [cfg.safety.belly_x_min, -cfg.safety.belly_half_width],
-            [cfg.safety.belly_x_max, cfg.safety.belly_half_width],
-            [cfg.safety.belly_x_max, -cfg.safety.belly_half_width],
-        ];
-        let pose = PlanarPose::new(0.0, 0.0, 0.0);
-        for roll in lin(n, roll_m) {
-            for pitch in lin(n, pitch_m) {
-                if crate::rover::tilt(roll, pitch) > tilt_m + 1e-12 {
-                    continue;
+        // Level 0 is the whole envelope; each further level covers the
+        // envelope's ranges scaled by one of `attitude_levels` (loosest
+        // first), with its own wheel boxes and belly cover.
+        let mut fracs = vec![1.0];
+        let mut extra: Vec<f64> = cfg.ace.attitude_levels.clone();
+        extra.sort_by(|x, y| y.total_cmp(x));
+        extra.dedup();
+        fracs.extend(extra.into_iter().filter(|&f| f < 1.0));
+        let mut levels: Vec<Level> = fracs
+            .iter()
+            .map(|&f| {
+                let (margin, belly_shift, zmax) = extent(
+                    &rover,
+                    &cfg.safety,
+                    [f * roll_m, f * pitch_m, f * delta_m, f * bogie_m],
+                    tilt_m,
+                );
+                Level {
+                    roll: f * roll_m,
+                    pitch: f * pitch_m,
+                    delta: f * delta_m,
+                    bogie: f * bogie_m,
+                    margin: margin + cfg.ace.extra_margin,
+                    belly_shift,
+                    zmax,
+                    cover_radius: 0.0,
                 }
-                let (sr, cr) = roll.sin_cos();
-                let (sp, cp) = pitch.sin_cos();
-                for c in corners {
-                    // Horizontal part of Ry(pitch) Rx(roll) (bx, by, zb).
-                    let y1 = cr * c[1] - sr * zb;
-                    let z1 = sr * c[1] + cr * zb;
-                    let x2 = cp * c[0] + sp * z1;
-                    belly_shift = belly_shift.max((x2 - c[0]).hypot(y1 - c[1]));
-                }
-                for delta in lin(5, delta_m) {
-                    for bl in lin(5, bogie_m) {
-                        for br in lin(5, bogie_m) {
-                            let u = [0.0, roll, pitch, delta, bl, br];
-                            let wc = rover.wheel_centres(&pose, &u);
-                            for i in 0..6 {
-                                let nom = w[i % 3];
-                                let ny = if i < 3 { nom[1] } else { -nom[1] };
-                                margin = margin.max((wc[i][0] - nom[0]).hypot(wc[i][1] - ny));
-                                let q = rover.wheel_body(i, delta, bl, br);
-                                zmax[i % 3] = zmax[i % 3].max(q[2].abs());
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        // Sampling can miss the exact extreme between grid points: pad.
-        let margin = margin * 1.03 + 0.005 + cfg.ace.extra_margin;
-        let belly_shift = belly_shift * 1.03 + 0.005;
-        let zmax = zmax.map(|z| z * 1.05 + 0.005);
+            })
+            .collect();
         let ywheel = [w[0][1], w[1][1], w[2][1]];
         let (ymin, ymax) = ywheel
             .iter()
@@ -351,33 +447,53 @@ impl Ace {
                 cover.push([bx0 + (i as f64 + 0.5) * dx, -hw + (j as f64 + 0.5) * dy]);
             }
         }
-        let cover_radius = 0.5 * dx.hypot(dy) + belly_shift;
+        for l in &mut levels {
+            l.cover_radius = 0.5 * dx.hypot(dy) + l.belly_shift;
+        }
         Ok(Self {
             rover,
             cfg: cfg.ace.clone(),
             limits: cfg.safety.clone(),
             bogie,
             rocker,
-            margin,
-            belly_shift,
-            zmax,
+            levels,
             ywheel,
             y_ref: 0.5 * (ymin + ymax),
             pivot: p,
-            roll_env: roll_m,
             cover,
-            cover_radius,
         })
+    }
+
+    /// Which of the [`ACE_TERMS`] cross their safety limit in `rep`, each on
+    /// its own (a pose is rejected when any does): tilt, differential,
+    /// bogie, belly clearance, wheel drop, and a suspension link that
+    /// cannot close (then the other terms have no bound and are `false`).
+    pub fn crossed_terms(&self, rep: &AceReport) -> [bool; 6] {
+        let l = &self.limits;
+        match &rep.bounds {
+            None => [false, false, false, false, false, true],
+            Some(b) => {
+                let w = &b.worst;
+                [
+                    w.tilt > l.max_tilt_deg.to_radians(),
+                    w.delta > l.max_delta_deg.to_radians(),
+                    w.bogie > l.max_bogie_deg.to_radians(),
+                    w.clearance < l.min_clearance,
+                    w.wheel_drop > l.max_wheel_drop,
+                    false,
+                ]
+            }
+        }
     }
 
     /// Largest horizontal wheel shift over the envelope, with padding (m).
     pub fn margin(&self) -> f64 {
-        self.margin
+        self.levels[0].margin
     }
 
     /// Largest horizontal shift of a belly corner over the envelope (m).
     pub fn belly_shift(&self) -> f64 {
-        self.belly_shift
+        self.levels[0].belly_shift
     }
 
     /// The rover.
@@ -389,43 +505,73 @@ impl Ace {
         (reach / res + 1.5).ceil() as usize + 1
     }
 
-    /// The per-map filters (done once per map; its cost is not per query).
+    /// The per-map filters (done once per map; its cost is not per query),
+    /// one set per attitude level.
     pub fn prepare(&self, terrain: &Terrain) -> AceMaps {
         let res = terrain.raw().resolution();
-        let wc = self.cells(res, self.margin);
         let patch = terrain.patch_radius().max(res);
-        let wp = self.cells(res, self.margin + patch);
-        // The coarse lookup snaps to a point up to STRIDE/2 cells away.
-        let wb = self.cells(res, self.cover_radius) + BELLY_STRIDE.div_ceil(2);
-        let cmax = terrain.contact().square_filter(wc, false);
-        let cmin = terrain.contact().square_filter(wc, true);
-        let rmax = terrain.raw().square_filter(wp, false);
-        let rmin = terrain.raw().square_filter(wp, true);
-        let wheel = (0..cmax.data().len())
-            .map(|i| {
-                [
-                    cmin.data()[i],
-                    cmax.data()[i],
-                    rmin.data()[i],
-                    rmax.data()[i],
-                ]
+        // Wheel drop, `patch` bound. OBKS measures the height range over the
+        // cells within `patch` of the settled wheel centre c. The grid point
+        // p nearest c is within res/2 of it along each axis, so every such
+        // cell lies within `patch + res/2` of p along each axis: the range
+        // over the square of half-width `wd` cells around p is at least the
+        // range OBKS measures at c. p lies within `margin + res` of the grid
+        // point the query snaps the nominal centre to (c is within `margin`
+        // of the nominal centre over the level), inside the `wc`-cell window
+        // below. So the max over that window of the per-square range bounds
+        // the drop at any reachable c: the range of one patch, not of the
+        // whole box (the `box` bound, which counts a rock beside the patch
+        // as a drop under it).
+        let range = match self.cfg.wheel_drop {
+            WheelDropBound::Patch => {
+                let wd = (patch / res + 0.5 + 1e-9).ceil() as usize;
+                Some(range_map(
+                    &terrain.raw().square_filter(wd, false),
+                    &terrain.raw().square_filter(wd, true),
+                ))
+            }
+            WheelDropBound::Box => None,
+        };
+        let (nx, ny) = (terrain.raw().nx(), terrain.raw().ny());
+        let (bnx, bny) = ((nx - 1) / BELLY_STRIDE + 1, (ny - 1) / BELLY_STRIDE + 1);
+        let levels = self
+            .levels
+            .iter()
+            .map(|level| {
+                let wc = self.cells(res, level.margin);
+                // The coarse lookup snaps to a point up to STRIDE/2 cells away.
+                let wb = self.cells(res, level.cover_radius) + BELLY_STRIDE.div_ceil(2);
+                let cmax = terrain.contact().square_filter(wc, false);
+                let cmin = terrain.contact().square_filter(wc, true);
+                let drop = match &range {
+                    Some(r) => r.square_filter(wc, false),
+                    None => {
+                        // The range over the whole box the patch can move in.
+                        let wp = self.cells(res, level.margin + patch);
+                        range_map(
+                            &terrain.raw().square_filter(wp, false),
+                            &terrain.raw().square_filter(wp, true),
+                        )
+                    }
+                };
+                let wheel = (0..cmax.data().len())
+                    .map(|i| [cmin.data()[i], cmax.data()[i], drop.data()[i]])
+                    .collect();
+                let bfull = terrain.raw().square_filter(wb, false);
+                let mut belly_max = Vec::with_capacity(bnx * bny);
+                for j in 0..bny {
+                    for i in 0..bnx {
+                        belly_max.push(bfull.get(i * BELLY_STRIDE, j * BELLY_STRIDE));
+                    }
+                }
+                LevelMaps { wheel, belly_max }
             })
             .collect();
-        let bfull = terrain.raw().square_filter(wb, false);
-        let (nx, ny) = (bfull.nx(), bfull.ny());
-        let (bnx, bny) = ((nx - 1) / BELLY_STRIDE + 1, (ny - 1) / BELLY_STRIDE + 1);
-        let mut belly_max = Vec::with_capacity(bnx * bny);
-        for j in 0..bny {
-            for i in 0..bnx {
-                belly_max.push(bfull.get(i * BELLY_STRIDE, j * BELLY_STRIDE));
-            }
-        }
         AceMaps {
-            wheel,
+            levels,
             nx,
             ny,
             res,
-            belly_max,
             bnx,
             bny,
         }
@@ -434,7 +580,7 @@ impl Ace {
     fn map_check(&self, terrain: &Terrain, pose: &PlanarPose) -> Result<()> {
         pose.check_finite()?;
         let m = terrain.raw();
-        let needed = 2.0 * (self.rover.reach() + self.margin + terrain.patch_radius());
+        let needed = 2.0 * (self.rover.reach() + self.levels[0].margin + terrain.patch_radius());
         if m.width() < needed || m.height() < needed {
             return Err(ObksError::MapTooSmall {
                 width: m.width(),
@@ -442,7 +588,7 @@ impl Ace {
                 needed,
             });
         }
-        let reach = self.rover.reach() + self.margin;
+        let reach = self.rover.reach() + self.levels[0].margin;
         for (x, y) in [
             (pose.x - reach, pose.y - reach),
             (pose.x + reach, pose.y + reach),
@@ -462,28 +608,70 @@ impl Ace {
     }
 
     /// Bound the settled state of `pose` and judge it.
+    ///
+    /// The bounds of the whole envelope come first. A pose they call
+    /// unsafe is bounded again at the tightest attitude level whose box
+    /// holds every bound (roll, pitch, differential, both bogies), with
+    /// that level's smaller wheel boxes and belly cover, and so on until
+    /// no tighter level holds them. Each step is sound: the envelope's
+    /// bounds hold for every state in the envelope, so a settled state in
+    /// the envelope lies in the level's box, for which the level's bounds
+    /// hold. A pose is judged by the last bounds.
     pub fn check(&self, terrain: &Terrain, maps: &AceMaps, pose: &PlanarPose) -> Result<AceReport> {
         self.map_check(terrain, pose)?;
         let xy = self.rover.nominal_wheel_xy(pose);
+        let mut level = 0;
+        let mut rep = self.check_level(maps, pose, &xy, 0);
+        while let Some(b) = rep.bounds.filter(|_| !rep.verdict.safe) {
+            let need = [
+                b.roll.abs_max(),
+                b.pitch.abs_max(),
+                b.delta.abs_max(),
+                b.bogie_left.abs_max().max(b.bogie_right.abs_max()),
+            ];
+            let next = (level + 1..self.levels.len()).rev().find(|&k| {
+                let l = &self.levels[k];
+                need[0] <= l.roll && need[1] <= l.pitch && need[2] <= l.delta && need[3] <= l.bogie
+            });
+            let Some(k) = next else { break };
+            level = k;
+            rep = self.check_level(maps, pose, &xy, k);
+        }
+        Ok(rep)
+    }
+
+    /// The bounds and verdict of attitude level `level` at `pose`, whose
+    /// nominal wheel positions are `xy`.
+    fn check_level(
+        &self,
+        maps: &AceMaps,
+        pose: &PlanarPose,
+        xy: &[[f64; 2]; 6],
+        level: usize,
+    ) -> AceReport {
         let rw = self.rover.wheel_radius();
         let slack = self.cfg.height_slack;
         let mut zw = [[0.0; 2]; 6];
         let mut drop: f64 = 0.0;
         for i in 0..6 {
-            let w = maps.wheel_at(xy[i][0], xy[i][1]);
+            let w = maps.wheel_at(level, xy[i][0], xy[i][1]);
             zw[i] = [w[0] + rw - slack, w[1] + rw + slack];
-            drop = drop.max(w[3] - w[2]);
+            drop = drop.max(w[2]);
         }
+        let zmax = &self.levels[level].zmax;
         // Roll passes tighten the roll-coupling allowance without any
         // trigonometric call; one full pass then bounds everything.
-        let mut s_bar = self.roll_env.min(std::f64::consts::FRAC_PI_2 - 1e-6).sin();
+        let mut s_bar = self.levels[level]
+            .roll
+            .min(std::f64::consts::FRAC_PI_2 - 1e-6)
+            .sin();
         for _ in 1..self.cfg.roll_passes {
-            match self.roll_sine_bound(&zw, s_bar) {
+            match self.roll_sine_bound(&zw, zmax, s_bar) {
                 None => {
-                    return Ok(AceReport {
+                    return AceReport {
                         bounds: None,
                         verdict: Verdict::unsafe_because(UnsafeReason::TriangleInfeasible),
-                    });
+                    };
                 }
                 Some(s) => {
                     let improved = s < s_bar - 1e-3;
@@ -494,12 +682,12 @@ impl Ace {
                 }
             }
         }
-        let out = self.pass(&zw, s_bar.asin());
+        let out = self.pass(&zw, zmax, s_bar.asin());
         let Some(mut b) = out else {
-            return Ok(AceReport {
+            return AceReport {
                 bounds: None,
                 verdict: Verdict::unsafe_because(UnsafeReason::TriangleInfeasible),
-            });
+            };
         };
         // Belly: lowest point by interval arithmetic, highest terrain from
         // the covering discs.
@@ -519,36 +707,41 @@ impl Ace {
         let mut terrain_hi = f64::NEG_INFINITY;
         for p in &self.cover {
             let (x, y) = (pose.x + c * p[0] - s * p[1], pose.y + s * p[0] + c * p[1]);
-            terrain_hi = terrain_hi.max(maps.belly_at(x, y));
+            terrain_hi = terrain_hi.max(maps.belly_at(level, x, y));
         }
         b.worst.clearance = belly_lo - terrain_hi;
         b.worst.wheel_drop = drop;
-        let _ = terrain;
-        Ok(AceReport {
+        AceReport {
             bounds: Some(b),
             verdict: self.limits.judge(&b.worst),
-        })
+        }
     }
 
     /// Per-side wheel intervals widened by the roll allowance for
     /// `|sin roll| <= s_bar`: `[front, middle, rear]`.
     #[inline]
-    fn side_intervals(&self, zw: &[[f64; 2]; 6], side: usize, s_bar: f64) -> [[f64; 2]; 3] {
+    fn side_intervals(
+        &self,
+        zw: &[[f64; 2]; 6],
+        zmax: &[f64; 3],
+        side: usize,
+        s_bar: f64,
+    ) -> [[f64; 2]; 3] {
         let c_bar = (1.0 - s_bar * s_bar).max(0.0).sqrt();
         std::array::from_fn(|k| {
-            let e = s_bar * (self.ywheel[k] - self.y_ref).abs() + (1.0 - c_bar) * self.zmax[k];
+            let e = s_bar * (self.ywheel[k] - self.y_ref).abs() + (1.0 - c_bar) * zmax[k];
             [zw[3 * side + k][0] - e, zw[3 * side + k][1] + e]
         })
     }
 
     /// A tighter bound on `|sin roll|` given `|sin roll| <= s_bar`, from the
     /// rocker-pivot heights; `None` if no state in the envelope closes.
-    fn roll_sine_bound(&self, zw: &[[f64; 2]; 6], s_bar: f64) -> Option<f64> {
+    fn roll_sine_bound(&self, zw: &[[f64; 2]; 6], zmax: &[f64; 3], s_bar: f64) -> Option<f64> {
         let (bl, rk) = (&self.bogie, &self.rocker);
         let mut zp = [[0.0; 2]; 2];
         let mut cmin: f64 = 1.0;
         for (side, zps) in zp.iter_mut().enumerate() {
-            let [f, m, r] = self.side_intervals(zw, side, s_bar);
+            let [f, m, r] = self.side_intervals(zw, zmax, side, s_bar);
             if bl.infeasible(r, m) {
                 return None;
             }
@@ -574,13 +767,13 @@ impl Ace {
     }
 
     /// The full bounds for a roll bound.
-    fn pass(&self, zw: &[[f64; 2]; 6], roll_bar: f64) -> Option<AceBounds> {
+    fn pass(&self, zw: &[[f64; 2]; 6], zmax: &[f64; 3], roll_bar: f64) -> Option<AceBounds> {
         let sr = roll_bar.sin();
         let mut theta_r = [[0.0; 2]; 2];
         let mut beta = [[0.0; 2]; 2];
         let mut zp = [[0.0; 2]; 2];
         for side in 0..2 {
-            let [f, m, r] = self.side_intervals(zw, side, sr);
+            let [f, m, r] = self.side_intervals(zw, zmax, side, sr);
             if self.bogie.infeasible(r, m) {
                 return None;
             }
@@ -661,7 +854,6 @@ impl Ace {
 mod tests {
     use super::*;
     use crate::obks::Obks;
-    use crate::terrain::HeightMap;
 
     #[test]
     fn flat_ground_bounds_contain_the_exact_state() {

@@ -430,6 +430,18 @@ pub enum AceEnvelope {
     SolverBox,
 }
 
+/// How ACE bounds the terrain height range under a wheel's contact patch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WheelDropBound {
+    /// The largest range over one patch anywhere the wheel can reach (a
+    /// range filter, then a max filter over the wheel box). The default.
+    Patch,
+    /// The range over the whole box the patch can move in (looser: a rock
+    /// beside the patch counts as a drop under it; kept for comparison).
+    Box,
+}
+
 /// Approximate Clearance Evaluation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -445,6 +457,15 @@ pub struct AceConfig {
     pub roll_passes: u32,
     /// Spacing (m) of the discs that cover the belly footprint.
     pub belly_cover_spacing: f64,
+    /// The wheel-drop bound (default `patch`).
+    pub wheel_drop: WheelDropBound,
+    /// Attitude levels, as fractions in (0, 1) of the envelope's roll,
+    /// pitch, differential and bogie ranges: a pose the envelope's bounds
+    /// reject is bounded again at the tightest level whose box holds those
+    /// bounds, with its smaller wheel boxes (`[]`: the envelope only).
+    /// Default `[0.5, 0.25]`; each level costs one more set of per-map
+    /// filters.
+    pub attitude_levels: Vec<f64>,
 }
 
 impl Default for AceConfig {
@@ -455,6 +476,8 @@ impl Default for AceConfig {
             height_slack: 0.01,
             roll_passes: 3,
             belly_cover_spacing: 0.25,
+            wheel_drop: WheelDropBound::Patch,
+            attitude_levels: vec![0.5, 0.25],
         }
     }
 }
@@ -466,6 +489,16 @@ impl AceConfig {
         non_negative("ace.height_slack", self.height_slack)?;
         at_least_one("ace.roll_passes", self.roll_passes as usize)?;
         positive("ace.belly_cover_spacing", self.belly_cover_spacing)?;
+        if self.attitude_levels.len() > 8 {
+            return Err(ConfigError::other(
+                "ace.attitude_levels",
+                format!("{} levels, at most 8", self.attitude_levels.len()),
+            )
+            .into());
+        }
+        for &f in &self.attitude_levels {
+            in_range("ace.attitude_levels", f, Interval::open(0.0, 1.0))?;
+        }
         Ok(())
     }
 }
@@ -553,6 +586,12 @@ pub struct PlannerConfig {
     /// Stop checking a cycle's candidates after this many (a cap on the
     /// worst case; 0 = no cap).
     pub max_candidates: usize,
+    /// The cost model that prices planning time where one decides
+    /// something (the selector's labels and target); reports give both.
+    /// Default `flight`, the rover's computer: the thesis' setting.
+    pub cost_model: CostModelKind,
+    /// Both cost models' constants.
+    pub costs: CostModels,
 }
 
 impl Default for PlannerConfig {
@@ -575,6 +614,8 @@ impl Default for PlannerConfig {
             w_goal: 2.0,
             cost_cell: 0.5,
             max_candidates: 0,
+            cost_model: CostModelKind::Flight,
+            costs: CostModels::default(),
         }
     }
 }
@@ -620,35 +661,43 @@ impl PlannerConfig {
         ] {
             non_negative(name, v)?;
         }
-        Ok(())
+        self.costs.validate()
+    }
+
+    /// The per-unit costs of the cost model in use.
+    pub fn cost_model(&self) -> PlanningCostModel {
+        self.costs.model(self.cost_model)
     }
 }
 
 /// Which planning time labels the selector's training maps: the measured
-/// wall time of each traversal, or the [`PlanningCostModel`] applied to its
-/// deterministic work counts.
+/// wall time of each traversal, or the planner's cost model
+/// (`planner.cost_model`) applied to its deterministic work counts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TimeBasis {
-    /// `cycles x cycle_us + pose_checks x check_us` (the default): the same
-    /// seed gives the same labels on any machine, load and thread count,
-    /// which wall time does not (at 1-5 % CFA the two checkers' measured
-    /// times are within noise of each other).
+    /// The cost model in use (`planner.cost_model`) applied to the
+    /// traversal's cycles, pose checks and map preparation (the default):
+    /// the same seed gives the same labels on any machine, load and thread
+    /// count, which wall time does not.
     Modeled,
-    /// The measured planning wall time (the thesis' label; not
-    /// reproducible run to run).
+    /// The measured planning wall time on this machine (the thesis' label;
+    /// not reproducible run to run). Only with `planner.cost_model =
+    /// "measured"`: wall time on this machine is not a time on the rover's.
     Measured,
 }
 
-/// The deterministic planning-time model used for labels (and reported next
-/// to the measured time): a traversal costs `cycle_us` per planning cycle
-/// (enumerating and ranking the candidates) plus the checker's cost per pose
-/// check.
+/// The cost of planning on this machine, a least-squares fit to measured
+/// times: a traversal costs `cycle_us` per planning cycle (enumerating and
+/// ranking the 1694 candidates), the checker's cost per pose check, and
+/// once per map the cost map (both checkers) and ACE's filters (ACE only).
 ///
-/// CHOICE: the defaults are a least-squares fit of `time = cycle_us x
-/// cycles + check_us x pose_checks` to the measured times of the default
-/// `select` run; the fit, and how often its labels agree with labels by
-/// measured time, are in docs/RESULTS.md, "Rover study".
+/// The defaults are this project's measurements (docs/RESULTS.md, "Rover
+/// study"): `cycle_us`, `ace_check_us` and `obks_check_us` fitted by least
+/// squares to the measured times of the default `select` run (release
+/// build, the shared 2-core machine); `cost_map_us` and `ace_prepare_us`
+/// the medians of the `prepare_time_s` / `cost_map_time_s` the traverse
+/// experiment records per map (30 m maps).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlanningCostModel {
@@ -658,35 +707,186 @@ pub struct PlanningCostModel {
     pub ace_check_us: f64,
     /// Cost of one OBKS pose check inside the planner (us).
     pub obks_check_us: f64,
+    /// Cost of building the coarse cost map of one map (us), paid by both
+    /// checkers once per traversal.
+    pub cost_map_us: f64,
+    /// Cost of ACE's per-map filters (us), paid by ACE once per traversal.
+    pub ace_prepare_us: f64,
 }
+
+/// This machine's cost of one planning cycle without its checks (us).
+pub const MEASURED_CYCLE_US: f64 = 1100.0;
+/// This machine's cost of one ACE check inside the planner (us).
+pub const MEASURED_ACE_CHECK_US: f64 = 1.7;
+/// This machine's cost of one OBKS check inside the planner (us).
+pub const MEASURED_OBKS_CHECK_US: f64 = 13.3;
+/// This machine's cost of the coarse cost map of a 30 m map (us).
+pub const MEASURED_COST_MAP_US: f64 = 5_000.0;
+/// This machine's cost of ACE's filters on a 30 m map (us).
+pub const MEASURED_ACE_PREPARE_US: f64 = 40_000.0;
 
 impl Default for PlanningCostModel {
     fn default() -> Self {
         Self {
-            cycle_us: 1100.0,
-            ace_check_us: 1.7,
-            obks_check_us: 13.3,
+            cycle_us: MEASURED_CYCLE_US,
+            ace_check_us: MEASURED_ACE_CHECK_US,
+            obks_check_us: MEASURED_OBKS_CHECK_US,
+            cost_map_us: MEASURED_COST_MAP_US,
+            ace_prepare_us: MEASURED_ACE_PREPARE_US,
         }
     }
 }
 
 impl PlanningCostModel {
-    /// Every cost finite and >= 0, the per-check costs > 0.
-    pub fn validate(&self) -> Result<()> {
-        non_negative("select.cost_model.cycle_us", self.cycle_us)?;
-        positive("select.cost_model.ace_check_us", self.ace_check_us)?;
-        positive("select.cost_model.obks_check_us", self.obks_check_us)?;
+    /// Every cost finite and >= 0, the per-check costs > 0; `key` is the
+    /// table the model was read from (named in errors).
+    pub fn validate_at(&self, key: &str) -> Result<()> {
+        non_negative(&format!("{key}.cycle_us"), self.cycle_us)?;
+        positive(&format!("{key}.ace_check_us"), self.ace_check_us)?;
+        positive(&format!("{key}.obks_check_us"), self.obks_check_us)?;
+        non_negative(&format!("{key}.cost_map_us"), self.cost_map_us)?;
+        non_negative(&format!("{key}.ace_prepare_us"), self.ace_prepare_us)?;
         Ok(())
     }
 
-    /// Modeled planning time (s) of `cycles` cycles with `pose_checks`
-    /// checks by `checker`.
-    pub fn time_s(&self, checker: CheckerKind, cycles: usize, pose_checks: usize) -> f64 {
-        let per = match checker {
+    /// Cost of one pose check by `checker` (us).
+    pub fn check_us(&self, checker: CheckerKind) -> f64 {
+        match checker {
             CheckerKind::Ace => self.ace_check_us,
             CheckerKind::Obks => self.obks_check_us,
+        }
+    }
+
+    /// Modeled planning time (s) of a traversal of `cycles` cycles with
+    /// `pose_checks` checks by `checker`, its map preparation included.
+    pub fn time_s(&self, checker: CheckerKind, cycles: usize, pose_checks: usize) -> f64 {
+        let prepare = match checker {
+            CheckerKind::Ace => self.ace_prepare_us,
+            CheckerKind::Obks => 0.0,
         };
-        1e-6 * (cycles as f64 * self.cycle_us + pose_checks as f64 * per)
+        1e-6 * (self.cost_map_us
+            + prepare
+            + cycles as f64 * self.cycle_us
+            + pose_checks as f64 * self.check_us(checker))
+    }
+}
+
+/// The thesis' mean OBKS query time on the rover's computer (ms): 13.7 ms
+/// on an Nvidia Jetson TX2 with the Ceres solver
+/// (`docs/THESIS.md#rover-results`).
+pub const THESIS_OBKS_QUERY_MS: f64 = 13.7;
+
+/// How much slower the rover's computer (a Jetson TX2's Cortex-A57 cores
+/// at 2.0 GHz) runs the planner's plain arithmetic (ranking, filters) than
+/// this machine. CHOICE, an estimate: the clock ratio (about 1.5 against
+/// this machine's 3 GHz-class cores) times an instruction-throughput ratio
+/// of about 2 for an in-order-issue-limited A57 against a current x86 core.
+/// It scales only the ranking and the map preparation; the checks are
+/// anchored on the thesis' measured OBKS time, so the flight model's
+/// conclusions depend little on it (docs/RESULTS.md, "Rover study", gives
+/// the results at 1x and 10x as well).
+pub const FLIGHT_CPU_SLOWDOWN: f64 = 3.0;
+
+/// The cost of planning on the rover's computer (Jetson TX2 with Ceres, the
+/// thesis' platform), derived from [`PlanningCostModel`] (this machine):
+///
+/// - an OBKS check costs `obks_query_ms` (the thesis' measured 13.7 ms);
+/// - an ACE check costs the OBKS check times the ACE/OBKS cost ratio this
+///   project measures (`measured.ace_check_us / measured.obks_check_us`,
+///   1.7 / 13.3 = 0.128 with the defaults);
+/// - the ranking per cycle and the map preparation cost this machine's
+///   measured times times `cpu_slowdown`.
+///
+/// Checking dominates planning time under this model, as in the thesis;
+/// under the measured model ranking does (our OBKS costs microseconds).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FlightCostModel {
+    /// Cost of one OBKS check (ms). Default: the thesis' 13.7 ms.
+    pub obks_query_ms: f64,
+    /// Slowdown of plain arithmetic against this machine. Default
+    /// [`FLIGHT_CPU_SLOWDOWN`].
+    pub cpu_slowdown: f64,
+}
+
+impl Default for FlightCostModel {
+    fn default() -> Self {
+        Self {
+            obks_query_ms: THESIS_OBKS_QUERY_MS,
+            cpu_slowdown: FLIGHT_CPU_SLOWDOWN,
+        }
+    }
+}
+
+impl FlightCostModel {
+    /// `obks_query_ms` and `cpu_slowdown` finite and positive; `key` names
+    /// the table in errors.
+    pub fn validate_at(&self, key: &str) -> Result<()> {
+        positive(&format!("{key}.obks_query_ms"), self.obks_query_ms)?;
+        positive(&format!("{key}.cpu_slowdown"), self.cpu_slowdown)?;
+        Ok(())
+    }
+
+    /// The flight model as per-unit costs, from this machine's `measured`.
+    pub fn resolve(&self, measured: &PlanningCostModel) -> PlanningCostModel {
+        let obks = 1e3 * self.obks_query_ms;
+        PlanningCostModel {
+            cycle_us: measured.cycle_us * self.cpu_slowdown,
+            ace_check_us: obks * measured.ace_check_us / measured.obks_check_us,
+            obks_check_us: obks,
+            cost_map_us: measured.cost_map_us * self.cpu_slowdown,
+            ace_prepare_us: measured.ace_prepare_us * self.cpu_slowdown,
+        }
+    }
+}
+
+/// Which cost model prices planning (`planner.cost_model`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CostModelKind {
+    /// This machine ([`PlanningCostModel`], `planner.costs.measured`).
+    Measured,
+    /// The rover's computer ([`FlightCostModel`], `planner.costs.flight`).
+    Flight,
+}
+
+impl CostModelKind {
+    /// Both, in report order.
+    pub const ALL: [CostModelKind; 2] = [CostModelKind::Measured, CostModelKind::Flight];
+
+    /// Short lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            CostModelKind::Measured => "measured",
+            CostModelKind::Flight => "flight",
+        }
+    }
+}
+
+/// Both cost models' constants (`[planner.costs.measured]`,
+/// `[planner.costs.flight]`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CostModels {
+    /// This machine.
+    pub measured: PlanningCostModel,
+    /// The rover's computer.
+    pub flight: FlightCostModel,
+}
+
+impl CostModels {
+    /// Check both.
+    pub fn validate(&self) -> Result<()> {
+        self.measured.validate_at("planner.costs.measured")?;
+        self.flight.validate_at("planner.costs.flight")
+    }
+
+    /// The per-unit costs of `kind`.
+    pub fn model(&self, kind: CostModelKind) -> PlanningCostModel {
+        match kind {
+            CostModelKind::Measured => self.measured.clone(),
+            CostModelKind::Flight => self.flight.resolve(&self.measured),
+        }
     }
 }
 
@@ -760,10 +960,9 @@ pub struct SelectConfig {
     /// Half-width (m) of the start-goal corridor the corridor features are
     /// computed over. CHOICE: 3 m (the 6 m look-ahead's lateral reach).
     pub corridor_half_width: f64,
-    /// Which planning time decides the label.
+    /// Which planning time decides the label (with `modeled`, the
+    /// planner's `cost_model`).
     pub time_basis: TimeBasis,
-    /// The modeled planning time.
-    pub cost_model: PlanningCostModel,
     /// The selector trainer.
     pub trainer: SelectTrainer,
     /// Terrain (its `cfa` is overridden per map).
@@ -786,7 +985,6 @@ impl Default for SelectConfig {
             hidden: vec![8],
             corridor_half_width: 3.0,
             time_basis: TimeBasis::Modeled,
-            cost_model: PlanningCostModel::default(),
             trainer: SelectTrainer::default(),
             terrain: TerrainConfig::default(),
             rover: RoverConfig::default(),
@@ -818,7 +1016,18 @@ impl SelectConfig {
         at_least_one("select.test_maps_per_cfa", self.test_maps_per_cfa)?;
         hidden_widths("select.hidden", &self.hidden)?;
         positive("select.corridor_half_width", self.corridor_half_width)?;
-        self.cost_model.validate()?;
+        if self.time_basis == TimeBasis::Measured
+            && self.planner.cost_model != CostModelKind::Measured
+        {
+            return Err(ConfigError::other(
+                "select.time_basis",
+                format!(
+                    "\"measured\" (wall time on this machine) needs planner.cost_model = \"measured\", not \"{}\"",
+                    self.planner.cost_model.name()
+                ),
+            )
+            .into());
+        }
         match &self.trainer {
             SelectTrainer::Gradient(g) => {
                 at_least_one("select.trainer.epochs", g.epochs)?;

@@ -71,9 +71,13 @@
 //! # The learned checker selector (Fig. 4.3)
 //!
 //! Both checkers drive every map; the label is the one that reaches the
-//! goal, then the one with the lower planning time (by default the
-//! deterministic [`config::PlanningCostModel`], so labels do not depend on
-//! machine load or thread count). A core [`caaps_core::MlpSelector`] (16
+//! goal, then the one with the lower planning time under the cost model in
+//! use (`planner.cost_model`: `flight`, the default, prices the work on the
+//! rover's computer by [`config::FlightCostModel`], the thesis' 13.7 ms per
+//! OBKS query; `measured` by this machine's [`config::PlanningCostModel`]).
+//! Either is deterministic in the work done, so labels do not depend on
+//! machine load or thread count; every report gives the measured wall time
+//! and the flight model's time side by side. A core [`caaps_core::MlpSelector`] (16
 //! map features -> 8 tanh -> 2 scores, the thesis' CAAPS selector shape,
 //! with the training set's normaliser) is trained by softmax cross-entropy
 //! with Adam (`caaps_nn::grad`; the core `Trainer` [`select::SelectorFit`],

@@ -237,8 +237,13 @@ pub struct TraverseOutcome {
     /// Driven length over the straight-line distance from the start to the
     /// final pose (meaningful when `success`).
     pub inefficiency: f64,
-    /// Total planning time (s).
+    /// Total planning time of the cycles (s, measured wall time).
     pub planning_time_s: f64,
+    /// Wall time of the checker's per-map preparation (s; ACE's filters,
+    /// nothing for OBKS).
+    pub prepare_time_s: f64,
+    /// Wall time of building the coarse cost map (s).
+    pub cost_map_time_s: f64,
     /// Per-cycle records.
     pub cycles: Vec<CycleRecord>,
     /// Driven poses, start first.
@@ -452,8 +457,12 @@ impl Planner {
         start: PlanarPose,
         goal: [f64; 2],
     ) -> Result<TraverseOutcome> {
+        let t0 = Instant::now();
         checker.prepare(terrain)?;
+        let t1 = Instant::now();
         let costs = CostMap::new(terrain, self.cfg.cost_cell);
+        let (prepare_time_s, cost_map_time_s) =
+            ((t1 - t0).as_secs_f64(), t1.elapsed().as_secs_f64());
         let straight = (goal[0] - start.x).hypot(goal[1] - start.y);
         let mut pose = start;
         let mut driven = 0.0;
@@ -507,6 +516,8 @@ impl Planner {
                 if d > 0.0 { driven / d } else { 1.0 }
             },
             planning_time_s: time,
+            prepare_time_s,
+            cost_map_time_s,
             cycles,
             path,
         })

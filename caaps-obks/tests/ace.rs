@@ -87,3 +87,71 @@ fn false_rejection_rate_by_cfa() {
         }
     }
 }
+
+/// The soundness sweep: random poses on generated maps at every thesis CFA
+/// level (and on slopes), each checked by both; ACE must never call safe a
+/// pose that OBKS settles unsafe. The CI budget is small; the full count of
+/// docs/RESULTS.md is
+/// `CAAPS_ACE_SWEEP_POSES=100000 cargo test --release -p caaps-obks --test ace sweep`.
+/// Also checks that [`Ace::crossed_terms`] agrees with the verdict: a pose is
+/// safe exactly when no term crosses its limit.
+#[test]
+fn sweep_finds_no_unsound_pose_at_any_cfa() {
+    use caaps_obks::ace::ACE_TERMS;
+    let total: usize = std::env::var("CAAPS_ACE_SWEEP_POSES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1600);
+    let cfas = caaps_obks::experiments::THESIS_CFAS;
+    let per_map = 100;
+    let maps = total.div_ceil(per_map);
+    let cfg = RoverConfig::default();
+    let ace = Ace::new(&cfg).unwrap();
+    let obks = Obks::new(&cfg).unwrap();
+    let mut rng = caaps_core::rng::rng(20_261_220);
+    use rand::RngExt;
+    let (mut n, mut unsound, mut obks_safe, mut ace_safe) = (0, 0, 0, 0);
+    let mut crossed_when_rejected = [0usize; ACE_TERMS.len()];
+    for m in 0..maps {
+        let cfa = cfas[m % cfas.len()];
+        let slope = if m % 3 == 2 { 8.0 } else { 0.0 };
+        let t = random_terrain(cfa, slope, 1_000 + m as u64);
+        let maps = ace.prepare(&t);
+        for _ in 0..per_map.min(total - n) {
+            let pose = PlanarPose::new(
+                rng.random_range(2.2..5.8),
+                rng.random_range(2.2..5.8),
+                rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            );
+            let a = ace.check(&t, &maps, &pose).unwrap();
+            let o = obks.check(&t, &pose, None).unwrap().verdict.safe;
+            let crossed = ace.crossed_terms(&a);
+            assert_eq!(
+                a.verdict.safe,
+                !crossed.iter().any(|&c| c),
+                "terms {crossed:?} against verdict {:?}",
+                a.verdict
+            );
+            for (k, &c) in crossed.iter().enumerate() {
+                crossed_when_rejected[k] += c as usize;
+            }
+            n += 1;
+            ace_safe += a.verdict.safe as usize;
+            obks_safe += o as usize;
+            if a.verdict.safe && !o {
+                unsound += 1;
+                eprintln!("unsound at cfa {cfa} map {m}: {pose:?}");
+            }
+        }
+    }
+    eprintln!(
+        "{n} poses over {maps} maps: OBKS safe {obks_safe}, ACE safe {ace_safe}, unsound {unsound}, terms crossed {crossed_when_rejected:?}"
+    );
+    assert_eq!(n, total);
+    assert_eq!(unsound, 0, "{unsound} poses ACE calls safe and OBKS unsafe");
+    // Not vacuous: both verdicts occur, so the sweep exercised both sides.
+    assert!(
+        ace_safe > 0 && ace_safe < n,
+        "ACE safe on {ace_safe} of {n}"
+    );
+}

@@ -127,8 +127,13 @@ fn deterministic_part(r: &SelectResults) -> String {
             run.mean_cycle_time_s = 0.0;
         }
     }
-    for row in &mut r.rows {
+    for run in r.maps.iter_mut().flat_map(|m| m.runs.iter_mut()) {
+        run.prepare_time_s = 0.0;
+        run.cost_map_time_s = 0.0;
+    }
+    for row in r.rows.iter_mut().chain(r.overall.iter_mut()) {
         row.mean_planning_time_s = 0.0;
+        row.planning_time_ci95 = 0.0;
     }
     r.config.threads = 0;
     serde_json::to_string(&r).unwrap()
@@ -163,7 +168,7 @@ fn select_is_deterministic_across_threads_and_writes_its_outputs() {
         let row = |p| {
             one.rows
                 .iter()
-                .find(|r| r.cfa == cfa && r.policy == p)
+                .find(|r| r.cfa == Some(cfa) && r.policy == p)
                 .unwrap()
         };
         let o = row(SelectPolicy::Oracle);
@@ -263,14 +268,50 @@ fn select_config_rejections() {
         "corridor_half_width"
     );
     assert_eq!(
+        config_field(
+            SelectConfig {
+                planner: PlannerConfig {
+                    costs: CostModels {
+                        measured: PlanningCostModel {
+                            obks_check_us: 0.0,
+                            ..PlanningCostModel::default()
+                        },
+                        ..CostModels::default()
+                    },
+                    ..PlannerConfig::default()
+                },
+                ..ok.clone()
+            }
+            .validate()
+        ),
+        "planner.costs.measured.obks_check_us"
+    );
+    assert_eq!(
+        config_field(
+            SelectConfig {
+                planner: PlannerConfig {
+                    costs: CostModels {
+                        flight: FlightCostModel {
+                            obks_query_ms: -1.0,
+                            ..FlightCostModel::default()
+                        },
+                        ..CostModels::default()
+                    },
+                    ..PlannerConfig::default()
+                },
+                ..ok.clone()
+            }
+            .validate()
+        ),
+        "planner.costs.flight.obks_query_ms"
+    );
+    // Wall time on this machine cannot label maps for the rover's computer.
+    assert_eq!(
         bad(SelectConfig {
-            cost_model: PlanningCostModel {
-                obks_check_us: 0.0,
-                ..PlanningCostModel::default()
-            },
+            time_basis: TimeBasis::Measured,
             ..ok.clone()
         }),
-        "cost_model.obks_check_us"
+        "time_basis"
     );
     assert_eq!(
         bad(SelectConfig {
@@ -343,7 +384,10 @@ cfas = [0.01, 0.07]
 train_maps = 50
 time_basis = "measured"
 trainer = { kind = "cem", samples = 100, elites = 10, epochs = 5 }
-cost_model = { ace_check_us = 2.0 }
+
+[select.planner]
+cost_model = "measured"
+costs.measured = { ace_check_us = 2.0 }
 "#,
         "test",
     )
@@ -352,10 +396,18 @@ cost_model = { ace_check_us = 2.0 }
     assert_eq!(c.traverse.cfas, vec![0.01, 0.07]);
     assert_eq!(c.select.train_maps, 50);
     assert_eq!(c.select.time_basis, TimeBasis::Measured);
-    assert_eq!(c.select.cost_model.ace_check_us, 2.0);
+    assert_eq!(c.select.planner.cost_model, CostModelKind::Measured);
+    assert_eq!(c.select.planner.costs.measured.ace_check_us, 2.0);
     assert_eq!(
-        c.select.cost_model.obks_check_us,
+        c.select.planner.costs.measured.obks_check_us,
         PlanningCostModel::default().obks_check_us
+    );
+    // The flight model follows the measured ratio ACE / OBKS.
+    let f = c.select.planner.costs.model(CostModelKind::Flight);
+    assert_eq!(f.obks_check_us, 1e3 * THESIS_OBKS_QUERY_MS);
+    assert!(
+        (f.ace_check_us - f.obks_check_us * 2.0 / PlanningCostModel::default().obks_check_us).abs()
+            < 1e-9
     );
     match &c.select.trainer {
         SelectTrainer::Cem(cem) => assert_eq!(cem.samples, 100),

@@ -5,8 +5,9 @@
 
 use std::path::{Path, PathBuf};
 
-use super::{PlacementResult, SelectResults, TraverseResult};
-use crate::config::{SelectTrainer, TimeBasis};
+use super::{PlacementResult, SelectPolicy, SelectResults, TraverseResult};
+use crate::ace::ACE_TERMS;
+use crate::config::{CostModelKind, CostModels, SelectTrainer, TimeBasis};
 use crate::error::Result;
 use crate::select::CHECKERS;
 
@@ -14,18 +15,26 @@ use crate::select::CHECKERS;
 /// `fig4_1.svg`, `fig4_1.png` into `dir`; returns the paths.
 pub fn write_placement(result: &PlacementResult, dir: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir)?;
-    let mut md = String::from(
-        "# Random placement (Fig. 4.1)\n\n| CFA % | checker | poses | fraction safe | median query (us) | mean query (us) | ACE false-rejection | ACE unsound |\n|---|---|---|---|---|---|---|---|\n",
+    let flight = result.config.costs.model(CostModelKind::Flight);
+    let mut md = format!(
+        "# Random placement (Fig. 4.1)\n\n\
+         Query cost under the flight model (the rover's computer, `costs.flight`): \
+         OBKS {:.2} ms (the thesis' Jetson TX2), ACE {:.2} ms (OBKS times this project's \
+         measured ACE/OBKS ratio).\n\n\
+         | CFA % | checker | poses | fraction safe | median query (us, measured) | mean query (us, measured) | query (ms, flight) | ACE false-rejection | ACE unsound |\n|---|---|---|---|---|---|---|---|---|\n",
+        1e-3 * flight.obks_check_us,
+        1e-3 * flight.ace_check_us,
     );
     for r in &result.rows {
         md += &format!(
-            "| {:.0} | {} | {} | {:.3} | {} | {} | {} | {} |\n",
+            "| {:.0} | {} | {} | {:.3} | {} | {} | {:.2} | {} | {} |\n",
             r.cfa * 100.0,
             r.checker.name(),
             r.poses,
             r.fraction_safe,
             fmt(r.median_query_us, 2),
             fmt(r.mean_query_us, 2),
+            r.flight_query_ms,
             r.false_rejection_rate
                 .map(|v| format!("{v:.3}"))
                 .unwrap_or_else(|| "-".into()),
@@ -33,6 +42,37 @@ pub fn write_placement(result: &PlacementResult, dir: &Path) -> Result<Vec<PathB
                 .map(|v| v.to_string())
                 .unwrap_or_else(|| "-".into()),
         );
+    }
+    let (poses, unsound) = result
+        .rows
+        .iter()
+        .filter_map(|r| r.unsound.map(|u| (r.poses, u)))
+        .fold((0, 0), |(p, u), (a, b)| (p + a, u + b));
+    md += &format!(
+        "\nOver all levels: {poses} poses, {unsound} called safe by ACE that OBKS settles unsafe.\n\n\
+         ## ACE's false rejections by bound term\n\n\
+         Fraction of the poses OBKS settles safe on which each bound term crosses its limit \
+         (alone: the only term that does).\n\n| CFA % | false rejections |"
+    );
+    for t in ACE_TERMS {
+        md += &format!(" {t} | {t} alone |");
+    }
+    md += "\n|---|---|";
+    md += &"---|---|".repeat(ACE_TERMS.len());
+    md += "\n";
+    for r in &result.rows {
+        let (Some(term), Some(sole)) = (&r.term_rejection_rate, &r.sole_rejection_rate) else {
+            continue;
+        };
+        md += &format!(
+            "| {:.0} | {:.3} |",
+            r.cfa * 100.0,
+            r.false_rejection_rate.unwrap_or(f64::NAN)
+        );
+        for (a, b) in term.iter().zip(sole) {
+            md += &format!(" {a:.3} | {b:.3} |");
+        }
+        md += "\n";
     }
     let files = write_tables(dir, "placement", &md, result)?;
     #[cfg(feature = "plots")]
@@ -44,18 +84,26 @@ pub fn write_placement(result: &PlacementResult, dir: &Path) -> Result<Vec<PathB
 /// `fig4_2.svg`, `fig4_2.png` into `dir`; returns the paths.
 pub fn write_traverse(result: &TraverseResult, dir: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir)?;
-    let mut md = String::from(
-        "# 20 m traversal (Fig. 4.2)\n\n| CFA % | checker | runs | success rate | mean path-generation time (s) | mean time per cycle (ms) | mean inefficiency |\n|---|---|---|---|---|---|---|\n",
+    let mut md = format!(
+        "# 20 m traversal (Fig. 4.2)\n\n\
+         Planning time measured (wall time on this machine) and under the flight cost model \
+         (the rover's computer, {}), mean over maps ± 95 % interval.\n\n\
+         | CFA % | checker | runs | success rate | planning time (s, measured) | planning time (s, flight) | mean time per cycle (ms, measured) | pose checks | mean inefficiency |\n|---|---|---|---|---|---|---|---|---|\n",
+        flight_note(&result.config.planner.costs),
     );
     for r in &result.rows {
         md += &format!(
-            "| {:.0} | {} | {} | {:.2} | {} | {} | {} |\n",
+            "| {:.0} | {} | {} | {:.2} | {} ± {} | {} ± {} | {} | {:.0} | {} |\n",
             r.cfa * 100.0,
             r.checker.name(),
             r.runs,
             r.success_rate,
             fmt(r.mean_planning_time_s, 3),
+            fmt(r.planning_time_ci95, 3),
+            fmt(r.mean_flight_time_s, 2),
+            fmt(r.flight_time_ci95, 2),
             fmt(r.mean_cycle_time_ms, 2),
+            r.mean_pose_checks,
             fmt(r.mean_inefficiency, 3),
         );
     }
@@ -63,6 +111,25 @@ pub fn write_traverse(result: &TraverseResult, dir: &Path) -> Result<Vec<PathBuf
     #[cfg(feature = "plots")]
     let files = [files, super::plot::traverse_figure(result, dir)?].concat();
     Ok(files)
+}
+
+/// The flight model's per-unit costs, for a report's preamble.
+fn flight_note(costs: &CostModels) -> String {
+    let f = costs.model(CostModelKind::Flight);
+    format!(
+        "OBKS check {:.2} ms, ACE check {:.2} ms, ranking {:.1} ms per cycle, cost map {:.1} ms and \
+         ACE filters {:.1} ms per map; this machine's fitted model: {:.1} us, {:.1} us, {:.2} ms, {:.1} ms, {:.1} ms",
+        1e-3 * f.obks_check_us,
+        1e-3 * f.ace_check_us,
+        1e-3 * f.cycle_us,
+        1e-3 * f.cost_map_us,
+        1e-3 * f.ace_prepare_us,
+        costs.measured.obks_check_us,
+        costs.measured.ace_check_us,
+        1e-3 * costs.measured.cycle_us,
+        1e-3 * costs.measured.cost_map_us,
+        1e-3 * costs.measured.ace_prepare_us,
+    )
 }
 
 /// Write `select.md`, `select.json`, (with the `plots` feature)
@@ -84,7 +151,9 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
          | majority-class baseline (always {}) | {:.1} % | - |\n\
          | training accuracy | {:.1} % | - |\n\n\
          Labels (ACE / OBKS): training {} / {}, held out {} / {}.\n\n\
-         | CFA % | policy | maps | success rate | mean planning time (s, measured) | mean planning time (s, modeled) | picks the label | picks OBKS |\n\
+         Planning time measured (wall time on this machine) and under the flight cost model \
+         ({}); labels by the `{}` model. Mean over maps ± 95 % interval.\n\n\
+         | CFA % | policy | maps | success rate | planning time (s, measured) | planning time (s, flight) | picks the label | picks OBKS |\n\
          |---|---|---|---|---|---|---|---|\n",
         c.train_maps,
         100.0 * c.train_cfa_range[0],
@@ -110,20 +179,28 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
         result.train_label_counts[1],
         result.test_label_counts[0],
         result.test_label_counts[1],
+        flight_note(&c.planner.costs),
+        c.planner.cost_model.name(),
     );
-    for r in &result.rows {
+    for r in result.rows.iter().chain(&result.overall) {
         md += &format!(
-            "| {:.0} | {} | {} | {:.2} | {} | {} | {:.2} | {:.2} |\n",
-            r.cfa * 100.0,
+            "| {} | {} | {} | {:.2} ± {:.2} | {} ± {} | {} ± {} | {:.2} | {:.2} |\n",
+            r.cfa
+                .map(|c| format!("{:.0}", 100.0 * c))
+                .unwrap_or_else(|| "all".into()),
             r.policy.name(),
             r.maps,
             r.success_rate,
+            r.success_ci95,
             fmt(r.mean_planning_time_s, 4),
-            fmt(r.mean_modeled_time_s, 4),
+            fmt(r.planning_time_ci95, 4),
+            fmt(r.mean_flight_time_s, 2),
+            fmt(r.flight_time_ci95, 2),
             r.accuracy,
             r.obks_fraction,
         );
     }
+    md += &select_verdict(result);
     let mut files = write_tables(dir, "select", &md, result)?;
     let p_model = dir.join("selector.safetensors");
     let mut extra = std::collections::BTreeMap::new();
@@ -174,4 +251,61 @@ fn fmt(v: f64, p: usize) -> String {
     } else {
         format!("{v:.p$}")
     }
+}
+
+/// The selector against the fixed checkers under the flight model, as the
+/// report's closing lines: its planning time over every level against
+/// always-OBKS (the fixed checker that succeeds most), against always-ACE
+/// at each level where ACE succeeds as often as OBKS, and its success rate.
+fn select_verdict(result: &SelectResults) -> String {
+    let find = |rows: &[super::SelectRow], cfa: Option<f64>, p: SelectPolicy| {
+        rows.iter().find(|r| r.cfa == cfa && r.policy == p).cloned()
+    };
+    let (Some(sel), Some(obks), Some(ace)) = (
+        find(&result.overall, None, SelectPolicy::Selector),
+        find(&result.overall, None, SelectPolicy::AlwaysObks),
+        find(&result.overall, None, SelectPolicy::AlwaysAce),
+    ) else {
+        return String::new();
+    };
+    let mut md = format!(
+        "\nUnder the flight model, over every level: the selector plans in {:.2} s against {:.2} s \
+         for always-OBKS ({:+.1} %) and {:.2} s for always-ACE, succeeding on {:.2} of the maps \
+         against {:.2} and {:.2}.\n",
+        sel.mean_flight_time_s,
+        obks.mean_flight_time_s,
+        100.0 * (sel.mean_flight_time_s / obks.mean_flight_time_s - 1.0),
+        ace.mean_flight_time_s,
+        sel.success_rate,
+        obks.success_rate,
+        ace.success_rate,
+    );
+    let mut levels = Vec::new();
+    for r in &result.rows {
+        let Some(cfa) = r.cfa else { continue };
+        if r.policy != SelectPolicy::Selector {
+            continue;
+        }
+        let (Some(a), Some(o)) = (
+            find(&result.rows, Some(cfa), SelectPolicy::AlwaysAce),
+            find(&result.rows, Some(cfa), SelectPolicy::AlwaysObks),
+        ) else {
+            continue;
+        };
+        if a.success_rate >= o.success_rate {
+            levels.push(format!(
+                "{:.0} % ({:.2} s against {:.2} s)",
+                100.0 * cfa,
+                r.mean_flight_time_s,
+                a.mean_flight_time_s
+            ));
+        }
+    }
+    if !levels.is_empty() {
+        md += &format!(
+            "Where ACE succeeds as often as OBKS, the selector against always-ACE: {}.\n",
+            levels.join(", ")
+        );
+    }
+    md
 }

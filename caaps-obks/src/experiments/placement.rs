@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{MapFeatures, Progress, THESIS_CFAS, check_cfas, map_features, mean, seed_for};
 use crate::ace::Ace;
-use crate::config::{CheckerKind, RoverConfig, TerrainConfig};
+use crate::config::{CheckerKind, CostModelKind, CostModels, RoverConfig, TerrainConfig};
 use crate::error::{ObksError, Result};
 use crate::obks::Obks;
 use crate::rover::PlanarPose;
@@ -32,6 +32,8 @@ pub struct PlacementConfig {
     pub terrain: TerrainConfig,
     /// Rover and checkers.
     pub rover: RoverConfig,
+    /// The cost models the per-query times are also priced under.
+    pub costs: CostModels,
 }
 
 impl Default for PlacementConfig {
@@ -43,6 +45,7 @@ impl Default for PlacementConfig {
             seed: 1,
             terrain: TerrainConfig::default(),
             rover: RoverConfig::default(),
+            costs: CostModels::default(),
         }
     }
 }
@@ -66,6 +69,15 @@ pub struct PlacementRow {
     pub false_rejection_rate: Option<f64>,
     /// ACE only: poses ACE called safe but OBKS unsafe (must be 0).
     pub unsound: Option<usize>,
+    /// Per-query cost under the flight model (ms; the rover's computer).
+    pub flight_query_ms: f64,
+    /// ACE only: per bound term ([`crate::ace::ACE_TERMS`] order), the fraction of
+    /// OBKS-safe poses on which that term crosses its limit (whatever the
+    /// others do).
+    pub term_rejection_rate: Option<Vec<f64>>,
+    /// ACE only: per bound term, the fraction of OBKS-safe poses on which
+    /// it is the only term that rejects.
+    pub sole_rejection_rate: Option<Vec<f64>>,
 }
 
 /// One checker's outcome on one map.
@@ -111,6 +123,8 @@ pub fn run_placement(
     check_cfas(&cfg.cfas)?;
     caaps_core::config::at_least_one("maps_per_cfa", cfg.maps_per_cfa)?;
     caaps_core::config::at_least_one("poses_per_map", cfg.poses_per_map)?;
+    cfg.costs.validate()?;
+    let flight = cfg.costs.model(CostModelKind::Flight);
     let ace = Ace::new(&cfg.rover)?;
     let obks = Obks::new(&cfg.rover)?;
     let border = ace.rover().reach() + ace.margin() + 0.6;
@@ -120,6 +134,7 @@ pub fn run_placement(
     for (ci, &cfa) in cfg.cfas.iter().enumerate() {
         let (mut ta, mut to) = (Vec::new(), Vec::new());
         let (mut safe_a, mut safe_o, mut false_rej, mut unsound, mut n) = (0, 0, 0, 0, 0);
+        let (mut term, mut sole) = ([0usize; 6], [0usize; 6]);
         for m in 0..cfg.maps_per_cfa {
             progress(Progress {
                 stage: "placement",
@@ -155,10 +170,19 @@ pub fn run_placement(
                     rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
                 );
                 let t0 = Instant::now();
-                let a = ace.check(&terrain, &maps_a, &pose)?.verdict.safe;
+                let rep = ace.check(&terrain, &maps_a, &pose)?;
                 let t1 = Instant::now();
                 let o = obks.check(&terrain, &pose, None)?.verdict.safe;
                 let t2 = Instant::now();
+                let a = rep.verdict.safe;
+                if o {
+                    let crossed = ace.crossed_terms(&rep);
+                    let k = crossed.iter().filter(|&&c| c).count();
+                    for (t, &c) in crossed.iter().enumerate() {
+                        term[t] += c as usize;
+                        sole[t] += (c && k == 1) as usize;
+                    }
+                }
                 ma.push((t1 - t0).as_secs_f64() * 1e6);
                 mo.push((t2 - t1).as_secs_f64() * 1e6);
                 sa += a as usize;
@@ -199,6 +223,17 @@ pub fn run_placement(
             mean_query_us: mean(&ta),
             false_rejection_rate: Some(false_rej as f64 / safe_o.max(1) as f64),
             unsound: Some(unsound),
+            flight_query_ms: 1e-3 * flight.ace_check_us,
+            term_rejection_rate: Some(
+                term.iter()
+                    .map(|&c| c as f64 / safe_o.max(1) as f64)
+                    .collect(),
+            ),
+            sole_rejection_rate: Some(
+                sole.iter()
+                    .map(|&c| c as f64 / safe_o.max(1) as f64)
+                    .collect(),
+            ),
         });
         rows.push(PlacementRow {
             cfa,
@@ -209,6 +244,9 @@ pub fn run_placement(
             mean_query_us: mean(&to),
             false_rejection_rate: None,
             unsound: None,
+            flight_query_ms: 1e-3 * flight.obks_check_us,
+            term_rejection_rate: None,
+            sole_rejection_rate: None,
         });
     }
     progress(Progress {

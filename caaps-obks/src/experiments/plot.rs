@@ -12,7 +12,8 @@ use super::{TraverseResult, TraverseRow};
 use crate::config::CheckerKind;
 use crate::error::{ObksError, Result};
 
-/// Fig. 4.1 (fraction safe, median query time per checker) as
+/// Fig. 4.1 (fraction safe, query time per checker, measured and under
+/// the flight model) as
 /// `fig4_1.svg` and `fig4_1.png` in `dir`; returns the two paths.
 pub(super) fn placement_figure(result: &PlacementResult, dir: &Path) -> Result<Vec<PathBuf>> {
     let keys: Vec<(CheckerKind, String)> = [CheckerKind::Ace, CheckerKind::Obks]
@@ -29,15 +30,21 @@ pub(super) fn placement_figure(result: &PlacementResult, dir: &Path) -> Result<V
             series: series(&|r| r.fraction_safe),
         },
         Panel {
-            title: "query time".into(),
+            title: "query time (measured, this machine)".into(),
             y_label: "median query time (us)".into(),
             series: series(&|r| r.median_query_us),
+        },
+        Panel {
+            title: "query time (flight model)".into(),
+            y_label: "query time (ms)".into(),
+            series: series(&|r| r.flight_query_ms),
         },
     ];
     write_figure(dir, "fig4_1", &panels)
 }
 
-/// Fig. 4.2 (success, planning time, inefficiency per checker) as
+/// Fig. 4.2 (success, planning time measured and under the flight model,
+/// inefficiency per checker) as
 /// `fig4_2.svg` and `fig4_2.png` in `dir`; returns the two paths.
 pub(super) fn traverse_figure(result: &TraverseResult, dir: &Path) -> Result<Vec<PathBuf>> {
     let keys: Vec<(CheckerKind, String)> = result
@@ -56,9 +63,14 @@ pub(super) fn traverse_figure(result: &TraverseResult, dir: &Path) -> Result<Vec
             series: series(&|r| r.success_rate),
         },
         Panel {
-            title: "path generation".into(),
+            title: "path generation (measured)".into(),
             y_label: "mean planning time (s)".into(),
             series: series(&|r| r.mean_planning_time_s),
+        },
+        Panel {
+            title: "path generation (flight model)".into(),
+            y_label: "mean planning time (s)".into(),
+            series: series(&|r| r.mean_flight_time_s),
         },
         Panel {
             title: "path inefficiency".into(),
@@ -69,7 +81,7 @@ pub(super) fn traverse_figure(result: &TraverseResult, dir: &Path) -> Result<Vec
     write_figure(dir, "fig4_2", &panels)
 }
 
-/// Fig. 4.3 (success, measured and modeled planning time per policy) as
+/// Fig. 4.3 (success, measured and flight-model planning time per policy) as
 /// `fig4_3.svg` and `fig4_3.png` in `dir`; returns the two paths.
 pub(super) fn select_figure(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> {
     let keys: Vec<(SelectPolicy, String)> = [
@@ -80,8 +92,15 @@ pub(super) fn select_figure(result: &SelectResults, dir: &Path) -> Result<Vec<Pa
     .iter()
     .map(|&p| (p, p.name().to_string()))
     .collect();
-    let series =
-        |f: &dyn Fn(&SelectRow) -> f64| cfa_lines(&result.rows, &keys, |r| r.policy, |r| r.cfa, f);
+    let series = |f: &dyn Fn(&SelectRow) -> f64| {
+        cfa_lines(
+            &result.rows,
+            &keys,
+            |r| r.policy,
+            |r| r.cfa.unwrap_or(f64::NAN),
+            f,
+        )
+    };
     let panels = vec![
         Panel {
             title: "traversal success".into(),
@@ -94,9 +113,9 @@ pub(super) fn select_figure(result: &SelectResults, dir: &Path) -> Result<Vec<Pa
             series: series(&|r| r.mean_planning_time_s),
         },
         Panel {
-            title: "path generation (modeled)".into(),
+            title: "path generation (flight model)".into(),
             y_label: "mean planning time (s)".into(),
-            series: series(&|r| r.mean_modeled_time_s),
+            series: series(&|r| r.mean_flight_time_s),
         },
     ];
     write_figure(dir, "fig4_3", &panels)

@@ -7,12 +7,12 @@
 
 use std::time::Instant;
 
-use caaps_core::MlpSelector;
+use caaps_core::{MlpSelector, Summary};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
-use super::{Progress, TraverseRun, checker_for, clear_start, mean, protocol};
-use crate::config::{CheckerKind, SelectConfig, TerrainConfig, TimeBasis};
+use super::{Progress, TraverseRun, checker_for, clear_start, protocol};
+use crate::config::{CheckerKind, CostModelKind, SelectConfig, TerrainConfig, TimeBasis};
 use crate::error::{ObksError, Result};
 use crate::planner::Planner;
 use crate::select::{
@@ -108,21 +108,33 @@ impl SelectPolicy {
     }
 }
 
-/// One (CFA, policy) row of the held-out table.
+/// One (CFA, policy) row of the held-out table; intervals are Student-t
+/// 95 % half-widths over the maps.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SelectRow {
-    /// CFA.
-    pub cfa: f64,
+    /// CFA (`None`: every held-out level together).
+    pub cfa: Option<f64>,
     /// How the checker was chosen.
     pub policy: SelectPolicy,
     /// Held-out maps at this CFA.
     pub maps: usize,
     /// Fraction of traversals that reached the goal.
     pub success_rate: f64,
-    /// Mean measured total planning time per traversal (s).
+    /// Half-width of its 95 % interval.
+    pub success_ci95: f64,
+    /// Mean measured total planning time per traversal (s, wall time here).
     pub mean_planning_time_s: f64,
-    /// Mean modeled planning time per traversal (s).
+    /// Half-width of its 95 % interval.
+    pub planning_time_ci95: f64,
+    /// Mean planning time per traversal under the cost model in use
+    /// (`planner.cost_model`, s).
     pub mean_modeled_time_s: f64,
+    /// Mean planning time per traversal under this machine's fitted model (s).
+    pub mean_model_time_s: f64,
+    /// Mean planning time per traversal under the flight model (s).
+    pub mean_flight_time_s: f64,
+    /// Half-width of its 95 % interval.
+    pub flight_time_ci95: f64,
     /// Fraction of maps on which this policy picks the label.
     pub accuracy: f64,
     /// Fraction of maps on which it picks OBKS.
@@ -156,6 +168,8 @@ pub struct SelectResults {
     pub test_label_counts: Vec<usize>,
     /// Held-out table, per CFA and policy.
     pub rows: Vec<SelectRow>,
+    /// Held-out table over every level together, per policy.
+    pub overall: Vec<SelectRow>,
     /// Every map.
     pub maps: Vec<SelectMapRecord>,
     /// Wall time of the training step alone (s).
@@ -189,8 +203,11 @@ fn select_map(cfg: &SelectConfig, planner: &Planner, job: &MapJob) -> Result<Sel
     for kind in CHECKERS {
         let mut checker = checker_for(kind, &cfg.rover)?;
         let out = planner.traverse(&terrain, checker.as_mut(), start, goal)?;
-        let run = TraverseRun::from_outcome(kind, out);
-        modeled.push(cfg.cost_model.time_s(kind, run.cycles, run.pose_checks));
+        let run = TraverseRun::from_outcome(kind, out, &cfg.planner.costs);
+        modeled.push(match cfg.planner.cost_model {
+            CostModelKind::Measured => run.model_time_s,
+            CostModelKind::Flight => run.flight_time_s,
+        });
         runs.push(run);
     }
     let time = |i: usize| match cfg.time_basis {
@@ -334,41 +351,15 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
     );
     let mut rows = Vec::new();
     for &cfa in &cfg.test_cfas {
-        let at: Vec<&&SelectMapRecord> = test.iter().filter(|m| m.cfa == cfa).collect();
+        let at: Vec<&SelectMapRecord> = test.iter().copied().filter(|m| m.cfa == cfa).collect();
         for policy in SelectPolicy::ALL {
-            let picks: Vec<(CheckerKind, &SelectMapRecord)> =
-                at.iter().map(|m| (policy.pick(m), **m)).collect();
-            rows.push(SelectRow {
-                cfa,
-                policy,
-                maps: at.len(),
-                success_rate: frac(
-                    picks.iter().filter(|(k, m)| m.run(*k).success).count(),
-                    at.len(),
-                ),
-                mean_planning_time_s: mean(
-                    &picks
-                        .iter()
-                        .map(|(k, m)| m.run(*k).planning_time_s)
-                        .collect::<Vec<_>>(),
-                ),
-                mean_modeled_time_s: mean(
-                    &picks
-                        .iter()
-                        .map(|(k, m)| m.modeled_time_s[checker_index(*k)])
-                        .collect::<Vec<_>>(),
-                ),
-                accuracy: frac(picks.iter().filter(|(k, m)| *k == m.best).count(), at.len()),
-                obks_fraction: frac(
-                    picks
-                        .iter()
-                        .filter(|(k, _)| *k == CheckerKind::Obks)
-                        .count(),
-                    at.len(),
-                ),
-            });
+            rows.push(policy_row(Some(cfa), policy, &at));
         }
     }
+    let overall = SelectPolicy::ALL
+        .iter()
+        .map(|&p| policy_row(None, p, &test))
+        .collect();
     Ok(SelectResults {
         config: cfg.clone(),
         feature_names: FEATURE_NAMES.iter().map(|s| s.to_string()).collect(),
@@ -381,7 +372,42 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
         test_label_counts,
         selector,
         rows,
+        overall,
         maps,
         train_time_s,
     })
+}
+
+/// The row of `policy` over the held-out maps `at` (of level `cfa`, or of
+/// every level).
+fn policy_row(cfa: Option<f64>, policy: SelectPolicy, at: &[&SelectMapRecord]) -> SelectRow {
+    let frac = |n: usize| n as f64 / at.len().max(1) as f64;
+    let picks: Vec<(CheckerKind, &SelectMapRecord)> =
+        at.iter().map(|m| (policy.pick(m), *m)).collect();
+    let of = |f: &dyn Fn(CheckerKind, &SelectMapRecord) -> f64| {
+        Summary::of(&picks.iter().map(|(k, m)| f(*k, m)).collect::<Vec<_>>())
+    };
+    let success = of(&|k, m| m.run(k).success as u8 as f64);
+    let wall = of(&|k, m| m.run(k).planning_time_s);
+    let flight = of(&|k, m| m.run(k).flight_time_s);
+    SelectRow {
+        cfa,
+        policy,
+        maps: at.len(),
+        success_rate: success.mean,
+        success_ci95: success.ci95,
+        mean_planning_time_s: wall.mean,
+        planning_time_ci95: wall.ci95,
+        mean_modeled_time_s: of(&|k, m| m.modeled_time_s[checker_index(k)]).mean,
+        mean_model_time_s: of(&|k, m| m.run(k).model_time_s).mean,
+        mean_flight_time_s: flight.mean,
+        flight_time_ci95: flight.ci95,
+        accuracy: frac(picks.iter().filter(|(k, m)| *k == m.best).count()),
+        obks_fraction: frac(
+            picks
+                .iter()
+                .filter(|(k, _)| *k == CheckerKind::Obks)
+                .count(),
+        ),
+    }
 }

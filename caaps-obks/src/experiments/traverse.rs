@@ -10,10 +10,13 @@ use super::{
     MapFeatures, Progress, THESIS_CFAS, check_cfas, checker_for, clear_start, map_features, mean,
     protocol, seed_for,
 };
-use crate::config::{CheckerKind, PlannerConfig, RoverConfig, TerrainConfig};
+use crate::config::{
+    CheckerKind, CostModelKind, CostModels, PlannerConfig, RoverConfig, TerrainConfig,
+};
 use crate::error::Result;
 use crate::planner::{Planner, TraverseEnd, TraverseOutcome};
 use crate::terrain::Terrain;
+use caaps_core::Summary;
 
 /// 20 m traversal experiment (Fig. 4.2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -58,8 +61,18 @@ pub struct TraverseRun {
     pub success: bool,
     /// Why it ended.
     pub end: TraverseEnd,
-    /// Total planning time (s).
+    /// Total planning time (s, measured wall time on this machine).
     pub planning_time_s: f64,
+    /// Wall time of the checker's per-map preparation (s).
+    pub prepare_time_s: f64,
+    /// Wall time of the coarse cost map (s).
+    pub cost_map_time_s: f64,
+    /// Planning time under this machine's fitted cost model (s,
+    /// `planner.costs.measured`; map preparation included).
+    pub model_time_s: f64,
+    /// Planning time under the flight cost model (s, `planner.costs.flight`:
+    /// the rover's computer; map preparation included).
+    pub flight_time_s: f64,
     /// Planning cycles.
     pub cycles: usize,
     /// Mean planning time per cycle (s).
@@ -74,15 +87,27 @@ pub struct TraverseRun {
 
 impl TraverseRun {
     /// The record of `checker`'s traversal `out`.
-    pub(super) fn from_outcome(checker: CheckerKind, out: TraverseOutcome) -> Self {
+    /// `costs` prices its work under both cost models.
+    pub(super) fn from_outcome(
+        checker: CheckerKind,
+        out: TraverseOutcome,
+        costs: &CostModels,
+    ) -> Self {
+        let pose_checks = out.cycles.iter().map(|c| c.pose_checks).sum();
+        let cycles = out.cycles.len();
+        let price = |k: CostModelKind| costs.model(k).time_s(checker, cycles, pose_checks);
         TraverseRun {
             checker,
             success: out.success,
             end: out.end,
             planning_time_s: out.planning_time_s,
-            cycles: out.cycles.len(),
+            prepare_time_s: out.prepare_time_s,
+            cost_map_time_s: out.cost_map_time_s,
+            model_time_s: price(CostModelKind::Measured),
+            flight_time_s: price(CostModelKind::Flight),
+            cycles,
             mean_cycle_time_s: out.mean_cycle_time_s(),
-            pose_checks: out.cycles.iter().map(|c| c.pose_checks).sum(),
+            pose_checks,
             driven: out.driven,
             inefficiency: out.inefficiency,
         }
@@ -113,8 +138,16 @@ pub struct TraverseRow {
     pub runs: usize,
     /// Fraction that reached the goal.
     pub success_rate: f64,
-    /// Mean total path-generation time per traversal (s).
+    /// Mean total path-generation time per traversal (s, measured here).
     pub mean_planning_time_s: f64,
+    /// Half-width of its 95 % interval over maps (Student's t).
+    pub planning_time_ci95: f64,
+    /// Mean planning time per traversal under the flight cost model (s).
+    pub mean_flight_time_s: f64,
+    /// Half-width of its 95 % interval over maps.
+    pub flight_time_ci95: f64,
+    /// Mean pose checks per traversal.
+    pub mean_pose_checks: f64,
     /// Mean path-generation time per cycle (ms).
     pub mean_cycle_time_ms: f64,
     /// Mean inefficiency over successful traversals.
@@ -172,7 +205,7 @@ pub fn run_traverse(
                     total,
                 });
                 let out = planner.traverse(&terrain, checker.as_mut(), start, goal)?;
-                runs.push(TraverseRun::from_outcome(*kind, out));
+                runs.push(TraverseRun::from_outcome(*kind, out, &cfg.planner.costs));
                 done += 1;
             }
             maps.push(TraverseMapRecord {
@@ -201,13 +234,22 @@ pub fn run_traverse(
                 .filter(|r| r.success)
                 .map(|r| r.inefficiency)
                 .collect();
+            let wall = Summary::of(&runs.iter().map(|r| r.planning_time_s).collect::<Vec<_>>());
+            let flight = Summary::of(&runs.iter().map(|r| r.flight_time_s).collect::<Vec<_>>());
             rows.push(TraverseRow {
                 cfa,
                 checker: kind,
                 runs: runs.len(),
                 success_rate: ok.len() as f64 / runs.len().max(1) as f64,
-                mean_planning_time_s: mean(
-                    &runs.iter().map(|r| r.planning_time_s).collect::<Vec<_>>(),
+                mean_planning_time_s: wall.mean,
+                planning_time_ci95: wall.ci95,
+                mean_flight_time_s: flight.mean,
+                flight_time_ci95: flight.ci95,
+                mean_pose_checks: mean(
+                    &runs
+                        .iter()
+                        .map(|r| r.pose_checks as f64)
+                        .collect::<Vec<_>>(),
                 ),
                 mean_cycle_time_ms: 1e3
                     * mean(&runs.iter().map(|r| r.mean_cycle_time_s).collect::<Vec<_>>()),
