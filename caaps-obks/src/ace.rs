@@ -40,12 +40,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{
-    AceConfig, AceEnvelope, RoverConfig, SafetyLimits, SolverBounds, WheelDropBound,
-};
+use crate::config::{AceConfig, AceEnvelope, RoverConfig, SafetyLimits, SolverBounds};
 use crate::error::{ObksError, Result};
 use crate::rover::{PlanarPose, Rover, SafetyQuantities, UnsafeReason, Verdict};
-use crate::terrain::{HeightMap, Terrain};
+use crate::terrain::Terrain;
 
 /// One rigid planar link: `a` -> `b` measured, `c` derived.
 #[derive(Clone, Copy, Debug)]
@@ -181,6 +179,10 @@ pub struct AceReport {
     pub bounds: Option<AceBounds>,
     /// Verdict.
     pub verdict: Verdict,
+    /// Whether the square boxes' bounds rejected the pose, so that it was
+    /// bounded again over the oriented boxes (the costlier path; the
+    /// planner's cost models price it apart).
+    pub scanned: bool,
 }
 
 /// The bound terms ACE judges a pose by, in [`Ace::crossed_terms`] order.
@@ -202,8 +204,18 @@ pub const ACE_TERMS: [&str; 6] = [
 /// with random queries, cache misses dominated ACE's time.
 #[derive(Clone, Debug)]
 pub struct AceMaps {
-    /// One set of filters per attitude level of the [`Ace`] that made them.
-    levels: Vec<LevelMaps>,
+    /// Per cell, over the envelope's square wheel box around it: the
+    /// smallest and largest contact height and the terrain height range
+    /// (the range over the whole box, which bounds the drop under a patch
+    /// anywhere in it); `f32`, rounded outwards by [`F32_SLACK`].
+    square: Vec<[f32; 3]>,
+    /// `[contact height, wheel-drop range]` per cell, in `f32` (half the
+    /// cache lines a query touches; a scan widens what it reads by
+    /// [`F32_SLACK`], far above `f32`'s rounding at these magnitudes).
+    cells: Vec<[f32; 2]>,
+    /// The belly max filter of each attitude level, every
+    /// [`BELLY_STRIDE`]-th cell.
+    belly: Vec<Vec<f64>>,
     nx: usize,
     ny: usize,
     res: f64,
@@ -211,37 +223,102 @@ pub struct AceMaps {
     bny: usize,
 }
 
-/// The filters of one attitude level.
-#[derive(Clone, Debug)]
-struct LevelMaps {
-    /// `[contact_min, contact_max, drop_bound]` per cell.
-    wheel: Vec<[f64; 3]>,
-    /// Max filter under the belly, every [`BELLY_STRIDE`]-th cell.
-    belly_max: Vec<f64>,
-}
-
-/// `hi - lo` cell by cell.
-fn range_map(hi: &HeightMap, lo: &HeightMap) -> HeightMap {
-    let d = hi
-        .data()
-        .iter()
-        .zip(lo.data())
-        .map(|(h, l)| h - l)
-        .collect();
-    HeightMap::new(hi.nx(), hi.ny(), hi.resolution(), d).expect("same shape as the raw map")
-}
+/// What a scan widens its `f32` reads by (m): terrain heights here are
+/// below 1e3 m, where `f32` rounds by less than 1e-4 m.
+pub const F32_SLACK: f64 = 1e-4;
 
 /// Subsampling stride of the belly max filter.
 pub const BELLY_STRIDE: usize = 4;
 
 impl AceMaps {
+    /// Over the grid points within `res` (along each axis) of the convex
+    /// quadrilateral `q` (world frame, vertices in order): the smallest and
+    /// largest contact height and the largest wheel-drop range.
+    ///
+    /// Why this bounds a wheel whose centre c lies in `q`: OBKS reads the
+    /// contact map at c by bilinear interpolation, a convex combination of
+    /// the four grid points of the cell holding c, each within `res` of c
+    /// along each axis; and the wheel-drop range at c is at most the one
+    /// stored at the grid point nearest c (within `res / 2`). Rows are
+    /// scanned from the band of `q` within `res` of the row, so no grid
+    /// point within `res` of `q` is missed (a small tolerance widens every
+    /// edge).
     #[inline]
-    fn wheel_at(&self, level: usize, x: f64, y: f64) -> [f64; 3] {
+    fn scan(&self, q: &[[f64; 2]; 4]) -> [f64; 3] {
+        let r = self.res;
+        let eps = 1e-9;
+        let (ymin, ymax) = q
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v[1]), b.max(v[1]))
+            });
+        let j0 = ((ymin - r) / r - eps).ceil().max(0.0) as usize;
+        let j1 = (((ymax + r) / r + eps).floor().max(0.0) as usize).min(self.ny - 1);
+        let (mut lo, mut hi, mut drop) = (f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY);
+        // Per edge: its y-span, start and dx/dy (none for a flat edge).
+        let edges: [(f64, f64, f64, f64, f64); 4] = std::array::from_fn(|k| {
+            let (a, b) = (q[k], q[(k + 1) % 4]);
+            let slope = if a[1] != b[1] {
+                (b[0] - a[0]) / (b[1] - a[1])
+            } else {
+                f64::NAN
+            };
+            (a[1].min(b[1]), a[1].max(b[1]), a[0], a[1], slope)
+        });
+        for j in j0..=j1 {
+            let y = j as f64 * r;
+            let (b0, b1) = (y - r - eps, y + r + eps);
+            // The x-extent of q within the band [b0, b1]: at the vertices
+            // inside it and where the edges cross its two lines.
+            let (mut xa, mut xb) = (f64::INFINITY, f64::NEG_INFINITY);
+            for v in q {
+                if v[1] >= b0 && v[1] <= b1 {
+                    xa = xa.min(v[0]);
+                    xb = xb.max(v[0]);
+                }
+            }
+            for &(e0, e1, ax, ay, slope) in &edges {
+                for line in [b0, b1] {
+                    if line >= e0 && line <= e1 && !slope.is_nan() {
+                        let x = ax + (line - ay) * slope;
+                        xa = xa.min(x);
+                        xb = xb.max(x);
+                    }
+                }
+            }
+            if xa > xb {
+                continue;
+            }
+            let i0 = ((xa - r) / r - eps).ceil().max(0.0) as usize;
+            let i1 = (((xb + r) / r + eps).floor().max(0.0) as usize).min(self.nx - 1);
+            let row = &self.cells[j * self.nx..(j + 1) * self.nx];
+            for c in &row[i0.min(i1 + 1)..=i1] {
+                lo = lo.min(c[0]);
+                hi = hi.max(c[0]);
+                drop = drop.max(c[1]);
+            }
+        }
+        [
+            lo as f64 - F32_SLACK,
+            hi as f64 + F32_SLACK,
+            drop as f64 + 2.0 * F32_SLACK,
+        ]
+    }
+
+    /// The square filters at the cell nearest `(x, y)`, widened by
+    /// [`F32_SLACK`].
+    #[inline]
+    fn square_at(&self, x: f64, y: f64) -> [f64; 3] {
         // `(v + 0.5) as usize` rounds (and saturates at 0): libm's round is
         // an out-of-line call and showed up in profiles.
         let ix = ((x / self.res + 0.5) as usize).min(self.nx - 1);
         let iy = ((y / self.res + 0.5) as usize).min(self.ny - 1);
-        self.levels[level].wheel[iy * self.nx + ix]
+        let w = self.square[iy * self.nx + ix];
+        [
+            w[0] as f64 - F32_SLACK,
+            w[1] as f64 + F32_SLACK,
+            w[2] as f64 + 2.0 * F32_SLACK,
+        ]
     }
 
     #[inline]
@@ -249,7 +326,7 @@ impl AceMaps {
         let step = self.res * BELLY_STRIDE as f64;
         let ix = ((x / step + 0.5) as usize).min(self.bnx - 1);
         let iy = ((y / step + 0.5) as usize).min(self.bny - 1);
-        self.levels[level].belly_max[iy * self.bnx + ix]
+        self.belly[level][iy * self.bnx + ix]
     }
 }
 
@@ -271,19 +348,19 @@ pub struct Ace {
     cover: Vec<[f64; 2]>,
 }
 
-/// One attitude level: a box of roll, pitch, differential and bogie
-/// ranges inside the envelope, and what bounds the wheels and belly of
-/// every state in it.
+/// One attitude level: roll and pitch ranges inside the envelope (the
+/// differential and bogie ranges are the envelope's), and what bounds the
+/// wheels and belly of every state in it.
 #[derive(Clone, Debug)]
 struct Level {
     /// |roll| bound (rad).
     roll: f64,
     /// |pitch| bound (rad).
     pitch: f64,
-    /// |differential| bound (rad).
-    delta: f64,
-    /// |bogie| bound (rad).
-    bogie: f64,
+    /// Per wheel (left front, middle, rear, then right), the body-frame
+    /// rectangle `[x_lo, x_hi, y_lo, y_hi]` that holds its centre's
+    /// horizontal position at every state of the level (padded).
+    boxes: [[f64; 4]; 6],
     /// Largest horizontal wheel shift over the level (m, padded).
     margin: f64,
     /// Largest horizontal belly-corner shift over the level (m, padded).
@@ -295,19 +372,21 @@ struct Level {
 }
 
 /// Samples the states with |roll|, |pitch|, |delta|, |bogie| within
-/// `ranges` (and tilt within `tilt_m`): the largest horizontal wheel shift,
-/// the largest horizontal belly-corner shift and the |z| bound of each side
-/// wheel in the body frame, each padded for what sampling can miss between
-/// grid points.
+/// `ranges` (and tilt within `tilt_m`): per wheel the body-frame rectangle
+/// its centre's horizontal position stays in, the largest horizontal wheel
+/// shift, the largest horizontal belly-corner shift and the |z| bound of
+/// each side wheel in the body frame, each padded for what sampling can
+/// miss between grid points (3 % of the extreme plus 5 mm).
 fn extent(
     rover: &Rover,
     safety: &SafetyLimits,
     ranges: [f64; 4],
     tilt_m: f64,
-) -> (f64, f64, [f64; 3]) {
+) -> ([[f64; 4]; 6], f64, f64, [f64; 3]) {
     let [roll_m, pitch_m, delta_m, bogie_m] = ranges;
     let w = rover.wheels_body();
     let n = 9;
+    let mut disp = [[0.0f64; 4]; 6];
     let mut margin: f64 = 0.0;
     let mut zmax = [0.0f64; 3];
     let mut belly_shift: f64 = 0.0;
@@ -341,7 +420,13 @@ fn extent(
                         for i in 0..6 {
                             let nom = w[i % 3];
                             let ny = if i < 3 { nom[1] } else { -nom[1] };
-                            margin = margin.max((wc[i][0] - nom[0]).hypot(wc[i][1] - ny));
+                            let (dx, dy) = (wc[i][0] - nom[0], wc[i][1] - ny);
+                            let d = &mut disp[i];
+                            d[0] = d[0].min(dx);
+                            d[1] = d[1].max(dx);
+                            d[2] = d[2].min(dy);
+                            d[3] = d[3].max(dy);
+                            margin = margin.max(dx.hypot(dy));
                             let q = rover.wheel_body(i, delta, bl, br);
                             zmax[i % 3] = zmax[i % 3].max(q[2].abs());
                         }
@@ -350,8 +435,21 @@ fn extent(
             }
         }
     }
-    // Sampling can miss the exact extreme between grid points: pad.
+    // Sampling can miss the exact extreme between grid points: pad. The
+    // nominal state is sampled (odd grids through 0), so lo <= 0 <= hi.
+    let boxes = std::array::from_fn(|i| {
+        let nom = w[i % 3];
+        let ny = if i < 3 { nom[1] } else { -nom[1] };
+        let d = disp[i];
+        [
+            nom[0] + d[0] * 1.03 - 0.005,
+            nom[0] + d[1] * 1.03 + 0.005,
+            ny + d[2] * 1.03 - 0.005,
+            ny + d[3] * 1.03 + 0.005,
+        ]
+    });
     (
+        boxes,
         margin * 1.03 + 0.005,
         belly_shift * 1.03 + 0.005,
         zmax.map(|z| z * 1.05 + 0.005),
@@ -405,21 +503,28 @@ impl Ace {
         extra.sort_by(|x, y| y.total_cmp(x));
         extra.dedup();
         fracs.extend(extra.into_iter().filter(|&f| f < 1.0));
+        let extra_margin = cfg.ace.extra_margin;
         let mut levels: Vec<Level> = fracs
             .iter()
             .map(|&f| {
-                let (margin, belly_shift, zmax) = extent(
+                let (boxes, margin, belly_shift, zmax) = extent(
                     &rover,
                     &cfg.safety,
-                    [f * roll_m, f * pitch_m, f * delta_m, f * bogie_m],
+                    [f * roll_m, f * pitch_m, delta_m, bogie_m],
                     tilt_m,
                 );
                 Level {
                     roll: f * roll_m,
                     pitch: f * pitch_m,
-                    delta: f * delta_m,
-                    bogie: f * bogie_m,
-                    margin: margin + cfg.ace.extra_margin,
+                    boxes: boxes.map(|b| {
+                        [
+                            b[0] - extra_margin,
+                            b[1] + extra_margin,
+                            b[2] - extra_margin,
+                            b[3] + extra_margin,
+                        ]
+                    }),
+                    margin: margin + extra_margin,
                     belly_shift,
                     zmax,
                     cover_radius: 0.0,
@@ -491,6 +596,15 @@ impl Ace {
         self.levels[0].margin
     }
 
+    /// Per attitude level (the envelope first): its roll and pitch bounds
+    /// (rad) and each wheel's body-frame box `[x_lo, x_hi, y_lo, y_hi]`.
+    pub fn level_boxes(&self) -> Vec<(f64, f64, [[f64; 4]; 6])> {
+        self.levels
+            .iter()
+            .map(|l| (l.roll, l.pitch, l.boxes))
+            .collect()
+    }
+
     /// Largest horizontal shift of a belly corner over the envelope (m).
     pub fn belly_shift(&self) -> f64 {
         self.levels[0].belly_shift
@@ -505,58 +619,61 @@ impl Ace {
         (reach / res + 1.5).ceil() as usize + 1
     }
 
-    /// The per-map filters (done once per map; its cost is not per query),
-    /// one set per attitude level.
+    /// The per-map filters (done once per map; its cost is not per query):
+    /// the contact map and the wheel-drop map side by side, and one belly
+    /// filter per attitude level.
     pub fn prepare(&self, terrain: &Terrain) -> AceMaps {
         let res = terrain.raw().resolution();
         let patch = terrain.patch_radius().max(res);
-        // Wheel drop, `patch` bound. OBKS measures the height range over the
-        // cells within `patch` of the settled wheel centre c. The grid point
-        // p nearest c is within res/2 of it along each axis, so every such
-        // cell lies within `patch + res/2` of p along each axis: the range
-        // over the square of half-width `wd` cells around p is at least the
-        // range OBKS measures at c. p lies within `margin + res` of the grid
-        // point the query snaps the nominal centre to (c is within `margin`
-        // of the nominal centre over the level), inside the `wc`-cell window
-        // below. So the max over that window of the per-square range bounds
-        // the drop at any reachable c: the range of one patch, not of the
-        // whole box (the `box` bound, which counts a rock beside the patch
+        // Wheel drop. OBKS measures the height range over the cells within
+        // `patch` of the settled wheel centre c. The grid point p nearest c
+        // is within res/2 of it along each axis, so every such cell lies
+        // within `patch + res/2` of p along each axis: the range over the
+        // square of half-width `wd` cells around p is at least the range
+        // OBKS measures at c. A query scans every grid point within `res`
+        // of the wheel's box (see `AceMaps::scan`), p among them, so the
+        // largest of these ranges over the scan bounds the drop at any
+        // reachable c: the range of one patch, not of the whole box (which
+        // the earlier bound took, and which counts a rock beside the patch
         // as a drop under it).
-        let range = match self.cfg.wheel_drop {
-            WheelDropBound::Patch => {
-                let wd = (patch / res + 0.5 + 1e-9).ceil() as usize;
-                Some(range_map(
-                    &terrain.raw().square_filter(wd, false),
-                    &terrain.raw().square_filter(wd, true),
-                ))
-            }
-            WheelDropBound::Box => None,
-        };
+        let wd = (patch / res + 0.5 + 1e-9).ceil() as usize;
+        let hi = terrain.raw().square_filter(wd, false);
+        let lo = terrain.raw().square_filter(wd, true);
+        let contact = terrain.contact().data();
+        let cells = (0..contact.len())
+            .map(|i| [contact[i] as f32, (hi.data()[i] - lo.data()[i]) as f32])
+            .collect();
+        // The square filters: the envelope's wheel shift `margin` around the
+        // cell the nominal centre snaps to, and the raw range over that
+        // square widened by the patch (every cell any reachable patch
+        // covers).
+        let wc = self.cells(res, self.levels[0].margin);
+        let wp = self.cells(res, self.levels[0].margin + patch);
+        let (cmin, cmax) = (
+            terrain.contact().square_filter(wc, true),
+            terrain.contact().square_filter(wc, false),
+        );
+        let (rmin, rmax) = (
+            terrain.raw().square_filter(wp, true),
+            terrain.raw().square_filter(wp, false),
+        );
+        let square = (0..contact.len())
+            .map(|i| {
+                [
+                    cmin.data()[i] as f32,
+                    cmax.data()[i] as f32,
+                    (rmax.data()[i] - rmin.data()[i]) as f32,
+                ]
+            })
+            .collect();
         let (nx, ny) = (terrain.raw().nx(), terrain.raw().ny());
         let (bnx, bny) = ((nx - 1) / BELLY_STRIDE + 1, (ny - 1) / BELLY_STRIDE + 1);
-        let levels = self
+        let belly = self
             .levels
             .iter()
             .map(|level| {
-                let wc = self.cells(res, level.margin);
                 // The coarse lookup snaps to a point up to STRIDE/2 cells away.
                 let wb = self.cells(res, level.cover_radius) + BELLY_STRIDE.div_ceil(2);
-                let cmax = terrain.contact().square_filter(wc, false);
-                let cmin = terrain.contact().square_filter(wc, true);
-                let drop = match &range {
-                    Some(r) => r.square_filter(wc, false),
-                    None => {
-                        // The range over the whole box the patch can move in.
-                        let wp = self.cells(res, level.margin + patch);
-                        range_map(
-                            &terrain.raw().square_filter(wp, false),
-                            &terrain.raw().square_filter(wp, true),
-                        )
-                    }
-                };
-                let wheel = (0..cmax.data().len())
-                    .map(|i| [cmin.data()[i], cmax.data()[i], drop.data()[i]])
-                    .collect();
                 let bfull = terrain.raw().square_filter(wb, false);
                 let mut belly_max = Vec::with_capacity(bnx * bny);
                 for j in 0..bny {
@@ -564,11 +681,13 @@ impl Ace {
                         belly_max.push(bfull.get(i * BELLY_STRIDE, j * BELLY_STRIDE));
                     }
                 }
-                LevelMaps { wheel, belly_max }
+                belly_max
             })
             .collect();
         AceMaps {
-            levels,
+            square,
+            cells,
+            belly,
             nx,
             ny,
             res,
@@ -610,53 +729,69 @@ impl Ace {
     /// Bound the settled state of `pose` and judge it.
     ///
     /// The bounds of the whole envelope come first. A pose they call
-    /// unsafe is bounded again at the tightest attitude level whose box
-    /// holds every bound (roll, pitch, differential, both bogies), with
-    /// that level's smaller wheel boxes and belly cover, and so on until
-    /// no tighter level holds them. Each step is sound: the envelope's
-    /// bounds hold for every state in the envelope, so a settled state in
-    /// the envelope lies in the level's box, for which the level's bounds
-    /// hold. A pose is judged by the last bounds.
+    /// unsafe is bounded again at the tightest attitude level whose roll
+    /// and pitch ranges hold the roll and pitch bounds, with that level's
+    /// smaller wheel boxes and belly cover, and so on until no tighter
+    /// level holds them. Each step is sound: the envelope's bounds hold for
+    /// every state in the envelope, so a settled state in the envelope lies
+    /// in the level's box, for which the level's bounds hold. A pose is
+    /// judged by the last bounds.
     pub fn check(&self, terrain: &Terrain, maps: &AceMaps, pose: &PlanarPose) -> Result<AceReport> {
         self.map_check(terrain, pose)?;
-        let xy = self.rover.nominal_wheel_xy(pose);
+        // The square boxes first: cheap, and enough on most poses of easy
+        // ground. Their bounds hold for every state of the envelope, as the
+        // oriented boxes' do, so either may call a pose safe.
+        let rep = self.check_level(maps, pose, 0, true);
+        if rep.verdict.safe {
+            return Ok(rep);
+        }
         let mut level = 0;
-        let mut rep = self.check_level(maps, pose, &xy, 0);
+        let mut rep = self.check_level(maps, pose, 0, false);
         while let Some(b) = rep.bounds.filter(|_| !rep.verdict.safe) {
-            let need = [
-                b.roll.abs_max(),
-                b.pitch.abs_max(),
-                b.delta.abs_max(),
-                b.bogie_left.abs_max().max(b.bogie_right.abs_max()),
-            ];
-            let next = (level + 1..self.levels.len()).rev().find(|&k| {
-                let l = &self.levels[k];
-                need[0] <= l.roll && need[1] <= l.pitch && need[2] <= l.delta && need[3] <= l.bogie
-            });
+            let (roll, pitch) = (b.roll.abs_max(), b.pitch.abs_max());
+            let next = (level + 1..self.levels.len())
+                .rev()
+                .find(|&k| roll <= self.levels[k].roll && pitch <= self.levels[k].pitch);
             let Some(k) = next else { break };
             level = k;
-            rep = self.check_level(maps, pose, &xy, k);
+            rep = self.check_level(maps, pose, k, false);
         }
         Ok(rep)
     }
 
-    /// The bounds and verdict of attitude level `level` at `pose`, whose
-    /// nominal wheel positions are `xy`.
+    /// The bounds and verdict of attitude level `level` at `pose`.
+    ///
+    /// `square`: read each wheel's interval from the per-map square filters
+    /// around its nominal centre (level 0 only: one cache line a wheel),
+    /// instead of scanning its oriented box.
     fn check_level(
         &self,
         maps: &AceMaps,
         pose: &PlanarPose,
-        xy: &[[f64; 2]; 6],
         level: usize,
+        square: bool,
     ) -> AceReport {
         let rw = self.rover.wheel_radius();
         let slack = self.cfg.height_slack;
         let mut zw = [[0.0; 2]; 6];
         let mut drop: f64 = 0.0;
-        for i in 0..6 {
-            let w = maps.wheel_at(level, xy[i][0], xy[i][1]);
-            zw[i] = [w[0] + rw - slack, w[1] + rw + slack];
-            drop = drop.max(w[2]);
+        if square {
+            let xy = self.rover.nominal_wheel_xy(pose);
+            for i in 0..6 {
+                let w = maps.square_at(xy[i][0], xy[i][1]);
+                zw[i] = [w[0] + rw - slack, w[1] + rw + slack];
+                drop = drop.max(w[2]);
+            }
+        } else {
+            let (s, c) = pose.yaw.sin_cos();
+            for (i, b) in self.levels[level].boxes.iter().enumerate() {
+                // The wheel's body-frame box, in the world.
+                let q = [[b[0], b[2]], [b[1], b[2]], [b[1], b[3]], [b[0], b[3]]]
+                    .map(|p| [pose.x + c * p[0] - s * p[1], pose.y + s * p[0] + c * p[1]]);
+                let w = maps.scan(&q);
+                zw[i] = [w[0] + rw - slack, w[1] + rw + slack];
+                drop = drop.max(w[2]);
+            }
         }
         let zmax = &self.levels[level].zmax;
         // Roll passes tighten the roll-coupling allowance without any
@@ -671,6 +806,7 @@ impl Ace {
                     return AceReport {
                         bounds: None,
                         verdict: Verdict::unsafe_because(UnsafeReason::TriangleInfeasible),
+                        scanned: !square,
                     };
                 }
                 Some(s) => {
@@ -687,6 +823,7 @@ impl Ace {
             return AceReport {
                 bounds: None,
                 verdict: Verdict::unsafe_because(UnsafeReason::TriangleInfeasible),
+                scanned: !square,
             };
         };
         // Belly: lowest point by interval arithmetic, highest terrain from
@@ -714,6 +851,7 @@ impl Ace {
         AceReport {
             bounds: Some(b),
             verdict: self.limits.judge(&b.worst),
+            scanned: !square,
         }
     }
 
@@ -854,6 +992,7 @@ impl Ace {
 mod tests {
     use super::*;
     use crate::obks::Obks;
+    use crate::terrain::HeightMap;
 
     #[test]
     fn flat_ground_bounds_contain_the_exact_state() {

@@ -430,18 +430,6 @@ pub enum AceEnvelope {
     SolverBox,
 }
 
-/// How ACE bounds the terrain height range under a wheel's contact patch.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum WheelDropBound {
-    /// The largest range over one patch anywhere the wheel can reach (a
-    /// range filter, then a max filter over the wheel box). The default.
-    Patch,
-    /// The range over the whole box the patch can move in (looser: a rock
-    /// beside the patch counts as a drop under it; kept for comparison).
-    Box,
-}
-
 /// Approximate Clearance Evaluation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -457,14 +445,11 @@ pub struct AceConfig {
     pub roll_passes: u32,
     /// Spacing (m) of the discs that cover the belly footprint.
     pub belly_cover_spacing: f64,
-    /// The wheel-drop bound (default `patch`).
-    pub wheel_drop: WheelDropBound,
-    /// Attitude levels, as fractions in (0, 1) of the envelope's roll,
-    /// pitch, differential and bogie ranges: a pose the envelope's bounds
-    /// reject is bounded again at the tightest level whose box holds those
-    /// bounds, with its smaller wheel boxes (`[]`: the envelope only).
-    /// Default `[0.5, 0.25]`; each level costs one more set of per-map
-    /// filters.
+    /// Attitude levels, as fractions in (0, 1) of the envelope's roll and
+    /// pitch ranges: a pose the envelope's bounds reject is bounded again
+    /// at the tightest level whose roll and pitch ranges hold those bounds,
+    /// with its smaller wheel boxes and belly cover (`[]`: the envelope
+    /// only). Each level costs one more belly filter per map.
     pub attitude_levels: Vec<f64>,
 }
 
@@ -476,8 +461,7 @@ impl Default for AceConfig {
             height_slack: 0.01,
             roll_passes: 3,
             belly_cover_spacing: 0.25,
-            wheel_drop: WheelDropBound::Patch,
-            attitude_levels: vec![0.5, 0.25],
+            attitude_levels: vec![0.6, 0.4, 0.25, 0.15],
         }
     }
 }
@@ -694,10 +678,9 @@ pub enum TimeBasis {
 ///
 /// The defaults are this project's measurements (docs/RESULTS.md, "Rover
 /// study"): `cycle_us`, `ace_check_us` and `obks_check_us` fitted by least
-/// squares to the measured times of the default `select` run (release
-/// build, the shared 2-core machine); `cost_map_us` and `ace_prepare_us`
-/// the medians of the `prepare_time_s` / `cost_map_time_s` the traverse
-/// experiment records per map (30 m maps).
+/// squares to the measured times of the default `select` run before issue
+/// 23 (release build, the shared 2-core machine); `ace_scan_us`,
+/// `cost_map_us` and `ace_prepare_us` as their constants say.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlanningCostModel {
@@ -707,6 +690,9 @@ pub struct PlanningCostModel {
     pub ace_check_us: f64,
     /// Cost of one OBKS pose check inside the planner (us).
     pub obks_check_us: f64,
+    /// Extra cost of an ACE check that the square wheel boxes reject and
+    /// the oriented boxes bound again (us).
+    pub ace_scan_us: f64,
     /// Cost of building the coarse cost map of one map (us), paid by both
     /// checkers once per traversal.
     pub cost_map_us: f64,
@@ -720,10 +706,19 @@ pub const MEASURED_CYCLE_US: f64 = 1100.0;
 pub const MEASURED_ACE_CHECK_US: f64 = 1.7;
 /// This machine's cost of one OBKS check inside the planner (us).
 pub const MEASURED_OBKS_CHECK_US: f64 = 13.3;
-/// This machine's cost of the coarse cost map of a 30 m map (us).
+/// This machine's extra cost of an ACE check bounded again over the
+/// oriented wheel boxes (us): 0.8 of an OBKS check, the ratio
+/// `cargo run --release -p caaps-obks --example ace_speed -- 0.07` measured
+/// (0.42 at 3 % CFA, 0.79 at 7 %, 1.0 at 15 %; docs/RESULTS.md).
+pub const MEASURED_ACE_SCAN_US: f64 = 0.8 * MEASURED_OBKS_CHECK_US;
+/// This machine's cost of the coarse cost map of a 30 m map (us): the
+/// median `cost_map_time_s` of the default traverse run, scaled by the
+/// load of that run (docs/RESULTS.md, "Rover study").
 pub const MEASURED_COST_MAP_US: f64 = 5_000.0;
-/// This machine's cost of ACE's filters on a 30 m map (us).
-pub const MEASURED_ACE_PREPARE_US: f64 = 40_000.0;
+/// This machine's cost of ACE's filters on a 30 m map (us): the
+/// `ace_speed` example's prepare time (320-400 ms with OBKS at 41-47 us a
+/// check, about 3x its unloaded 13.3 us), scaled to an unloaded machine.
+pub const MEASURED_ACE_PREPARE_US: f64 = 120_000.0;
 
 impl Default for PlanningCostModel {
     fn default() -> Self {
@@ -731,6 +726,7 @@ impl Default for PlanningCostModel {
             cycle_us: MEASURED_CYCLE_US,
             ace_check_us: MEASURED_ACE_CHECK_US,
             obks_check_us: MEASURED_OBKS_CHECK_US,
+            ace_scan_us: MEASURED_ACE_SCAN_US,
             cost_map_us: MEASURED_COST_MAP_US,
             ace_prepare_us: MEASURED_ACE_PREPARE_US,
         }
@@ -744,6 +740,7 @@ impl PlanningCostModel {
         non_negative(&format!("{key}.cycle_us"), self.cycle_us)?;
         positive(&format!("{key}.ace_check_us"), self.ace_check_us)?;
         positive(&format!("{key}.obks_check_us"), self.obks_check_us)?;
+        non_negative(&format!("{key}.ace_scan_us"), self.ace_scan_us)?;
         non_negative(&format!("{key}.cost_map_us"), self.cost_map_us)?;
         non_negative(&format!("{key}.ace_prepare_us"), self.ace_prepare_us)?;
         Ok(())
@@ -758,14 +755,22 @@ impl PlanningCostModel {
     }
 
     /// Modeled planning time (s) of a traversal of `cycles` cycles with
-    /// `pose_checks` checks by `checker`, its map preparation included.
-    pub fn time_s(&self, checker: CheckerKind, cycles: usize, pose_checks: usize) -> f64 {
-        let prepare = match checker {
-            CheckerKind::Ace => self.ace_prepare_us,
-            CheckerKind::Obks => 0.0,
+    /// `pose_checks` checks by `checker`, `scans` of them on ACE's costlier
+    /// path, its map preparation included.
+    pub fn time_s(
+        &self,
+        checker: CheckerKind,
+        cycles: usize,
+        pose_checks: usize,
+        scans: usize,
+    ) -> f64 {
+        let (prepare, scan) = match checker {
+            CheckerKind::Ace => (self.ace_prepare_us, scans as f64 * self.ace_scan_us),
+            CheckerKind::Obks => (0.0, 0.0),
         };
         1e-6 * (self.cost_map_us
             + prepare
+            + scan
             + cycles as f64 * self.cycle_us
             + pose_checks as f64 * self.check_us(checker))
     }
@@ -834,6 +839,7 @@ impl FlightCostModel {
             cycle_us: measured.cycle_us * self.cpu_slowdown,
             ace_check_us: obks * measured.ace_check_us / measured.obks_check_us,
             obks_check_us: obks,
+            ace_scan_us: obks * measured.ace_scan_us / measured.obks_check_us,
             cost_map_us: measured.cost_map_us * self.cpu_slowdown,
             ace_prepare_us: measured.ace_prepare_us * self.cpu_slowdown,
         }

@@ -719,6 +719,17 @@ pub struct ObksReport {
     pub verdict: Verdict,
 }
 
+impl ObksReport {
+    /// The solver stopped short of a settled state without any joint at a
+    /// bound (a stall at a least-squares minimum whose largest residual is
+    /// above the tolerance): the pose is called unsafe as unsupported, but
+    /// no settled state says so. ACE's soundness is counted against settled
+    /// verdicts; these poses are counted apart.
+    pub fn unsettled(&self) -> bool {
+        !self.settled.converged && !self.settled.active.iter().any(|&a| a)
+    }
+}
+
 /// The OBKS checker: settle, then apply the safety criteria.
 #[derive(Clone, Debug)]
 pub struct Obks {

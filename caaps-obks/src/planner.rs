@@ -31,6 +31,12 @@ pub trait SafetyChecker {
     fn prepare(&mut self, terrain: &Terrain) -> Result<()>;
     /// A new path starts: drop any warm start.
     fn begin_path(&mut self) {}
+    /// Checks since the last `prepare` that took the checker's costlier
+    /// path (ACE: poses bounded again over the oriented wheel boxes), which
+    /// the cost models price apart. Default 0.
+    fn scans(&self) -> usize {
+        0
+    }
     /// Judge one pose. A footprint off the map is an `Err(OffMap)`; the
     /// planner counts it as unsafe.
     fn check(&mut self, terrain: &Terrain, pose: &PlanarPose) -> Result<Verdict>;
@@ -41,6 +47,7 @@ pub trait SafetyChecker {
 pub struct AceChecker {
     ace: Ace,
     maps: Option<AceMaps>,
+    scans: usize,
 }
 
 impl AceChecker {
@@ -49,6 +56,7 @@ impl AceChecker {
         Ok(Self {
             ace: Ace::new(cfg)?,
             maps: None,
+            scans: 0,
         })
     }
     /// The inner ACE.
@@ -63,14 +71,20 @@ impl SafetyChecker for AceChecker {
     }
     fn prepare(&mut self, terrain: &Terrain) -> Result<()> {
         self.maps = Some(self.ace.prepare(terrain));
+        self.scans = 0;
         Ok(())
+    }
+    fn scans(&self) -> usize {
+        self.scans
     }
     fn check(&mut self, terrain: &Terrain, pose: &PlanarPose) -> Result<Verdict> {
         if self.maps.is_none() {
             self.prepare(terrain)?;
         }
         let maps = self.maps.as_ref().expect("prepared above");
-        Ok(self.ace.check(terrain, maps, pose)?.verdict)
+        let rep = self.ace.check(terrain, maps, pose)?;
+        self.scans += rep.scanned as usize;
+        Ok(rep.verdict)
     }
 }
 
@@ -239,6 +253,9 @@ pub struct TraverseOutcome {
     pub inefficiency: f64,
     /// Total planning time of the cycles (s, measured wall time).
     pub planning_time_s: f64,
+    /// Checks that took the checker's costlier path
+    /// ([`SafetyChecker::scans`]).
+    pub scans: usize,
     /// Wall time of the checker's per-map preparation (s; ACE's filters,
     /// nothing for OBKS).
     pub prepare_time_s: f64,
@@ -516,6 +533,7 @@ impl Planner {
                 if d > 0.0 { driven / d } else { 1.0 }
             },
             planning_time_s: time,
+            scans: checker.scans(),
             prepare_time_s,
             cost_map_time_s,
             cycles,

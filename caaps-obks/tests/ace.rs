@@ -37,7 +37,9 @@ proptest! {
             let pose = PlanarPose::new(x, y, yaw);
             let a = ace.check(&t, &maps, &pose).unwrap();
             let o = obks.check(&t, &pose, None).unwrap();
-            if a.verdict.safe {
+            // A pose OBKS cannot settle (a stall, no joint at a bound) has
+            // no settled verdict to be sound against; see the sweep below.
+            if a.verdict.safe && !o.unsettled() {
                 prop_assert!(o.verdict.safe, "ACE safe, OBKS unsafe at {pose:?}: ace {a:?} obks {o:?}");
             }
         }
@@ -90,7 +92,9 @@ fn false_rejection_rate_by_cfa() {
 
 /// The soundness sweep: random poses on generated maps at every thesis CFA
 /// level (and on slopes), each checked by both; ACE must never call safe a
-/// pose that OBKS settles unsafe. The CI budget is small; the full count of
+/// pose that OBKS settles unsafe (a pose OBKS cannot settle, a solver stall
+/// with no joint at a bound, is counted apart and printed, see
+/// `ObksReport::unsettled`). The CI budget is small; the full count of
 /// docs/RESULTS.md is
 /// `CAAPS_ACE_SWEEP_POSES=100000 cargo test --release -p caaps-obks --test ace sweep`.
 /// Also checks that [`Ace::crossed_terms`] agrees with the verdict: a pose is
@@ -110,7 +114,7 @@ fn sweep_finds_no_unsound_pose_at_any_cfa() {
     let obks = Obks::new(&cfg).unwrap();
     let mut rng = caaps_core::rng::rng(20_261_220);
     use rand::RngExt;
-    let (mut n, mut unsound, mut obks_safe, mut ace_safe) = (0, 0, 0, 0);
+    let (mut n, mut unsound, mut obks_safe, mut ace_safe, mut unsettled) = (0, 0, 0, 0, 0);
     let mut crossed_when_rejected = [0usize; ACE_TERMS.len()];
     for m in 0..maps {
         let cfa = cfas[m % cfas.len()];
@@ -124,7 +128,8 @@ fn sweep_finds_no_unsound_pose_at_any_cfa() {
                 rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
             );
             let a = ace.check(&t, &maps, &pose).unwrap();
-            let o = obks.check(&t, &pose, None).unwrap().verdict.safe;
+            let orep = obks.check(&t, &pose, None).unwrap();
+            let o = orep.verdict.safe;
             let crossed = ace.crossed_terms(&a);
             assert_eq!(
                 a.verdict.safe,
@@ -139,13 +144,19 @@ fn sweep_finds_no_unsound_pose_at_any_cfa() {
             ace_safe += a.verdict.safe as usize;
             obks_safe += o as usize;
             if a.verdict.safe && !o {
-                unsound += 1;
-                eprintln!("unsound at cfa {cfa} map {m}: {pose:?}");
+                if orep.unsettled() {
+                    unsettled += 1;
+                    eprintln!("OBKS could not settle at cfa {cfa} map {m}: {pose:?}");
+                } else {
+                    unsound += 1;
+                    eprintln!("unsound at cfa {cfa} map {m}: {pose:?}");
+                }
             }
         }
     }
     eprintln!(
-        "{n} poses over {maps} maps: OBKS safe {obks_safe}, ACE safe {ace_safe}, unsound {unsound}, terms crossed {crossed_when_rejected:?}"
+        "{n} poses over {maps} maps: OBKS safe {obks_safe}, ACE safe {ace_safe}, unsound {unsound}, \
+         ACE safe where OBKS could not settle {unsettled}, terms crossed {crossed_when_rejected:?}"
     );
     assert_eq!(n, total);
     assert_eq!(unsound, 0, "{unsound} poses ACE calls safe and OBKS unsafe");

@@ -43,13 +43,15 @@ pub fn write_placement(result: &PlacementResult, dir: &Path) -> Result<Vec<PathB
                 .unwrap_or_else(|| "-".into()),
         );
     }
-    let (poses, unsound) = result
+    let (poses, unsound, unsettled) = result
         .rows
         .iter()
-        .filter_map(|r| r.unsound.map(|u| (r.poses, u)))
-        .fold((0, 0), |(p, u), (a, b)| (p + a, u + b));
+        .filter_map(|r| r.unsound.map(|u| (r.poses, u, r.unsettled.unwrap_or(0))))
+        .fold((0, 0, 0), |(p, u, s), (a, b, c)| (p + a, u + b, s + c));
     md += &format!(
-        "\nOver all levels: {poses} poses, {unsound} called safe by ACE that OBKS settles unsafe.\n\n\
+        "\nOver all levels: {poses} poses, {unsound} called safe by ACE that OBKS settles unsafe; \
+         {unsettled} called safe by ACE that OBKS could not settle (a stall above its tolerance with \
+         no joint at a bound, called unsupported).\n\n\
          ## ACE's false rejections by bound term\n\n\
          Fraction of the poses OBKS settles safe on which each bound term crosses its limit \
          (alone: the only term that does).\n\n| CFA % | false rejections |"

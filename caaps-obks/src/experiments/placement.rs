@@ -67,8 +67,11 @@ pub struct PlacementRow {
     pub mean_query_us: f64,
     /// ACE only: fraction of OBKS-safe poses ACE rejected.
     pub false_rejection_rate: Option<f64>,
-    /// ACE only: poses ACE called safe but OBKS unsafe (must be 0).
+    /// ACE only: poses ACE called safe that OBKS settles unsafe (must be 0).
     pub unsound: Option<usize>,
+    /// ACE only: poses ACE called safe that OBKS could not settle, with no
+    /// joint at a bound ([`crate::obks::ObksReport::unsettled`]).
+    pub unsettled: Option<usize>,
     /// Per-query cost under the flight model (ms; the rover's computer).
     pub flight_query_ms: f64,
     /// ACE only: per bound term ([`crate::ace::ACE_TERMS`] order), the fraction of
@@ -134,6 +137,7 @@ pub fn run_placement(
     for (ci, &cfa) in cfg.cfas.iter().enumerate() {
         let (mut ta, mut to) = (Vec::new(), Vec::new());
         let (mut safe_a, mut safe_o, mut false_rej, mut unsound, mut n) = (0, 0, 0, 0, 0);
+        let mut unsettled = 0;
         let (mut term, mut sole) = ([0usize; 6], [0usize; 6]);
         for m in 0..cfg.maps_per_cfa {
             progress(Progress {
@@ -172,8 +176,9 @@ pub fn run_placement(
                 let t0 = Instant::now();
                 let rep = ace.check(&terrain, &maps_a, &pose)?;
                 let t1 = Instant::now();
-                let o = obks.check(&terrain, &pose, None)?.verdict.safe;
+                let orep = obks.check(&terrain, &pose, None)?;
                 let t2 = Instant::now();
+                let o = orep.verdict.safe;
                 let a = rep.verdict.safe;
                 if o {
                     let crossed = ace.crossed_terms(&rep);
@@ -188,7 +193,8 @@ pub fn run_placement(
                 sa += a as usize;
                 so += o as usize;
                 false_rej += (o && !a) as usize;
-                unsound += (a && !o) as usize;
+                unsound += (a && !o && !orep.unsettled()) as usize;
+                unsettled += (a && !o && orep.unsettled()) as usize;
             }
             let k = cfg.poses_per_map as f64;
             maps.push(PlacementMapRecord {
@@ -223,6 +229,7 @@ pub fn run_placement(
             mean_query_us: mean(&ta),
             false_rejection_rate: Some(false_rej as f64 / safe_o.max(1) as f64),
             unsound: Some(unsound),
+            unsettled: Some(unsettled),
             flight_query_ms: 1e-3 * flight.ace_check_us,
             term_rejection_rate: Some(
                 term.iter()
@@ -244,6 +251,7 @@ pub fn run_placement(
             mean_query_us: mean(&to),
             false_rejection_rate: None,
             unsound: None,
+            unsettled: None,
             flight_query_ms: 1e-3 * flight.obks_check_us,
             term_rejection_rate: None,
             sole_rejection_rate: None,

@@ -79,6 +79,9 @@ pub struct TraverseRun {
     pub mean_cycle_time_s: f64,
     /// Pose checks run.
     pub pose_checks: usize,
+    /// Of them, checks on ACE's costlier path (bounded again over the
+    /// oriented wheel boxes).
+    pub scans: usize,
     /// Driven length (m).
     pub driven: f64,
     /// Driven / straight-line length.
@@ -95,7 +98,8 @@ impl TraverseRun {
     ) -> Self {
         let pose_checks = out.cycles.iter().map(|c| c.pose_checks).sum();
         let cycles = out.cycles.len();
-        let price = |k: CostModelKind| costs.model(k).time_s(checker, cycles, pose_checks);
+        let scans = out.scans;
+        let price = |k: CostModelKind| costs.model(k).time_s(checker, cycles, pose_checks, scans);
         TraverseRun {
             checker,
             success: out.success,
@@ -108,6 +112,7 @@ impl TraverseRun {
             cycles,
             mean_cycle_time_s: out.mean_cycle_time_s(),
             pose_checks,
+            scans,
             driven: out.driven,
             inefficiency: out.inefficiency,
         }
