@@ -376,7 +376,8 @@ struct Level {
 /// its centre's horizontal position stays in, the largest horizontal wheel
 /// shift, the largest horizontal belly-corner shift and the |z| bound of
 /// each side wheel in the body frame, each padded for what sampling can
-/// miss between grid points (3 % of the extreme plus 5 mm).
+/// miss between samples (3 % of the extreme plus 5 mm; 5 % plus 1 cm for
+/// the per-wheel boxes, which no other wheel's larger shift covers).
 fn extent(
     rover: &Rover,
     safety: &SafetyLimits,
@@ -385,7 +386,7 @@ fn extent(
 ) -> ([[f64; 4]; 6], f64, f64, [f64; 3]) {
     let [roll_m, pitch_m, delta_m, bogie_m] = ranges;
     let w = rover.wheels_body();
-    let n = 9;
+    let n = 13;
     let mut disp = [[0.0f64; 4]; 6];
     let mut margin: f64 = 0.0;
     let mut zmax = [0.0f64; 3];
@@ -398,11 +399,28 @@ fn extent(
         [safety.belly_x_max, -safety.belly_half_width],
     ];
     let pose = PlanarPose::new(0.0, 0.0, 0.0);
+    // Attitudes: a grid inside the tilt limit, and points on its boundary
+    // (where a grid alone misses the extremes of the wheel shifts).
+    let mut attitudes: Vec<(f64, f64)> = Vec::new();
     for roll in lin(n, roll_m) {
         for pitch in lin(n, pitch_m) {
-            if crate::rover::tilt(roll, pitch) > tilt_m + 1e-12 {
-                continue;
+            if crate::rover::tilt(roll, pitch) <= tilt_m + 1e-12 {
+                attitudes.push((roll, pitch));
             }
+        }
+    }
+    if tilt_m.is_finite() {
+        for roll in lin(4 * n, roll_m) {
+            let c = tilt_m.cos() / roll.cos();
+            if c <= 1.0 {
+                let p = c.acos().min(pitch_m);
+                attitudes.push((roll, p));
+                attitudes.push((roll, -p));
+            }
+        }
+    }
+    for (roll, pitch) in attitudes {
+        {
             let (sr, cr) = roll.sin_cos();
             let (sp, cp) = pitch.sin_cos();
             for c in corners {
@@ -442,10 +460,10 @@ fn extent(
         let ny = if i < 3 { nom[1] } else { -nom[1] };
         let d = disp[i];
         [
-            nom[0] + d[0] * 1.03 - 0.005,
-            nom[0] + d[1] * 1.03 + 0.005,
-            ny + d[2] * 1.03 - 0.005,
-            ny + d[3] * 1.03 + 0.005,
+            nom[0] + d[0] * 1.05 - 0.01,
+            nom[0] + d[1] * 1.05 + 0.01,
+            ny + d[2] * 1.05 - 0.01,
+            ny + d[3] * 1.05 + 0.01,
         ]
     });
     (
@@ -1016,6 +1034,50 @@ mod tests {
         let o = Obks::new(&cfg).unwrap();
         let s = o.check(&t, &PlanarPose::new(4.0, 4.0, 0.4), None).unwrap();
         assert!(s.verdict.safe);
-        assert!(ace.margin() > 0.1 && ace.margin() < 0.6, "{}", ace.margin());
+        assert!(ace.margin() > 0.1 && ace.margin() < 0.7, "{}", ace.margin());
+    }
+
+    #[test]
+    fn oriented_boxes_hold_every_wheel_of_their_level() {
+        // Random states inside each level (roll, pitch within the level,
+        // differential and bogies within the envelope): every wheel centre
+        // lies in its body-frame box, and each box is narrower across the
+        // body than the envelope's square.
+        let cfg = RoverConfig::default();
+        let ace = Ace::new(&cfg).unwrap();
+        let rover = ace.rover().clone();
+        let mut rng = caaps_core::rng::rng(3);
+        use rand::RngExt;
+        let (dm, bm) = (
+            cfg.safety.max_delta_deg.to_radians(),
+            cfg.safety.max_bogie_deg.to_radians(),
+        );
+        let pose = PlanarPose::new(0.0, 0.0, 0.0);
+        for level in &ace.levels {
+            for _ in 0..2000 {
+                let u = [
+                    0.0,
+                    rng.random_range(-level.roll..=level.roll),
+                    rng.random_range(-level.pitch..=level.pitch),
+                    rng.random_range(-dm..=dm),
+                    rng.random_range(-bm..=bm),
+                    rng.random_range(-bm..=bm),
+                ];
+                if crate::rover::tilt(u[1], u[2]) > cfg.safety.max_tilt_deg.to_radians() {
+                    continue;
+                }
+                let wc = rover.wheel_centres(&pose, &u);
+                for (i, b) in level.boxes.iter().enumerate() {
+                    let (x, y) = (wc[i][0], wc[i][1]);
+                    assert!(
+                        b[0] <= x && x <= b[1] && b[2] <= y && y <= b[3],
+                        "wheel {i} at ({x}, {y}) outside {b:?} for {u:?}"
+                    );
+                }
+            }
+            for b in &level.boxes {
+                assert!(b[3] - b[2] < 2.0 * ace.margin(), "{b:?}");
+            }
+        }
     }
 }

@@ -712,9 +712,9 @@ pub const MEASURED_OBKS_CHECK_US: f64 = 13.3;
 /// (0.42 at 3 % CFA, 0.79 at 7 %, 1.0 at 15 %; docs/RESULTS.md).
 pub const MEASURED_ACE_SCAN_US: f64 = 0.8 * MEASURED_OBKS_CHECK_US;
 /// This machine's cost of the coarse cost map of a 30 m map (us): the
-/// median `cost_map_time_s` of the default traverse run, scaled by the
-/// load of that run (docs/RESULTS.md, "Rover study").
-pub const MEASURED_COST_MAP_US: f64 = 5_000.0;
+/// median `cost_map_time_s` of the default traverse run (0.62 ms;
+/// docs/RESULTS.md, "Rover study").
+pub const MEASURED_COST_MAP_US: f64 = 600.0;
 /// This machine's cost of ACE's filters on a 30 m map (us): the
 /// `ace_speed` example's prepare time (320-400 ms with OBKS at 41-47 us a
 /// check, about 3x its unloaded 13.3 us), scaled to an unloaded machine.
@@ -969,6 +969,10 @@ pub struct SelectConfig {
     /// Which planning time decides the label (with `modeled`, the
     /// planner's `cost_model`).
     pub time_basis: TimeBasis,
+    /// Weight each training map by what a wrong pick would cost on it under
+    /// that time (its rows repeated, up to 9 times; see
+    /// `experiments::MAX_COST_WEIGHT`). Default true.
+    pub cost_weighted: bool,
     /// The selector trainer.
     pub trainer: SelectTrainer,
     /// Terrain (its `cfa` is overridden per map).
@@ -991,6 +995,7 @@ impl Default for SelectConfig {
             hidden: vec![8],
             corridor_half_width: 3.0,
             time_basis: TimeBasis::Modeled,
+            cost_weighted: true,
             trainer: SelectTrainer::default(),
             terrain: TerrainConfig::default(),
             rover: RoverConfig::default(),

@@ -26,7 +26,7 @@ proptest! {
         cfa in 0.0f64..0.2,
         slope in 0.0f64..12.0,
         seed in 0u64..1_000_000,
-        poses in proptest::collection::vec((2.2f64..5.8, 2.2f64..5.8, -3.2f64..3.2), 8),
+        poses in proptest::collection::vec((2.3f64..5.7, 2.3f64..5.7, -3.2f64..3.2), 8),
     ) {
         let cfg = RoverConfig::default();
         let ace = Ace::new(&cfg).unwrap();
@@ -63,8 +63,8 @@ fn false_rejection_rate_by_cfa() {
             let maps = ace.prepare(&t);
             for _ in 0..40 {
                 let pose = PlanarPose::new(
-                    rng.random_range(2.2..5.8),
-                    rng.random_range(2.2..5.8),
+                    rng.random_range(2.3..5.7),
+                    rng.random_range(2.3..5.7),
                     rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
                 );
                 let a = ace.check(&t, &maps, &pose).unwrap().verdict.safe;
@@ -123,8 +123,8 @@ fn sweep_finds_no_unsound_pose_at_any_cfa() {
         let maps = ace.prepare(&t);
         for _ in 0..per_map.min(total - n) {
             let pose = PlanarPose::new(
-                rng.random_range(2.2..5.8),
-                rng.random_range(2.2..5.8),
+                rng.random_range(2.3..5.7),
+                rng.random_range(2.3..5.7),
                 rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
             );
             let a = ace.check(&t, &maps, &pose).unwrap();

@@ -44,7 +44,9 @@ pub use placement::{
     PlacementConfig, PlacementMapRecord, PlacementOutcome, PlacementResult, PlacementRow,
     run_placement,
 };
-pub use select::{SelectMapRecord, SelectPolicy, SelectResults, SelectRow, Split, run_select};
+pub use select::{
+    MAX_COST_WEIGHT, SelectMapRecord, SelectPolicy, SelectResults, SelectRow, Split, run_select,
+};
 pub use traverse::{
     TraverseConfig, TraverseMapRecord, TraverseResult, TraverseRow, TraverseRun, run_traverse,
 };

@@ -19,11 +19,12 @@ pub fn write_placement(result: &PlacementResult, dir: &Path) -> Result<Vec<PathB
     let mut md = format!(
         "# Random placement (Fig. 4.1)\n\n\
          Query cost under the flight model (the rover's computer, `costs.flight`): \
-         OBKS {:.2} ms (the thesis' Jetson TX2), ACE {:.2} ms (OBKS times this project's \
-         measured ACE/OBKS ratio).\n\n\
+         OBKS {:.2} ms (the thesis' Jetson TX2), ACE {:.2} ms on its square boxes and {:.2} ms more \
+         when the oriented boxes bound a pose again (OBKS times this project's measured ratios).\n\n\
          | CFA % | checker | poses | fraction safe | median query (us, measured) | mean query (us, measured) | query (ms, flight) | ACE false-rejection | ACE unsound |\n|---|---|---|---|---|---|---|---|---|\n",
         1e-3 * flight.obks_check_us,
         1e-3 * flight.ace_check_us,
+        1e-3 * flight.ace_scan_us,
     );
     for r in &result.rows {
         md += &format!(
@@ -119,10 +120,11 @@ pub fn write_traverse(result: &TraverseResult, dir: &Path) -> Result<Vec<PathBuf
 fn flight_note(costs: &CostModels) -> String {
     let f = costs.model(CostModelKind::Flight);
     format!(
-        "OBKS check {:.2} ms, ACE check {:.2} ms, ranking {:.1} ms per cycle, cost map {:.1} ms and \
+        "OBKS check {:.2} ms, ACE check {:.2} ms (+{:.2} ms scanned), ranking {:.1} ms per cycle, cost map {:.1} ms and \
          ACE filters {:.1} ms per map; this machine's fitted model: {:.1} us, {:.1} us, {:.2} ms, {:.1} ms, {:.1} ms",
         1e-3 * f.obks_check_us,
         1e-3 * f.ace_check_us,
+        1e-3 * f.ace_scan_us,
         1e-3 * f.cycle_us,
         1e-3 * f.cost_map_us,
         1e-3 * f.ace_prepare_us,

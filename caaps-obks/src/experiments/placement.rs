@@ -72,7 +72,8 @@ pub struct PlacementRow {
     /// ACE only: poses ACE called safe that OBKS could not settle, with no
     /// joint at a bound ([`crate::obks::ObksReport::unsettled`]).
     pub unsettled: Option<usize>,
-    /// Per-query cost under the flight model (ms; the rover's computer).
+    /// Mean per-query cost under the flight model (ms; the rover's
+    /// computer; ACE's scanned queries priced at their extra cost).
     pub flight_query_ms: f64,
     /// ACE only: per bound term ([`crate::ace::ACE_TERMS`] order), the fraction of
     /// OBKS-safe poses on which that term crosses its limit (whatever the
@@ -137,7 +138,7 @@ pub fn run_placement(
     for (ci, &cfa) in cfg.cfas.iter().enumerate() {
         let (mut ta, mut to) = (Vec::new(), Vec::new());
         let (mut safe_a, mut safe_o, mut false_rej, mut unsound, mut n) = (0, 0, 0, 0, 0);
-        let mut unsettled = 0;
+        let (mut unsettled, mut scanned) = (0, 0);
         let (mut term, mut sole) = ([0usize; 6], [0usize; 6]);
         for m in 0..cfg.maps_per_cfa {
             progress(Progress {
@@ -180,6 +181,7 @@ pub fn run_placement(
                 let t2 = Instant::now();
                 let o = orep.verdict.safe;
                 let a = rep.verdict.safe;
+                scanned += rep.scanned as usize;
                 if o {
                     let crossed = ace.crossed_terms(&rep);
                     let k = crossed.iter().filter(|&&c| c).count();
@@ -230,7 +232,8 @@ pub fn run_placement(
             false_rejection_rate: Some(false_rej as f64 / safe_o.max(1) as f64),
             unsound: Some(unsound),
             unsettled: Some(unsettled),
-            flight_query_ms: 1e-3 * flight.ace_check_us,
+            flight_query_ms: 1e-3
+                * (flight.ace_check_us + flight.ace_scan_us * scanned as f64 / n.max(1) as f64),
             term_rejection_rate: Some(
                 term.iter()
                     .map(|&c| c as f64 / safe_o.max(1) as f64)

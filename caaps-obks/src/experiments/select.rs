@@ -309,10 +309,30 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
     };
     let (xtr, ytr) = xy(Split::Train);
     let (xte, yte) = xy(Split::Test);
+    // The training target follows the cost model: with `cost_weighted`, a
+    // map counts in proportion to what a wrong pick would cost on it (its
+    // rows repeated), so the fit spends its capacity where the choice
+    // matters, not on the many maps where both checkers cost about the same.
+    let train_maps: Vec<&SelectMapRecord> =
+        maps.iter().filter(|m| m.split == Split::Train).collect();
+    let (xfit, yfit) = if cfg.cost_weighted {
+        let reps = cost_weights(&train_maps);
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        for ((row, &label), &r) in xtr.iter().zip(&ytr).zip(&reps) {
+            for _ in 0..r {
+                x.push(row.clone());
+                y.push(label);
+            }
+        }
+        (x, y)
+    } else {
+        (xtr.clone(), ytr.clone())
+    };
     let t0 = Instant::now();
     let selector = train_selector(
-        &xtr,
-        &ytr,
+        &xfit,
+        &yfit,
         &cfg.hidden,
         &cfg.trainer,
         caaps_core::derive_seed(cfg.seed, STREAM_SELECTOR, 0),
@@ -376,6 +396,37 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
         maps,
         train_time_s,
     })
+}
+
+/// Most copies of one training map under `cost_weighted`.
+pub const MAX_COST_WEIGHT: usize = 9;
+
+/// Copies of each training map under `cost_weighted`: `1 + round(4 r /
+/// mean r)`, at most [`MAX_COST_WEIGHT`], with `r` the regret of the wrong
+/// pick (the modeled time difference of the two checkers; the largest
+/// weight where only one checker reaches the goal).
+fn cost_weights(maps: &[&SelectMapRecord]) -> Vec<usize> {
+    let regret: Vec<Option<f64>> = maps
+        .iter()
+        .map(|m| {
+            (m.runs[0].success == m.runs[1].success)
+                .then(|| (m.modeled_time_s[0] - m.modeled_time_s[1]).abs())
+        })
+        .collect();
+    let timed: Vec<f64> = regret.iter().flatten().copied().collect();
+    let mean = if timed.is_empty() {
+        1.0
+    } else {
+        timed.iter().sum::<f64>() / timed.len() as f64
+    };
+    regret
+        .iter()
+        .map(|r| match r {
+            None => MAX_COST_WEIGHT,
+            Some(r) if mean > 0.0 => (1 + (4.0 * r / mean).round() as usize).min(MAX_COST_WEIGHT),
+            Some(_) => 1,
+        })
+        .collect()
 }
 
 /// The row of `policy` over the held-out maps `at` (of level `cfa`, or of
