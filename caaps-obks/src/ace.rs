@@ -9,7 +9,10 @@
 //!    computed once by sampling the envelope. Per map, square min/max
 //!    filters of the contact map with that half-width give, for any query,
 //!    an interval `[z_min, z_max]` that contains every height a wheel can
-//!    rest on.
+//!    rest on. The wheel-drop bound is the largest height range of one
+//!    contact patch anywhere in the box (a range filter of the raw map,
+//!    then a max filter; `ace.wheel_drop = "box"` takes the range over the
+//!    whole box instead, which also counts a rock beside the patch).
 //! 2. **Side chains.** Along one side the bogie (rear, middle wheel, bogie
 //!    pivot) and the rocker (bogie pivot, front wheel, rocker pivot) are
 //!    rigid links. In the plane of the side a link with nominal offset
@@ -176,7 +179,21 @@ pub struct AceReport {
     pub bounds: Option<AceBounds>,
     /// Verdict.
     pub verdict: Verdict,
+    /// Whether the square boxes' bounds rejected the pose, so that it was
+    /// bounded again over the oriented boxes (the costlier path; the
+    /// planner's cost models price it apart).
+    pub scanned: bool,
 }
+
+/// The bound terms ACE judges a pose by, in [`Ace::crossed_terms`] order.
+pub const ACE_TERMS: [&str; 6] = [
+    "tilt",
+    "rocker",
+    "bogie",
+    "clearance",
+    "wheel_drop",
+    "triangle",
+];
 
 /// Per-map filtered height maps ACE reads.
 ///
@@ -187,35 +204,129 @@ pub struct AceReport {
 /// with random queries, cache misses dominated ACE's time.
 #[derive(Clone, Debug)]
 pub struct AceMaps {
-    /// `[contact_min, contact_max, raw_min_patch, raw_max_patch]` per cell.
-    wheel: Vec<[f64; 4]>,
+    /// Per cell, over the envelope's square wheel box around it: the
+    /// smallest and largest contact height and the terrain height range
+    /// (the range over the whole box, which bounds the drop under a patch
+    /// anywhere in it); `f32`, rounded outwards by [`F32_SLACK`].
+    square: Vec<[f32; 3]>,
+    /// `[contact height, wheel-drop range]` per cell, in `f32` (half the
+    /// cache lines a query touches; a scan widens what it reads by
+    /// [`F32_SLACK`], far above `f32`'s rounding at these magnitudes).
+    cells: Vec<[f32; 2]>,
+    /// The belly max filter of each attitude level, every
+    /// [`BELLY_STRIDE`]-th cell.
+    belly: Vec<Vec<f64>>,
     nx: usize,
     ny: usize,
     res: f64,
-    belly_max: Vec<f64>,
     bnx: usize,
     bny: usize,
 }
+
+/// What a scan widens its `f32` reads by (m): terrain heights here are
+/// below 1e3 m, where `f32` rounds by less than 1e-4 m.
+pub const F32_SLACK: f64 = 1e-4;
 
 /// Subsampling stride of the belly max filter.
 pub const BELLY_STRIDE: usize = 4;
 
 impl AceMaps {
+    /// Over the grid points within `res` (along each axis) of the convex
+    /// quadrilateral `q` (world frame, vertices in order): the smallest and
+    /// largest contact height and the largest wheel-drop range.
+    ///
+    /// Why this bounds a wheel whose centre c lies in `q`: OBKS reads the
+    /// contact map at c by bilinear interpolation, a convex combination of
+    /// the four grid points of the cell holding c, each within `res` of c
+    /// along each axis; and the wheel-drop range at c is at most the one
+    /// stored at the grid point nearest c (within `res / 2`). Rows are
+    /// scanned from the band of `q` within `res` of the row, so no grid
+    /// point within `res` of `q` is missed (a small tolerance widens every
+    /// edge).
     #[inline]
-    fn wheel_at(&self, x: f64, y: f64) -> [f64; 4] {
+    fn scan(&self, q: &[[f64; 2]; 4]) -> [f64; 3] {
+        let r = self.res;
+        let eps = 1e-9;
+        let (ymin, ymax) = q
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v[1]), b.max(v[1]))
+            });
+        let j0 = ((ymin - r) / r - eps).ceil().max(0.0) as usize;
+        let j1 = (((ymax + r) / r + eps).floor().max(0.0) as usize).min(self.ny - 1);
+        let (mut lo, mut hi, mut drop) = (f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY);
+        // Per edge: its y-span, start and dx/dy (none for a flat edge).
+        let edges: [(f64, f64, f64, f64, f64); 4] = std::array::from_fn(|k| {
+            let (a, b) = (q[k], q[(k + 1) % 4]);
+            let slope = if a[1] != b[1] {
+                (b[0] - a[0]) / (b[1] - a[1])
+            } else {
+                f64::NAN
+            };
+            (a[1].min(b[1]), a[1].max(b[1]), a[0], a[1], slope)
+        });
+        for j in j0..=j1 {
+            let y = j as f64 * r;
+            let (b0, b1) = (y - r - eps, y + r + eps);
+            // The x-extent of q within the band [b0, b1]: at the vertices
+            // inside it and where the edges cross its two lines.
+            let (mut xa, mut xb) = (f64::INFINITY, f64::NEG_INFINITY);
+            for v in q {
+                if v[1] >= b0 && v[1] <= b1 {
+                    xa = xa.min(v[0]);
+                    xb = xb.max(v[0]);
+                }
+            }
+            for &(e0, e1, ax, ay, slope) in &edges {
+                for line in [b0, b1] {
+                    if line >= e0 && line <= e1 && !slope.is_nan() {
+                        let x = ax + (line - ay) * slope;
+                        xa = xa.min(x);
+                        xb = xb.max(x);
+                    }
+                }
+            }
+            if xa > xb {
+                continue;
+            }
+            let i0 = ((xa - r) / r - eps).ceil().max(0.0) as usize;
+            let i1 = (((xb + r) / r + eps).floor().max(0.0) as usize).min(self.nx - 1);
+            let row = &self.cells[j * self.nx..(j + 1) * self.nx];
+            for c in &row[i0.min(i1 + 1)..=i1] {
+                lo = lo.min(c[0]);
+                hi = hi.max(c[0]);
+                drop = drop.max(c[1]);
+            }
+        }
+        [
+            lo as f64 - F32_SLACK,
+            hi as f64 + F32_SLACK,
+            drop as f64 + 2.0 * F32_SLACK,
+        ]
+    }
+
+    /// The square filters at the cell nearest `(x, y)`, widened by
+    /// [`F32_SLACK`].
+    #[inline]
+    fn square_at(&self, x: f64, y: f64) -> [f64; 3] {
         // `(v + 0.5) as usize` rounds (and saturates at 0): libm's round is
         // an out-of-line call and showed up in profiles.
         let ix = ((x / self.res + 0.5) as usize).min(self.nx - 1);
         let iy = ((y / self.res + 0.5) as usize).min(self.ny - 1);
-        self.wheel[iy * self.nx + ix]
+        let w = self.square[iy * self.nx + ix];
+        [
+            w[0] as f64 - F32_SLACK,
+            w[1] as f64 + F32_SLACK,
+            w[2] as f64 + 2.0 * F32_SLACK,
+        ]
     }
 
     #[inline]
-    fn belly_at(&self, x: f64, y: f64) -> f64 {
+    fn belly_at(&self, level: usize, x: f64, y: f64) -> f64 {
         let step = self.res * BELLY_STRIDE as f64;
         let ix = ((x / step + 0.5) as usize).min(self.bnx - 1);
         let iy = ((y / step + 0.5) as usize).min(self.bny - 1);
-        self.belly_max[iy * self.bnx + ix]
+        self.belly[level][iy * self.bnx + ix]
     }
 }
 
@@ -227,19 +338,140 @@ pub struct Ace {
     limits: SafetyLimits,
     bogie: Link,
     rocker: Link,
-    /// Largest horizontal wheel shift over the envelope (m).
-    margin: f64,
-    /// Largest horizontal belly-corner shift over the envelope (m).
-    belly_shift: f64,
-    /// |z| bound of each side wheel (front, middle, rear) in the body frame.
-    zmax: [f64; 3],
+    /// The envelope (level 0) and its tighter attitude levels, loosest
+    /// first.
+    levels: Vec<Level>,
     /// |y| of each side wheel.
     ywheel: [f64; 3],
     y_ref: f64,
     pivot: [f64; 3],
-    roll_env: f64,
     cover: Vec<[f64; 2]>,
+}
+
+/// One attitude level: roll and pitch ranges inside the envelope (the
+/// differential and bogie ranges are the envelope's), and what bounds the
+/// wheels and belly of every state in it.
+#[derive(Clone, Debug)]
+struct Level {
+    /// |roll| bound (rad).
+    roll: f64,
+    /// |pitch| bound (rad).
+    pitch: f64,
+    /// Per wheel (left front, middle, rear, then right), the body-frame
+    /// rectangle `[x_lo, x_hi, y_lo, y_hi]` that holds its centre's
+    /// horizontal position at every state of the level (padded).
+    boxes: [[f64; 4]; 6],
+    /// Largest horizontal wheel shift over the level (m, padded).
+    margin: f64,
+    /// Largest horizontal belly-corner shift over the level (m, padded).
+    belly_shift: f64,
+    /// |z| bound of each side wheel (front, middle, rear) in the body frame.
+    zmax: [f64; 3],
+    /// Radius of the discs that cover the belly at any state of the level.
     cover_radius: f64,
+}
+
+/// Samples the states with |roll|, |pitch|, |delta|, |bogie| within
+/// `ranges` (and tilt within `tilt_m`): per wheel the body-frame rectangle
+/// its centre's horizontal position stays in, the largest horizontal wheel
+/// shift, the largest horizontal belly-corner shift and the |z| bound of
+/// each side wheel in the body frame, each padded for what sampling can
+/// miss between samples (3 % of the extreme plus 5 mm; 5 % plus 1 cm for
+/// the per-wheel boxes, which no other wheel's larger shift covers).
+fn extent(
+    rover: &Rover,
+    safety: &SafetyLimits,
+    ranges: [f64; 4],
+    tilt_m: f64,
+) -> ([[f64; 4]; 6], f64, f64, [f64; 3]) {
+    let [roll_m, pitch_m, delta_m, bogie_m] = ranges;
+    let w = rover.wheels_body();
+    let n = 13;
+    let mut disp = [[0.0f64; 4]; 6];
+    let mut margin: f64 = 0.0;
+    let mut zmax = [0.0f64; 3];
+    let mut belly_shift: f64 = 0.0;
+    let zb = safety.belly_height - rover.geometry().middle_wheel[2];
+    let corners = [
+        [safety.belly_x_min, safety.belly_half_width],
+        [safety.belly_x_min, -safety.belly_half_width],
+        [safety.belly_x_max, safety.belly_half_width],
+        [safety.belly_x_max, -safety.belly_half_width],
+    ];
+    let pose = PlanarPose::new(0.0, 0.0, 0.0);
+    // Attitudes: a grid inside the tilt limit, and points on its boundary
+    // (where a grid alone misses the extremes of the wheel shifts).
+    let mut attitudes: Vec<(f64, f64)> = Vec::new();
+    for roll in lin(n, roll_m) {
+        for pitch in lin(n, pitch_m) {
+            if crate::rover::tilt(roll, pitch) <= tilt_m + 1e-12 {
+                attitudes.push((roll, pitch));
+            }
+        }
+    }
+    if tilt_m.is_finite() {
+        for roll in lin(4 * n, roll_m) {
+            let c = tilt_m.cos() / roll.cos();
+            if c <= 1.0 {
+                let p = c.acos().min(pitch_m);
+                attitudes.push((roll, p));
+                attitudes.push((roll, -p));
+            }
+        }
+    }
+    for (roll, pitch) in attitudes {
+        {
+            let (sr, cr) = roll.sin_cos();
+            let (sp, cp) = pitch.sin_cos();
+            for c in corners {
+                // Horizontal part of Ry(pitch) Rx(roll) (bx, by, zb).
+                let y1 = cr * c[1] - sr * zb;
+                let z1 = sr * c[1] + cr * zb;
+                let x2 = cp * c[0] + sp * z1;
+                belly_shift = belly_shift.max((x2 - c[0]).hypot(y1 - c[1]));
+            }
+            for delta in lin(5, delta_m) {
+                for bl in lin(5, bogie_m) {
+                    for br in lin(5, bogie_m) {
+                        let u = [0.0, roll, pitch, delta, bl, br];
+                        let wc = rover.wheel_centres(&pose, &u);
+                        for i in 0..6 {
+                            let nom = w[i % 3];
+                            let ny = if i < 3 { nom[1] } else { -nom[1] };
+                            let (dx, dy) = (wc[i][0] - nom[0], wc[i][1] - ny);
+                            let d = &mut disp[i];
+                            d[0] = d[0].min(dx);
+                            d[1] = d[1].max(dx);
+                            d[2] = d[2].min(dy);
+                            d[3] = d[3].max(dy);
+                            margin = margin.max(dx.hypot(dy));
+                            let q = rover.wheel_body(i, delta, bl, br);
+                            zmax[i % 3] = zmax[i % 3].max(q[2].abs());
+                        }
+                    }
+                }
+            }
+        }
+    }
+    // Sampling can miss the exact extreme between grid points: pad. The
+    // nominal state is sampled (odd grids through 0), so lo <= 0 <= hi.
+    let boxes = std::array::from_fn(|i| {
+        let nom = w[i % 3];
+        let ny = if i < 3 { nom[1] } else { -nom[1] };
+        let d = disp[i];
+        [
+            nom[0] + d[0] * 1.05 - 0.01,
+            nom[0] + d[1] * 1.05 + 0.01,
+            ny + d[2] * 1.05 - 0.01,
+            ny + d[3] * 1.05 + 0.01,
+        ]
+    });
+    (
+        boxes,
+        margin * 1.03 + 0.005,
+        belly_shift * 1.03 + 0.005,
+        zmax.map(|z| z * 1.05 + 0.005),
+    )
 }
 
 fn envelope_ranges(
@@ -281,55 +513,42 @@ impl Ace {
         let rocker = Link::new(b, w[0], p);
         let (roll_m, pitch_m, delta_m, bogie_m, tilt_m) =
             envelope_ranges(cfg.ace.envelope, &cfg.safety, &cfg.obks.bounds);
-        // Sample the envelope: wheel shifts, body-frame wheel heights, belly
-        // corner shifts.
-        let n = 9;
-        let mut margin: f64 = 0.0;
-        let mut zmax = [0.0f64; 3];
-        let mut belly_shift: f64 = 0.0;
-        let zb = cfg.safety.belly_height - cfg.geometry.middle_wheel[2];
-        let corners = [
-            [cfg.safety.belly_x_min, cfg.safety.belly_half_width],
-            [cfg.safety.belly_x_min, -cfg.safety.belly_half_width],
-            [cfg.safety.belly_x_max, cfg.safety.belly_half_width],
-            [cfg.safety.belly_x_max, -cfg.safety.belly_half_width],
-        ];
-        let pose = PlanarPose::new(0.0, 0.0, 0.0);
-        for roll in lin(n, roll_m) {
-            for pitch in lin(n, pitch_m) {
-                if crate::rover::tilt(roll, pitch) > tilt_m + 1e-12 {
-                    continue;
+        // Level 0 is the whole envelope; each further level covers the
+        // envelope's ranges scaled by one of `attitude_levels` (loosest
+        // first), with its own wheel boxes and belly cover.
+        let mut fracs = vec![1.0];
+        let mut extra: Vec<f64> = cfg.ace.attitude_levels.clone();
+        extra.sort_by(|x, y| y.total_cmp(x));
+        extra.dedup();
+        fracs.extend(extra.into_iter().filter(|&f| f < 1.0));
+        let extra_margin = cfg.ace.extra_margin;
+        let mut levels: Vec<Level> = fracs
+            .iter()
+            .map(|&f| {
+                let (boxes, margin, belly_shift, zmax) = extent(
+                    &rover,
+                    &cfg.safety,
+                    [f * roll_m, f * pitch_m, delta_m, bogie_m],
+                    tilt_m,
+                );
+                Level {
+                    roll: f * roll_m,
+                    pitch: f * pitch_m,
+                    boxes: boxes.map(|b| {
+                        [
+                            b[0] - extra_margin,
+                            b[1] + extra_margin,
+                            b[2] - extra_margin,
+                            b[3] + extra_margin,
+                        ]
+                    }),
+                    margin: margin + extra_margin,
+                    belly_shift,
+                    zmax,
+                    cover_radius: 0.0,
                 }
-                let (sr, cr) = roll.sin_cos();
-                let (sp, cp) = pitch.sin_cos();
-                for c in corners {
-                    // Horizontal part of Ry(pitch) Rx(roll) (bx, by, zb).
-                    let y1 = cr * c[1] - sr * zb;
-                    let z1 = sr * c[1] + cr * zb;
-                    let x2 = cp * c[0] + sp * z1;
-                    belly_shift = belly_shift.max((x2 - c[0]).hypot(y1 - c[1]));
-                }
-                for delta in lin(5, delta_m) {
-                    for bl in lin(5, bogie_m) {
-                        for br in lin(5, bogie_m) {
-                            let u = [0.0, roll, pitch, delta, bl, br];
-                            let wc = rover.wheel_centres(&pose, &u);
-                            for i in 0..6 {
-                                let nom = w[i % 3];
-                                let ny = if i < 3 { nom[1] } else { -nom[1] };
-                                margin = margin.max((wc[i][0] - nom[0]).hypot(wc[i][1] - ny));
-                                let q = rover.wheel_body(i, delta, bl, br);
-                                zmax[i % 3] = zmax[i % 3].max(q[2].abs());
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        // Sampling can miss the exact extreme between grid points: pad.
-        let margin = margin * 1.03 + 0.005 + cfg.ace.extra_margin;
-        let belly_shift = belly_shift * 1.03 + 0.005;
-        let zmax = zmax.map(|z| z * 1.05 + 0.005);
+            })
+            .collect();
         let ywheel = [w[0][1], w[1][1], w[2][1]];
         let (ymin, ymax) = ywheel
             .iter()
@@ -351,33 +570,62 @@ impl Ace {
                 cover.push([bx0 + (i as f64 + 0.5) * dx, -hw + (j as f64 + 0.5) * dy]);
             }
         }
-        let cover_radius = 0.5 * dx.hypot(dy) + belly_shift;
+        for l in &mut levels {
+            l.cover_radius = 0.5 * dx.hypot(dy) + l.belly_shift;
+        }
         Ok(Self {
             rover,
             cfg: cfg.ace.clone(),
             limits: cfg.safety.clone(),
             bogie,
             rocker,
-            margin,
-            belly_shift,
-            zmax,
+            levels,
             ywheel,
             y_ref: 0.5 * (ymin + ymax),
             pivot: p,
-            roll_env: roll_m,
             cover,
-            cover_radius,
         })
+    }
+
+    /// Which of the [`ACE_TERMS`] cross their safety limit in `rep`, each on
+    /// its own (a pose is rejected when any does): tilt, differential,
+    /// bogie, belly clearance, wheel drop, and a suspension link that
+    /// cannot close (then the other terms have no bound and are `false`).
+    pub fn crossed_terms(&self, rep: &AceReport) -> [bool; 6] {
+        let l = &self.limits;
+        match &rep.bounds {
+            None => [false, false, false, false, false, true],
+            Some(b) => {
+                let w = &b.worst;
+                [
+                    w.tilt > l.max_tilt_deg.to_radians(),
+                    w.delta > l.max_delta_deg.to_radians(),
+                    w.bogie > l.max_bogie_deg.to_radians(),
+                    w.clearance < l.min_clearance,
+                    w.wheel_drop > l.max_wheel_drop,
+                    false,
+                ]
+            }
+        }
     }
 
     /// Largest horizontal wheel shift over the envelope, with padding (m).
     pub fn margin(&self) -> f64 {
-        self.margin
+        self.levels[0].margin
+    }
+
+    /// Per attitude level (the envelope first): its roll and pitch bounds
+    /// (rad) and each wheel's body-frame box `[x_lo, x_hi, y_lo, y_hi]`.
+    pub fn level_boxes(&self) -> Vec<(f64, f64, [[f64; 4]; 6])> {
+        self.levels
+            .iter()
+            .map(|l| (l.roll, l.pitch, l.boxes))
+            .collect()
     }
 
     /// Largest horizontal shift of a belly corner over the envelope (m).
     pub fn belly_shift(&self) -> f64 {
-        self.belly_shift
+        self.levels[0].belly_shift
     }
 
     /// The rover.
@@ -389,43 +637,78 @@ impl Ace {
         (reach / res + 1.5).ceil() as usize + 1
     }
 
-    /// The per-map filters (done once per map; its cost is not per query).
+    /// The per-map filters (done once per map; its cost is not per query):
+    /// the contact map and the wheel-drop map side by side, and one belly
+    /// filter per attitude level.
     pub fn prepare(&self, terrain: &Terrain) -> AceMaps {
         let res = terrain.raw().resolution();
-        let wc = self.cells(res, self.margin);
         let patch = terrain.patch_radius().max(res);
-        let wp = self.cells(res, self.margin + patch);
-        // The coarse lookup snaps to a point up to STRIDE/2 cells away.
-        let wb = self.cells(res, self.cover_radius) + BELLY_STRIDE.div_ceil(2);
-        let cmax = terrain.contact().square_filter(wc, false);
-        let cmin = terrain.contact().square_filter(wc, true);
-        let rmax = terrain.raw().square_filter(wp, false);
-        let rmin = terrain.raw().square_filter(wp, true);
-        let wheel = (0..cmax.data().len())
+        // Wheel drop. OBKS measures the height range over the cells within
+        // `patch` of the settled wheel centre c. The grid point p nearest c
+        // is within res/2 of it along each axis, so every such cell lies
+        // within `patch + res/2` of p along each axis: the range over the
+        // square of half-width `wd` cells around p is at least the range
+        // OBKS measures at c. A query scans every grid point within `res`
+        // of the wheel's box (see `AceMaps::scan`), p among them, so the
+        // largest of these ranges over the scan bounds the drop at any
+        // reachable c: the range of one patch, not of the whole box (which
+        // the earlier bound took, and which counts a rock beside the patch
+        // as a drop under it).
+        let wd = (patch / res + 0.5 + 1e-9).ceil() as usize;
+        let hi = terrain.raw().square_filter(wd, false);
+        let lo = terrain.raw().square_filter(wd, true);
+        let contact = terrain.contact().data();
+        let cells = (0..contact.len())
+            .map(|i| [contact[i] as f32, (hi.data()[i] - lo.data()[i]) as f32])
+            .collect();
+        // The square filters: the envelope's wheel shift `margin` around the
+        // cell the nominal centre snaps to, and the raw range over that
+        // square widened by the patch (every cell any reachable patch
+        // covers).
+        let wc = self.cells(res, self.levels[0].margin);
+        let wp = self.cells(res, self.levels[0].margin + patch);
+        let (cmin, cmax) = (
+            terrain.contact().square_filter(wc, true),
+            terrain.contact().square_filter(wc, false),
+        );
+        let (rmin, rmax) = (
+            terrain.raw().square_filter(wp, true),
+            terrain.raw().square_filter(wp, false),
+        );
+        let square = (0..contact.len())
             .map(|i| {
                 [
-                    cmin.data()[i],
-                    cmax.data()[i],
-                    rmin.data()[i],
-                    rmax.data()[i],
+                    cmin.data()[i] as f32,
+                    cmax.data()[i] as f32,
+                    (rmax.data()[i] - rmin.data()[i]) as f32,
                 ]
             })
             .collect();
-        let bfull = terrain.raw().square_filter(wb, false);
-        let (nx, ny) = (bfull.nx(), bfull.ny());
+        let (nx, ny) = (terrain.raw().nx(), terrain.raw().ny());
         let (bnx, bny) = ((nx - 1) / BELLY_STRIDE + 1, (ny - 1) / BELLY_STRIDE + 1);
-        let mut belly_max = Vec::with_capacity(bnx * bny);
-        for j in 0..bny {
-            for i in 0..bnx {
-                belly_max.push(bfull.get(i * BELLY_STRIDE, j * BELLY_STRIDE));
-            }
-        }
+        let belly = self
+            .levels
+            .iter()
+            .map(|level| {
+                // The coarse lookup snaps to a point up to STRIDE/2 cells away.
+                let wb = self.cells(res, level.cover_radius) + BELLY_STRIDE.div_ceil(2);
+                let bfull = terrain.raw().square_filter(wb, false);
+                let mut belly_max = Vec::with_capacity(bnx * bny);
+                for j in 0..bny {
+                    for i in 0..bnx {
+                        belly_max.push(bfull.get(i * BELLY_STRIDE, j * BELLY_STRIDE));
+                    }
+                }
+                belly_max
+            })
+            .collect();
         AceMaps {
-            wheel,
+            square,
+            cells,
+            belly,
             nx,
             ny,
             res,
-            belly_max,
             bnx,
             bny,
         }
@@ -434,7 +717,7 @@ impl Ace {
     fn map_check(&self, terrain: &Terrain, pose: &PlanarPose) -> Result<()> {
         pose.check_finite()?;
         let m = terrain.raw();
-        let needed = 2.0 * (self.rover.reach() + self.margin + terrain.patch_radius());
+        let needed = 2.0 * (self.rover.reach() + self.levels[0].margin + terrain.patch_radius());
         if m.width() < needed || m.height() < needed {
             return Err(ObksError::MapTooSmall {
                 width: m.width(),
@@ -442,7 +725,7 @@ impl Ace {
                 needed,
             });
         }
-        let reach = self.rover.reach() + self.margin;
+        let reach = self.rover.reach() + self.levels[0].margin;
         for (x, y) in [
             (pose.x - reach, pose.y - reach),
             (pose.x + reach, pose.y + reach),
@@ -462,28 +745,87 @@ impl Ace {
     }
 
     /// Bound the settled state of `pose` and judge it.
+    ///
+    /// The bounds of the whole envelope come first. A pose they call
+    /// unsafe is bounded again at the tightest attitude level whose roll
+    /// and pitch ranges hold the roll and pitch bounds, with that level's
+    /// smaller wheel boxes and belly cover, and so on until no tighter
+    /// level holds them. Each step is sound: the envelope's bounds hold for
+    /// every state in the envelope, so a settled state in the envelope lies
+    /// in the level's box, for which the level's bounds hold. A pose is
+    /// judged by the last bounds.
     pub fn check(&self, terrain: &Terrain, maps: &AceMaps, pose: &PlanarPose) -> Result<AceReport> {
         self.map_check(terrain, pose)?;
-        let xy = self.rover.nominal_wheel_xy(pose);
+        // The square boxes first: cheap, and enough on most poses of easy
+        // ground. Their bounds hold for every state of the envelope, as the
+        // oriented boxes' do, so either may call a pose safe.
+        let rep = self.check_level(maps, pose, 0, true);
+        if rep.verdict.safe {
+            return Ok(rep);
+        }
+        let mut level = 0;
+        let mut rep = self.check_level(maps, pose, 0, false);
+        while let Some(b) = rep.bounds.filter(|_| !rep.verdict.safe) {
+            let (roll, pitch) = (b.roll.abs_max(), b.pitch.abs_max());
+            let next = (level + 1..self.levels.len())
+                .rev()
+                .find(|&k| roll <= self.levels[k].roll && pitch <= self.levels[k].pitch);
+            let Some(k) = next else { break };
+            level = k;
+            rep = self.check_level(maps, pose, k, false);
+        }
+        Ok(rep)
+    }
+
+    /// The bounds and verdict of attitude level `level` at `pose`.
+    ///
+    /// `square`: read each wheel's interval from the per-map square filters
+    /// around its nominal centre (level 0 only: one cache line a wheel),
+    /// instead of scanning its oriented box.
+    fn check_level(
+        &self,
+        maps: &AceMaps,
+        pose: &PlanarPose,
+        level: usize,
+        square: bool,
+    ) -> AceReport {
         let rw = self.rover.wheel_radius();
         let slack = self.cfg.height_slack;
         let mut zw = [[0.0; 2]; 6];
         let mut drop: f64 = 0.0;
-        for i in 0..6 {
-            let w = maps.wheel_at(xy[i][0], xy[i][1]);
-            zw[i] = [w[0] + rw - slack, w[1] + rw + slack];
-            drop = drop.max(w[3] - w[2]);
+        if square {
+            let xy = self.rover.nominal_wheel_xy(pose);
+            for i in 0..6 {
+                let w = maps.square_at(xy[i][0], xy[i][1]);
+                zw[i] = [w[0] + rw - slack, w[1] + rw + slack];
+                drop = drop.max(w[2]);
+            }
+        } else {
+            let (s, c) = pose.yaw.sin_cos();
+            for (i, b) in self.levels[level].boxes.iter().enumerate() {
+                // The wheel's body-frame box, in the world.
+                let q = [[b[0], b[2]], [b[1], b[2]], [b[1], b[3]], [b[0], b[3]]]
+                    .map(|p| [pose.x + c * p[0] - s * p[1], pose.y + s * p[0] + c * p[1]]);
+                let w = maps.scan(&q);
+                zw[i] = [w[0] + rw - slack, w[1] + rw + slack];
+                drop = drop.max(w[2]);
+            }
         }
+        let zmax = &self.levels[level].zmax;
         // Roll passes tighten the roll-coupling allowance without any
         // trigonometric call; one full pass then bounds everything.
-        let mut s_bar = self.roll_env.min(std::f64::consts::FRAC_PI_2 - 1e-6).sin();
+        let mut s_bar = self.levels[level]
+            .roll
+            .min(std::f64::consts::FRAC_PI_2 - 1e-6)
+            .sin();
         for _ in 1..self.cfg.roll_passes {
-            match self.roll_sine_bound(&zw, s_bar) {
+            match self.roll_sine_bound(&zw, zmax, s_bar) {
                 None => {
-                    return Ok(AceReport {
+                    return AceReport {
                         bounds: None,
                         verdict: Verdict::unsafe_because(UnsafeReason::TriangleInfeasible),
-                    });
+                        scanned: !square,
+                    };
                 }
                 Some(s) => {
                     let improved = s < s_bar - 1e-3;
@@ -494,12 +836,13 @@ impl Ace {
                 }
             }
         }
-        let out = self.pass(&zw, s_bar.asin());
+        let out = self.pass(&zw, zmax, s_bar.asin());
         let Some(mut b) = out else {
-            return Ok(AceReport {
+            return AceReport {
                 bounds: None,
                 verdict: Verdict::unsafe_because(UnsafeReason::TriangleInfeasible),
-            });
+                scanned: !square,
+            };
         };
         // Belly: lowest point by interval arithmetic, highest terrain from
         // the covering discs.
@@ -519,36 +862,42 @@ impl Ace {
         let mut terrain_hi = f64::NEG_INFINITY;
         for p in &self.cover {
             let (x, y) = (pose.x + c * p[0] - s * p[1], pose.y + s * p[0] + c * p[1]);
-            terrain_hi = terrain_hi.max(maps.belly_at(x, y));
+            terrain_hi = terrain_hi.max(maps.belly_at(level, x, y));
         }
         b.worst.clearance = belly_lo - terrain_hi;
         b.worst.wheel_drop = drop;
-        let _ = terrain;
-        Ok(AceReport {
+        AceReport {
             bounds: Some(b),
             verdict: self.limits.judge(&b.worst),
-        })
+            scanned: !square,
+        }
     }
 
     /// Per-side wheel intervals widened by the roll allowance for
     /// `|sin roll| <= s_bar`: `[front, middle, rear]`.
     #[inline]
-    fn side_intervals(&self, zw: &[[f64; 2]; 6], side: usize, s_bar: f64) -> [[f64; 2]; 3] {
+    fn side_intervals(
+        &self,
+        zw: &[[f64; 2]; 6],
+        zmax: &[f64; 3],
+        side: usize,
+        s_bar: f64,
+    ) -> [[f64; 2]; 3] {
         let c_bar = (1.0 - s_bar * s_bar).max(0.0).sqrt();
         std::array::from_fn(|k| {
-            let e = s_bar * (self.ywheel[k] - self.y_ref).abs() + (1.0 - c_bar) * self.zmax[k];
+            let e = s_bar * (self.ywheel[k] - self.y_ref).abs() + (1.0 - c_bar) * zmax[k];
             [zw[3 * side + k][0] - e, zw[3 * side + k][1] + e]
         })
     }
 
     /// A tighter bound on `|sin roll|` given `|sin roll| <= s_bar`, from the
     /// rocker-pivot heights; `None` if no state in the envelope closes.
-    fn roll_sine_bound(&self, zw: &[[f64; 2]; 6], s_bar: f64) -> Option<f64> {
+    fn roll_sine_bound(&self, zw: &[[f64; 2]; 6], zmax: &[f64; 3], s_bar: f64) -> Option<f64> {
         let (bl, rk) = (&self.bogie, &self.rocker);
         let mut zp = [[0.0; 2]; 2];
         let mut cmin: f64 = 1.0;
         for (side, zps) in zp.iter_mut().enumerate() {
-            let [f, m, r] = self.side_intervals(zw, side, s_bar);
+            let [f, m, r] = self.side_intervals(zw, zmax, side, s_bar);
             if bl.infeasible(r, m) {
                 return None;
             }
@@ -574,13 +923,13 @@ impl Ace {
     }
 
     /// The full bounds for a roll bound.
-    fn pass(&self, zw: &[[f64; 2]; 6], roll_bar: f64) -> Option<AceBounds> {
+    fn pass(&self, zw: &[[f64; 2]; 6], zmax: &[f64; 3], roll_bar: f64) -> Option<AceBounds> {
         let sr = roll_bar.sin();
         let mut theta_r = [[0.0; 2]; 2];
         let mut beta = [[0.0; 2]; 2];
         let mut zp = [[0.0; 2]; 2];
         for side in 0..2 {
-            let [f, m, r] = self.side_intervals(zw, side, sr);
+            let [f, m, r] = self.side_intervals(zw, zmax, side, sr);
             if self.bogie.infeasible(r, m) {
                 return None;
             }
@@ -685,6 +1034,50 @@ mod tests {
         let o = Obks::new(&cfg).unwrap();
         let s = o.check(&t, &PlanarPose::new(4.0, 4.0, 0.4), None).unwrap();
         assert!(s.verdict.safe);
-        assert!(ace.margin() > 0.1 && ace.margin() < 0.6, "{}", ace.margin());
+        assert!(ace.margin() > 0.1 && ace.margin() < 0.7, "{}", ace.margin());
+    }
+
+    #[test]
+    fn oriented_boxes_hold_every_wheel_of_their_level() {
+        // Random states inside each level (roll, pitch within the level,
+        // differential and bogies within the envelope): every wheel centre
+        // lies in its body-frame box, and each box is narrower across the
+        // body than the envelope's square.
+        let cfg = RoverConfig::default();
+        let ace = Ace::new(&cfg).unwrap();
+        let rover = ace.rover().clone();
+        let mut rng = caaps_core::rng::rng(3);
+        use rand::RngExt;
+        let (dm, bm) = (
+            cfg.safety.max_delta_deg.to_radians(),
+            cfg.safety.max_bogie_deg.to_radians(),
+        );
+        let pose = PlanarPose::new(0.0, 0.0, 0.0);
+        for level in &ace.levels {
+            for _ in 0..2000 {
+                let u = [
+                    0.0,
+                    rng.random_range(-level.roll..=level.roll),
+                    rng.random_range(-level.pitch..=level.pitch),
+                    rng.random_range(-dm..=dm),
+                    rng.random_range(-bm..=bm),
+                    rng.random_range(-bm..=bm),
+                ];
+                if crate::rover::tilt(u[1], u[2]) > cfg.safety.max_tilt_deg.to_radians() {
+                    continue;
+                }
+                let wc = rover.wheel_centres(&pose, &u);
+                for (i, b) in level.boxes.iter().enumerate() {
+                    let (x, y) = (wc[i][0], wc[i][1]);
+                    assert!(
+                        b[0] <= x && x <= b[1] && b[2] <= y && y <= b[3],
+                        "wheel {i} at ({x}, {y}) outside {b:?} for {u:?}"
+                    );
+                }
+            }
+            for b in &level.boxes {
+                assert!(b[3] - b[2] < 2.0 * ace.margin(), "{b:?}");
+            }
+        }
     }
 }

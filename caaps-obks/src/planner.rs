@@ -31,6 +31,12 @@ pub trait SafetyChecker {
     fn prepare(&mut self, terrain: &Terrain) -> Result<()>;
     /// A new path starts: drop any warm start.
     fn begin_path(&mut self) {}
+    /// Checks since the last `prepare` that took the checker's costlier
+    /// path (ACE: poses bounded again over the oriented wheel boxes), which
+    /// the cost models price apart. Default 0.
+    fn scans(&self) -> usize {
+        0
+    }
     /// Judge one pose. A footprint off the map is an `Err(OffMap)`; the
     /// planner counts it as unsafe.
     fn check(&mut self, terrain: &Terrain, pose: &PlanarPose) -> Result<Verdict>;
@@ -41,6 +47,7 @@ pub trait SafetyChecker {
 pub struct AceChecker {
     ace: Ace,
     maps: Option<AceMaps>,
+    scans: usize,
 }
 
 impl AceChecker {
@@ -49,6 +56,7 @@ impl AceChecker {
         Ok(Self {
             ace: Ace::new(cfg)?,
             maps: None,
+            scans: 0,
         })
     }
     /// The inner ACE.
@@ -63,14 +71,20 @@ impl SafetyChecker for AceChecker {
     }
     fn prepare(&mut self, terrain: &Terrain) -> Result<()> {
         self.maps = Some(self.ace.prepare(terrain));
+        self.scans = 0;
         Ok(())
+    }
+    fn scans(&self) -> usize {
+        self.scans
     }
     fn check(&mut self, terrain: &Terrain, pose: &PlanarPose) -> Result<Verdict> {
         if self.maps.is_none() {
             self.prepare(terrain)?;
         }
         let maps = self.maps.as_ref().expect("prepared above");
-        Ok(self.ace.check(terrain, maps, pose)?.verdict)
+        let rep = self.ace.check(terrain, maps, pose)?;
+        self.scans += rep.scanned as usize;
+        Ok(rep.verdict)
     }
 }
 
@@ -237,8 +251,16 @@ pub struct TraverseOutcome {
     /// Driven length over the straight-line distance from the start to the
     /// final pose (meaningful when `success`).
     pub inefficiency: f64,
-    /// Total planning time (s).
+    /// Total planning time of the cycles (s, measured wall time).
     pub planning_time_s: f64,
+    /// Checks that took the checker's costlier path
+    /// ([`SafetyChecker::scans`]).
+    pub scans: usize,
+    /// Wall time of the checker's per-map preparation (s; ACE's filters,
+    /// nothing for OBKS).
+    pub prepare_time_s: f64,
+    /// Wall time of building the coarse cost map (s).
+    pub cost_map_time_s: f64,
     /// Per-cycle records.
     pub cycles: Vec<CycleRecord>,
     /// Driven poses, start first.
@@ -452,8 +474,12 @@ impl Planner {
         start: PlanarPose,
         goal: [f64; 2],
     ) -> Result<TraverseOutcome> {
+        let t0 = Instant::now();
         checker.prepare(terrain)?;
+        let t1 = Instant::now();
         let costs = CostMap::new(terrain, self.cfg.cost_cell);
+        let (prepare_time_s, cost_map_time_s) =
+            ((t1 - t0).as_secs_f64(), t1.elapsed().as_secs_f64());
         let straight = (goal[0] - start.x).hypot(goal[1] - start.y);
         let mut pose = start;
         let mut driven = 0.0;
@@ -507,6 +533,9 @@ impl Planner {
                 if d > 0.0 { driven / d } else { 1.0 }
             },
             planning_time_s: time,
+            scans: checker.scans(),
+            prepare_time_s,
+            cost_map_time_s,
             cycles,
             path,
         })
