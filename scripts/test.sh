@@ -1,11 +1,14 @@
 #!/usr/bin/env bash
-# The whole test suite, as CI runs it: fetches the MuJoCo library if it is
-# missing (scripts/setup-mujoco.sh, from PyPI), then runs every crate's tests
-# with every feature.
+# The whole test suite, as CI runs it: installs OpenMPI and libclang if they
+# are missing (scripts/setup-mpi.sh, Debian's packages: caaps-mpi builds
+# against them), fetches the MuJoCo library if it is missing
+# (scripts/setup-mujoco.sh, from PyPI), then runs every crate's tests with
+# every feature.
 #
 # usage: scripts/test.sh [extra cargo test arguments]
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
+scripts/setup-mpi.sh --quiet
 eval "$(scripts/setup-mujoco.sh --quiet)"
 export LD_LIBRARY_PATH="${MUJOCO_DYNAMIC_LINK_DIR}${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
 cargo test --workspace --all-features "$@"
