@@ -103,6 +103,14 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
     s
 }
 
+/// Whether `p` is a path inside a folder: relative, with no `..`, `.`
+/// or root component.
+fn inside_folder(p: &Path) -> bool {
+    p.is_relative()
+        && p.components()
+            .all(|c| matches!(c, std::path::Component::Normal(_)))
+}
+
 fn zoo_error(dir: &Path, file: Option<&Path>, message: String) -> ExperimentError {
     ExperimentError::Zoo {
         set: dir.to_path_buf(),
@@ -133,11 +141,7 @@ impl ZooSet {
             ));
         }
         for (i, m) in manifest.model.iter().enumerate() {
-            let inside = m.file.is_relative()
-                && m.file
-                    .components()
-                    .all(|c| matches!(c, std::path::Component::Normal(_)));
-            if !inside {
+            if !inside_folder(&m.file) {
                 return Err(zoo_error(
                     dir,
                     Some(&m.file),
@@ -494,11 +498,7 @@ fn ship_one(study: &Path, dest: &Path) -> Result<ZooSet> {
     }
     let mut copies = Vec::new();
     for m in &models {
-        let inside = m.file.is_relative()
-            && m.file
-                .components()
-                .all(|c| matches!(c, std::path::Component::Normal(_)));
-        if !inside {
+        if !inside_folder(&m.file) {
             return Err(zoo_error(
                 study,
                 Some(&m.file),
