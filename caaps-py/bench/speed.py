@@ -16,8 +16,8 @@ precision) before timing:
 
 PyTorch runs on one thread (``torch.set_num_threads(1)``), as caaps does;
 it is skipped when torch is not importable. The numpy peer's ``forward``
-is imported from ``--peer`` (default /work/shared/peers/caaps_numpy_peer.py,
-else scripts/peers/caaps_numpy_peer.py).
+is imported from ``--peer`` (default the repository's copy,
+scripts/peers/caaps_numpy_peer.py).
 
 usage: python caaps-py/bench/speed.py [--seconds S] [--peer FILE]
 """
@@ -95,9 +95,7 @@ def main():
     ap.add_argument("--seconds", type=float, default=2.0, help="time per measurement (default 2)")
     ap.add_argument("--peer", default=None, help="the numpy peer's file (its forward is used)")
     args = ap.parse_args()
-    peer = args.peer or next(
-        p for p in ("/work/shared/peers/caaps_numpy_peer.py", os.path.join(REPO, "scripts", "peers", "caaps_numpy_peer.py")) if os.path.exists(p)
-    )
+    peer = args.peer or os.path.join(REPO, "scripts", "peers", "caaps_numpy_peer.py")
     forward = load_peer(peer)
 
     rng = np.random.default_rng(0)
