@@ -160,6 +160,18 @@ impl StudyObserver for Printer {
             E::PolicyFilesChecked { count } => {
                 println!("[policies] {count} given model files checked")
             }
+            E::TeacherChosen {
+                teacher,
+                returns,
+                episodes,
+            } => println!(
+                "[policies] teacher {teacher}: the best on {episodes} validation episodes ({})",
+                returns
+                    .iter()
+                    .map(|(n, r)| format!("{n} {r:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
             E::Distilled {
                 name,
                 teacher,

@@ -352,6 +352,98 @@ fn a_distillation_teacher_must_be_one_of_the_shapes() {
 }
 
 #[test]
+fn the_best_teacher_is_chosen_on_validation_episodes_and_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = tiny(dir.path(), CEM)
+        .replace("shapes = [[], [64]]", "shapes = [[], [8], [16]]")
+        .replace(
+            "[trainer]",
+            "[policies.distill]\nteacher = \"best\"\nstudents = [[]]\nrounds = 1\nepisodes_per_round = 1\nepochs = 1\n[trainer]",
+        );
+    let cfg = ExperimentConfig::from_toml(&text, "tiny.toml").unwrap();
+    let s = open(cfg.clone(), false).unwrap();
+    let mut chosen = Vec::new();
+    let mut distilled_from = Vec::new();
+    s.run(&mut |e: &StudyEvent<'_>| match e {
+        StudyEvent::TeacherChosen {
+            teacher, returns, ..
+        } => chosen.push((teacher.to_string(), returns.to_vec())),
+        StudyEvent::Distilled { teacher, .. } => distilled_from.push(teacher.to_string()),
+        _ => {}
+    })
+    .unwrap();
+    assert_eq!(chosen.len(), 1, "{chosen:?}");
+    let (teacher, returns) = &chosen[0];
+    // The two trained shapes, in order; the best of them is the teacher.
+    let names: Vec<&str> = returns.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["[8]", "[16]"]);
+    let best = if returns[1].1 > returns[0].1 {
+        "[16]"
+    } else {
+        "[8]"
+    };
+    assert_eq!(teacher, best);
+    assert_eq!(distilled_from, [best]);
+    // The evaluation stage's own validation means give the same choice.
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
+            .unwrap();
+    for (name, r) in returns {
+        let row = report["baselines"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|b| b["name"] == name.as_str())
+            .unwrap_or_else(|| panic!("{name} not in the report"));
+        assert_eq!(
+            row["validation"]["return_mean"].as_f64(),
+            Some(*r),
+            "{name}"
+        );
+        assert_eq!(row["source"], "ppo", "{name}");
+    }
+    let rec: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("policies/teacher.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(rec["name"], best.to_string());
+    // A rerun chooses again, the same, and reuses the student.
+    let s = open(cfg, false).unwrap();
+    let mut again = 0;
+    s.run(&mut |e: &StudyEvent<'_>| match e {
+        StudyEvent::TeacherChosen { teacher, .. } => {
+            assert_eq!(*teacher, best);
+            again += 1;
+        }
+        StudyEvent::Distilled { .. } => panic!("the student was distilled again"),
+        _ => {}
+    })
+    .unwrap();
+    assert_eq!(again, 1);
+}
+
+#[test]
+fn the_best_teacher_needs_students_and_a_trained_shape() {
+    let dir = tempfile::tempdir().unwrap();
+    for (distill, want) in [
+        ("teacher = \"best\"", "needs `students`"),
+        ("teacher = \"best\"\nstudents = [[], [64]]", "every shape"),
+        (
+            "teacher = \"largest\"\nstudents = [[]]",
+            "unknown teacher rule `largest`",
+        ),
+    ] {
+        let text = tiny(dir.path(), CEM).replace(
+            "[trainer]",
+            &format!("[policies.distill]\n{distill}\n[trainer]"),
+        );
+        let e = chain(ExperimentConfig::from_toml(&text, "tiny.toml").unwrap_err());
+        assert!(e.contains(want), "{distill}: {e}");
+        assert!(e.contains("teacher"), "{distill}: {e}");
+    }
+}
+
+#[test]
 fn a_distilled_student_with_another_recipe_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let distil = |rounds: usize| {

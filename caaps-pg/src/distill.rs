@@ -95,11 +95,15 @@ pub struct DistillConfig {
     /// Which shapes are distilled (the others are trained like the
     /// teacher); `None`: every shape but the teacher's.
     pub students: Option<Vec<Vec<usize>>>,
-    /// The teacher's shape (one of the study's shapes, trained by the
-    /// study's policy trainer); `None`: the shape with the most FLOPs. On
-    /// tasks where a smaller network is the best policy (Hopper-v5 at a
-    /// small PPO budget) the best one is the teacher to copy.
-    pub teacher: Option<Vec<usize>>,
+    /// The teacher: one of the study's shapes (`teacher = [64, 64]`,
+    /// trained by the study's policy trainer), or `"best"`, the trained
+    /// shape with the highest mean return on the study's validation
+    /// episodes ([`TeacherRule::Best`]); `None`: the shape with the most
+    /// FLOPs. On tasks where a smaller network is the best policy (Hopper-v5
+    /// at a small PPO budget), or where which shape PPO trains best depends
+    /// on the training seed (HalfCheetah-v5 at 2 M frames), the best one is
+    /// the teacher to copy.
+    pub teacher: Option<Teacher>,
     /// `keep` per student, in the order of `students` (which it needs):
     /// for example a trimmed specialist linear policy next to a plainly
     /// distilled `[64]`. `None`: `keep` for every student.
@@ -108,6 +112,61 @@ pub struct DistillConfig {
     /// weights (`[policies.distill.finetune]`); `None`: none.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub finetune: Option<FinetuneConfig>,
+}
+
+/// Which policy the students of a [`DistillConfig`] copy.
+///
+/// In a config file a shape or a rule's name:
+///
+/// ```
+/// use caaps_pg::{DistillConfig, Teacher, TeacherRule};
+///
+/// let d: DistillConfig = serde_json::from_str(r#"{"teacher": [64, 64]}"#)?;
+/// assert_eq!(d.teacher, Some(Teacher::Shape(vec![64, 64])));
+/// let d: DistillConfig = serde_json::from_str(r#"{"teacher": "best", "students": [[]]}"#)?;
+/// assert_eq!(d.teacher, Some(Teacher::Rule(TeacherRule::Best)));
+/// let e = serde_json::from_str::<DistillConfig>(r#"{"teacher": "biggest"}"#).unwrap_err();
+/// assert!(e.to_string().contains("unknown teacher rule `biggest`"), "{e}");
+/// # Ok::<(), serde_json::Error>(())
+/// ```
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged, try_from = "TeacherText")]
+pub enum Teacher {
+    /// This shape, one of the study's.
+    Shape(Vec<usize>),
+    /// The study chooses it by this rule.
+    Rule(TeacherRule),
+}
+
+/// How a study chooses the teacher ([`Teacher::Rule`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TeacherRule {
+    /// `"best"`: of the shapes the study's policy trainer trains (those
+    /// not among the students), the one with the highest mean return on
+    /// the study's validation episodes; a tie goes to the cheaper.
+    Best,
+}
+
+/// What a config file may give as a teacher, before it is checked.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum TeacherText {
+    Shape(Vec<usize>),
+    Name(String),
+}
+
+impl TryFrom<TeacherText> for Teacher {
+    type Error = String;
+    fn try_from(t: TeacherText) -> std::result::Result<Self, String> {
+        match t {
+            TeacherText::Shape(h) => Ok(Teacher::Shape(h)),
+            TeacherText::Name(n) if n == "best" => Ok(Teacher::Rule(TeacherRule::Best)),
+            TeacherText::Name(n) => Err(format!(
+                "unknown teacher rule `{n}`: give a shape such as [64, 64], or \"best\" (the best trained policy on the validation episodes)"
+            )),
+        }
+    }
 }
 
 /// PPO fine-tuning after DAgger: a student that copies its teacher on the
@@ -279,6 +338,13 @@ impl DistillConfig {
         }
         config::positive("distill.learning_rate", self.learning_rate)?;
         config::in_range("distill.keep", self.keep, Interval::left_open(0.0, 1.0))?;
+        if self.teacher == Some(Teacher::Rule(TeacherRule::Best)) && self.students.is_none() {
+            return Err(ConfigError::other(
+                "distill.teacher",
+                "\"best\" needs `students`: the shapes not listed are trained, and the best of them on the validation episodes is the teacher",
+            )
+            .into());
+        }
         if let Some(k) = &self.student_keep {
             let n = self.students.as_ref().map(Vec::len);
             if n != Some(k.len()) {

@@ -110,8 +110,8 @@ pub mod reinforce;
 
 pub use config::{Baseline, PgConfig, PpoConfig, ReinforceConfig};
 pub use distill::{
-    Dagger, DaggerState, DaggerTask, DistillConfig, DistillReport, FinetuneConfig,
-    check_distilled_with, distill, distilled_with,
+    Dagger, DaggerState, DaggerTask, DistillConfig, DistillReport, FinetuneConfig, Teacher,
+    TeacherRule, check_distilled_with, distill, distilled_with,
 };
 pub use error::{PgError, Result};
 pub use hybrid::{Hybrid, HybridConfig, HybridState};

@@ -580,14 +580,22 @@ impl ExperimentConfig {
                     .map_err(at_key("policies.distill.finetune.ppo"))?;
             }
             d.validate().map_err(at_key("policies.distill"))?;
-            if let Some(t) = &d.teacher
-                && !p.shapes.contains(t)
-            {
-                refuse!(
-                    "policies.distill.teacher",
-                    "{t:?} is not one of `policies.shapes` {:?}",
-                    p.shapes
-                );
+            match &d.teacher {
+                Some(caaps_pg::Teacher::Shape(t)) if !p.shapes.contains(t) => {
+                    refuse!(
+                        "policies.distill.teacher",
+                        "{t:?} is not one of `policies.shapes` {:?}",
+                        p.shapes
+                    );
+                }
+                Some(caaps_pg::Teacher::Rule(_)) if p.shapes.iter().all(|h| d.distils(h)) => {
+                    refuse!(
+                        "policies.distill.teacher",
+                        "\"best\" chooses among the trained shapes, and every shape of `policies.shapes` {:?} is a student",
+                        p.shapes
+                    );
+                }
+                _ => {}
             }
         }
         match &self.trainer {

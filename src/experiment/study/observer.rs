@@ -85,6 +85,17 @@ pub enum StudyEvent<'a> {
         /// How many.
         count: usize,
     },
+    /// The teacher was chosen by `teacher = "best"`: the trained shape with
+    /// the highest mean return on the validation episodes.
+    TeacherChosen {
+        /// The chosen teacher's name.
+        teacher: &'a str,
+        /// Every trained shape's name and mean validation return, in the
+        /// order of `policies.shapes`.
+        returns: &'a [(String, f64)],
+        /// Validation episodes each was run on.
+        episodes: usize,
+    },
     /// A student (or a distilled baseline) was distilled from the teacher
     /// by DAgger.
     Distilled {

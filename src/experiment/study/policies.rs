@@ -2,8 +2,9 @@
 //!
 //! With `policies.files`, the given model files are read and checked. With
 //! a PPO trainer, every shape of `policies.shapes` is trained by PPO, or,
-//! with `[policies.distill]`, the teacher (the configured shape, else the
-//! one with the most FLOPs) is trained by PPO and the students are
+//! with `[policies.distill]`, the teacher (the configured shape, the best
+//! trained shape on the validation episodes with `teacher = "best"`, else
+//! the one with the most FLOPs) is trained by PPO and the students are
 //! distilled from it by DAgger (optionally fine-tuned by PPO), and the
 //! distilled baselines (`policies.baselines`, not candidates) beside them.
 //! Files already there are reused once their recipe is checked
@@ -23,6 +24,28 @@ use super::observer::{StudyEvent, StudyObserver};
 use super::provenance::STREAM_FINETUNE;
 use crate::experiment::config::PolicyTrainerConfig;
 use crate::experiment::error::{ExperimentError, Result};
+
+/// `policies/teacher.json`: the teacher `teacher = "best"` chose, and why.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct TeacherRecord {
+    /// The rule (`"best"`).
+    rule: String,
+    /// The teacher's hidden widths.
+    shape: Vec<usize>,
+    /// Its name in tables.
+    name: String,
+    /// Validation episodes each trained shape ran.
+    validation_episodes: usize,
+    /// Every trained shape's mean validation return.
+    validation_returns: Vec<TeacherReturn>,
+}
+
+/// One row of [`TeacherRecord::validation_returns`].
+#[derive(serde::Serialize, serde::Deserialize)]
+struct TeacherReturn {
+    policy: String,
+    mean_return: f64,
+}
 
 /// A student to distil: its recipe, shape, seed and names.
 struct Student<'a> {
@@ -75,33 +98,45 @@ impl Study {
                         )?;
                     }
                     Some(d) => {
-                        let big = self.teacher_index(d)?;
-                        let teacher_file = caaps_pg::train_policy(
-                            ppo,
-                            &self.registry,
-                            &self.cfg.env,
-                            &shapes[big],
-                            &dir,
-                            self.cfg.seed,
-                            progress,
-                        )?;
-                        let (teacher, _) = load_policy(&teacher_file)?;
+                        let train = |hs: &[Vec<usize>]| {
+                            caaps_pg::train_policy_set(
+                                ppo,
+                                &self.registry,
+                                &self.cfg.env,
+                                hs,
+                                &dir,
+                                self.cfg.seed,
+                                progress,
+                            )
+                        };
+                        let big = if matches!(d.teacher, Some(caaps_pg::Teacher::Rule(_))) {
+                            // Every trained shape first, then the choice.
+                            let trained: Vec<Vec<usize>> =
+                                shapes.iter().filter(|h| !d.distils(h)).cloned().collect();
+                            train(&trained)?;
+                            self.choose_teacher(d, obs)?
+                        } else {
+                            let big = self.teacher_index(d)?;
+                            caaps_pg::train_policy(
+                                ppo,
+                                &self.registry,
+                                &self.cfg.env,
+                                &shapes[big],
+                                &dir,
+                                self.cfg.seed,
+                                progress,
+                            )?;
+                            let trained: Vec<Vec<usize>> = shapes
+                                .iter()
+                                .enumerate()
+                                .filter(|(i, h)| *i != big && !d.distils(h))
+                                .map(|(_, h)| h.clone())
+                                .collect();
+                            train(&trained)?;
+                            big
+                        };
+                        let (teacher, _) = load_policy(&files[big])?;
                         let teacher_name = caaps_pg::shape_name(&shapes[big]);
-                        let trained: Vec<Vec<usize>> = shapes
-                            .iter()
-                            .enumerate()
-                            .filter(|(i, h)| *i != big && !d.distils(h))
-                            .map(|(_, h)| h.clone())
-                            .collect();
-                        caaps_pg::train_policy_set(
-                            ppo,
-                            &self.registry,
-                            &self.cfg.env,
-                            &trained,
-                            &dir,
-                            self.cfg.seed,
-                            progress,
-                        )?;
                         for (i, h) in shapes.iter().enumerate() {
                             if i == big || !d.distils(h) {
                                 continue;
@@ -154,16 +189,68 @@ impl Study {
     }
 
     /// The index of the distillation teacher in `policies.shapes`: the
-    /// configured shape, else the one with the most FLOPs.
+    /// configured shape; with `teacher = "best"`, the choice the policies
+    /// stage recorded in `policies/teacher.json`; else the shape with the
+    /// most FLOPs.
+    ///
+    /// # Errors
+    ///
+    /// With `"best"`, a missing or unreadable `teacher.json` (the policies
+    /// stage has not run).
     pub(super) fn teacher_index(&self, d: &caaps_pg::DistillConfig) -> Result<usize> {
+        self.known_teacher_index(d)?.ok_or_else(|| {
+            ExperimentError::Io {
+                action: "reading the teacher chosen on validation episodes (run train-policies first):",
+                path: self.teacher_record(),
+                source: std::io::Error::from(std::io::ErrorKind::NotFound),
+            }
+        })
+    }
+
+    /// [`Study::teacher_index`], or `None` where `teacher = "best"` has not
+    /// been chosen yet (no `policies/teacher.json`).
+    pub(super) fn known_teacher_index(&self, d: &caaps_pg::DistillConfig) -> Result<Option<usize>> {
         let shapes = &self.cfg.policies.shapes;
-        if let Some(t) = &d.teacher {
-            return shapes.iter().position(|h| h == t).ok_or_else(|| {
-                ExperimentError::Config(caaps_core::ConfigError::other(
-                    "policies.distill.teacher",
-                    format!("{t:?} is not one of `policies.shapes` {shapes:?}"),
-                ))
-            });
+        match &d.teacher {
+            Some(caaps_pg::Teacher::Shape(t)) => {
+                return shapes.iter().position(|h| h == t).map(Some).ok_or_else(|| {
+                    ExperimentError::Config(caaps_core::ConfigError::other(
+                        "policies.distill.teacher",
+                        format!("{t:?} is not one of `policies.shapes` {shapes:?}"),
+                    ))
+                });
+            }
+            Some(caaps_pg::Teacher::Rule(_)) => {
+                let path = self.teacher_record();
+                if !path.exists() {
+                    return Ok(None);
+                }
+                let text = std::fs::read_to_string(&path).map_err(|e| ExperimentError::Io {
+                    action: "reading",
+                    path: path.clone(),
+                    source: e,
+                })?;
+                let rec: TeacherRecord =
+                    serde_json::from_str(&text).map_err(|e| ExperimentError::Parse {
+                        path: path.clone(),
+                        source: e,
+                    })?;
+                return shapes
+                    .iter()
+                    .position(|h| *h == rec.shape)
+                    .map(Some)
+                    .ok_or_else(|| {
+                        ExperimentError::Config(caaps_core::ConfigError::other(
+                            "policies.distill.teacher",
+                            format!(
+                                "{} names the teacher {:?}, not one of `policies.shapes` {shapes:?} (delete it to choose again)",
+                                path.display(),
+                                rec.shape
+                            ),
+                        ))
+                    });
+            }
+            None => {}
         }
         let env = self.registry.make(&self.cfg.env)?;
         let (od, ad) = (
@@ -176,9 +263,96 @@ impl Study {
             s.push(ad);
             s.windows(2).map(|w| w[0] * w[1]).sum::<usize>()
         };
-        Ok((0..shapes.len())
-            .max_by_key(|i| flops(&shapes[*i]))
-            .unwrap_or(0))
+        Ok(Some(
+            (0..shapes.len())
+                .max_by_key(|i| flops(&shapes[*i]))
+                .unwrap_or(0),
+        ))
+    }
+
+    /// `policies/teacher.json`: the teacher `teacher = "best"` chose.
+    pub(super) fn teacher_record(&self) -> PathBuf {
+        self.layout().policies_dir().join("teacher.json")
+    }
+
+    /// `teacher = "best"`: evaluates every trained shape (those not among
+    /// the students) on the study's validation episodes, deterministically,
+    /// and returns the index of the highest mean return (a tie goes to the
+    /// earlier, cheaper shape); records the choice and every return in
+    /// `policies/teacher.json`. Recomputed on every run of the stage, so a
+    /// retrained policy cannot leave a stale choice behind; students
+    /// distilled from another teacher are then refused by their recipe
+    /// check.
+    fn choose_teacher(
+        &self,
+        d: &caaps_pg::DistillConfig,
+        obs: &mut dyn StudyObserver,
+    ) -> Result<usize> {
+        use caaps_core::{Agent, RolloutSpec, SinglePolicyAgent, evaluate_on};
+        let shapes = &self.cfg.policies.shapes;
+        let files = self.policy_files();
+        let maker = self.registry.maker(&self.cfg.env)?;
+        let seeds = self.cfg.evaluation.validation_seeds();
+        let spec = RolloutSpec {
+            w: 0.0,
+            gamma: self.cfg.objective.gamma,
+            switch_penalty: 0.0,
+            max_steps: None,
+        };
+        let execution = self.cfg.execution.core();
+        let mut returns = Vec::new();
+        let mut best: Option<(usize, f64)> = None;
+        for (i, h) in shapes.iter().enumerate() {
+            if d.distils(h) {
+                continue;
+            }
+            let (policy, _) = load_policy(&files[i]).map_err(|e| {
+                ExperimentError::from(e).on_file("the teacher candidate", &files[i])
+            })?;
+            let policy = Arc::new(policy);
+            let make =
+                || Ok(Box::new(SinglePolicyAgent::new(policy.clone(), 0, 0.0)) as Box<dyn Agent>);
+            let rep = evaluate_on(
+                self.evaluator.as_ref(),
+                &maker,
+                make,
+                &seeds,
+                &spec,
+                &execution,
+            )?;
+            let r = rep.task_return.mean;
+            returns.push((caaps_pg::shape_name(h), r));
+            if best.is_none_or(|(_, b)| r > b) {
+                best = Some((i, r));
+            }
+        }
+        let (big, _) = best.expect("the config check refuses \"best\" without a trained shape");
+        let record = TeacherRecord {
+            rule: "best".into(),
+            shape: shapes[big].clone(),
+            name: caaps_pg::shape_name(&shapes[big]),
+            validation_episodes: seeds.len(),
+            validation_returns: returns
+                .iter()
+                .map(|(n, r)| TeacherReturn {
+                    policy: n.clone(),
+                    mean_return: *r,
+                })
+                .collect(),
+        };
+        let path = self.teacher_record();
+        let text = serde_json::to_string_pretty(&record)?;
+        std::fs::write(&path, text + "\n").map_err(|e| ExperimentError::Io {
+            action: "writing",
+            path: path.clone(),
+            source: e,
+        })?;
+        obs.event(&StudyEvent::TeacherChosen {
+            teacher: &record.name,
+            returns: &returns,
+            episodes: seeds.len(),
+        });
+        Ok(big)
     }
 
     /// The name of a distilled baseline in tables.

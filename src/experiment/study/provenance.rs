@@ -130,8 +130,11 @@ impl Study {
                 )?;
             }
         }
-        if let Some(d) = &self.cfg.policies.distill {
-            let big = self.teacher_index(d)?;
+        // With `teacher = "best"` and no choice recorded yet, the students
+        // are checked once the policies stage has chosen.
+        if let Some(d) = &self.cfg.policies.distill
+            && let Some(big) = self.known_teacher_index(d)?
+        {
             for (i, (h, f)) in self
                 .cfg
                 .policies
