@@ -3,8 +3,8 @@
 //! The native module `caaps._caaps` of the Python package `caaps`: the
 //! caaps policies, selectors and meta-policies on numpy arrays, the
 //! project's environments, CEM selector training (on a caaps environment
-//! id, all in Rust with the GIL released, or on any Python
-//! `gymnasium.Env`), and the study of the `caaps` command. The Python
+//! id, all in Rust with the GIL released, or on Python `gymnasium.Env`s,
+//! one per worker), and the study of the `caaps` command. The Python
 //! package around it (`python/caaps/`) adds the Gymnasium classes and
 //! registration, `train_selector`'s keyword handling, and the exporters
 //! from Stable-Baselines3 and PyTorch.
@@ -35,6 +35,7 @@ fn _caaps(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(env::env_ids, m)?)?;
     m.add_function(wrap_pyfunction!(train::train_selector_cem, m)?)?;
     m.add_function(wrap_pyfunction!(train::study_selector_seed, m)?)?;
+    m.add_function(wrap_pyfunction!(train::default_workers, m)?)?;
     m.add_function(wrap_pyfunction!(study::run_study, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

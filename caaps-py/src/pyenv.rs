@@ -7,8 +7,13 @@
 //! shared [`Failure`] slot so that the caller re-raises it unchanged.
 //! `reset` cannot fail in the [`Env`] trait: an exception there is kept in
 //! the slot, and the next `step` returns it.
+//!
+//! Several workers step Python environments at once through an [`EnvPool`]:
+//! one environment object per worker, each lent to one evaluation at a time
+//! ([`EnvPool::lend`]). Between two calls the GIL is free, so one worker's
+//! Rust forward passes overlap another's Python `step`.
 
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 
 use caaps_core::env::check_finite;
 use caaps_core::{CoreError, Env, Space, Step};
@@ -115,6 +120,11 @@ impl PyEnv {
             *slot = Some(e);
         }
         CoreError::External(msg.into())
+    }
+
+    /// The Python object it steps.
+    pub fn object(&self) -> &Py<PyAny> {
+        &self.obj
     }
 
     fn pending(&self) -> bool {
@@ -225,5 +235,103 @@ impl Env for PyEnv {
     }
     fn obs(&self) -> &[f64] {
         &self.obs
+    }
+}
+
+/// The Python environments of a run, one per worker: an evaluation borrows
+/// one for its episodes ([`EnvPool::lend`]) and gives it back when done.
+/// As every episode starts with `reset(seed=...)` with its own seed, which
+/// environment runs it does not change its numbers.
+pub struct EnvPool {
+    free: Mutex<Vec<PyEnv>>,
+    returned: Condvar,
+}
+
+impl EnvPool {
+    /// A pool of `envs`.
+    pub fn new(envs: Vec<PyEnv>) -> Arc<Self> {
+        Arc::new(EnvPool {
+            free: Mutex::new(envs),
+            returned: Condvar::new(),
+        })
+    }
+
+    /// Lends a free environment, waiting for one if every environment is
+    /// lent (with no more evaluations at once than environments, as the
+    /// run's evaluator guarantees, it never waits). Call it without the
+    /// GIL: the environments are given back by threads that need it.
+    pub fn lend(self: &Arc<Self>) -> Lent {
+        let mut free = self.free.lock().unwrap_or_else(|p| p.into_inner());
+        loop {
+            if let Some(env) = free.pop() {
+                return Lent {
+                    env: Some(env),
+                    pool: self.clone(),
+                };
+            }
+            free = self.returned.wait(free).unwrap_or_else(|p| p.into_inner());
+        }
+    }
+}
+
+/// A [`PyEnv`] lent by an [`EnvPool`], given back when dropped.
+pub struct Lent {
+    env: Option<PyEnv>,
+    pool: Arc<EnvPool>,
+}
+
+impl Lent {
+    fn env(&self) -> &PyEnv {
+        self.env
+            .as_ref()
+            .expect("a lent environment is held until dropped")
+    }
+    fn env_mut(&mut self) -> &mut PyEnv {
+        self.env
+            .as_mut()
+            .expect("a lent environment is held until dropped")
+    }
+}
+
+impl Drop for Lent {
+    fn drop(&mut self) {
+        if let Some(env) = self.env.take() {
+            self.pool
+                .free
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .push(env);
+            self.pool.returned.notify_one();
+        }
+    }
+}
+
+impl Env for Lent {
+    fn id(&self) -> &str {
+        self.env().id()
+    }
+    fn observation_space(&self) -> &Space {
+        self.env().observation_space()
+    }
+    fn action_space(&self) -> &Space {
+        self.env().action_space()
+    }
+    fn max_episode_steps(&self) -> Option<usize> {
+        self.env().max_episode_steps()
+    }
+    fn reset(&mut self, seed: Option<u64>) -> &[f64] {
+        self.env_mut().reset(seed)
+    }
+    fn step(&mut self, action: &[f64]) -> caaps_core::Result<Step<'_>> {
+        self.env_mut().step(action)
+    }
+    fn state(&self) -> Vec<f64> {
+        self.env().state()
+    }
+    fn set_state(&mut self, state: &[f64]) -> caaps_core::Result<()> {
+        self.env_mut().set_state(state)
+    }
+    fn obs(&self) -> &[f64] {
+        self.env().obs()
     }
 }

@@ -2,19 +2,57 @@
 
 use std::path::PathBuf;
 
-use caaps::experiment::{ExperimentConfig, ExperimentError, Study, StudyEvent, StudyObserver};
+use caaps::experiment::{
+    Channel, ExperimentConfig, ExperimentError, Study, StudyEvent, StudyObserver,
+};
 use pyo3::prelude::*;
 
 use crate::error;
 
-/// Draws the trainers' progress bars, as the command does, when asked.
-struct Bars(bool);
+/// With `progress`, prints the lines of the `caaps` command
+/// ([`StudyEvent::line`], the command's own formatting) through Python's
+/// `sys.stdout` and `sys.stderr`, and draws the trainers' progress bars;
+/// without, nothing.
+struct Lines(bool);
 
-impl StudyObserver for Bars {
-    fn event(&mut self, _event: &StudyEvent<'_>) {}
+impl StudyObserver for Lines {
+    fn event(&mut self, event: &StudyEvent<'_>) {
+        if !self.0 {
+            return;
+        }
+        if let Some((channel, line)) = event.line() {
+            print_line(channel, &line);
+        }
+    }
     fn progress_bars(&self) -> bool {
         self.0
     }
+}
+
+/// Writes `line` and a newline to Python's `sys.stdout` (or `sys.stderr`)
+/// and flushes it, so that the lines of a study show where Python's own
+/// output goes (a terminal, a notebook, pytest's capture) in order with
+/// it. A write that raises is reported through `sys.unraisablehook` and
+/// does not stop the study.
+pub fn print_line(channel: Channel, line: &str) {
+    Python::attach(|py| {
+        let name = match channel {
+            Channel::Stdout => "stdout",
+            Channel::Stderr => "stderr",
+        };
+        let write = || -> PyResult<()> {
+            let stream = py.import("sys")?.getattr(name)?;
+            if stream.is_none() {
+                return Ok(());
+            }
+            stream.call_method1("write", (format!("{line}\n"),))?;
+            stream.call_method0("flush")?;
+            Ok(())
+        };
+        if let Err(e) = write() {
+            e.write_unraisable(py, None);
+        }
+    });
 }
 
 /// Runs the study of a config and returns its report.json as text, with
@@ -23,8 +61,10 @@ impl StudyObserver for Bars {
 /// `toml` is the text of a study config (`origin` names it in errors; a
 /// config file's relative model paths are resolved against `base`), or
 /// `json`, the same config as a JSON object. `out_dir` overrides the
-/// config's output folder; `force` redoes every stage. The GIL is released
-/// while the study runs.
+/// config's output folder; `force` redoes every stage. `progress` prints
+/// the command's line per event (Python's `sys.stdout`, the lock and torn
+/// file lines on `sys.stderr`) and draws the trainers' progress bars. The
+/// GIL is released while the study runs (taken for each line).
 #[pyfunction]
 #[pyo3(signature = (text, origin, is_json = false, base = None, out_dir = None, force = false, progress = false))]
 #[allow(clippy::too_many_arguments)]
@@ -64,7 +104,7 @@ pub fn run_study(
     let root = cfg.out_dir();
     let report = py.detach(|| -> Result<PathBuf, ExperimentError> {
         let mut s = Study::new(cfg, force)?;
-        let mut obs = Bars(progress);
+        let mut obs = Lines(progress);
         s.open(&mut obs)?;
         s.run(&mut obs)?;
         Ok(s.layout().report_json())

@@ -1,26 +1,37 @@
 //! CEM selector training from Python, on a caaps environment id (all in
-//! Rust, the GIL released, every worker thread of rayon's pool) or on a
-//! Python `gymnasium.Env` (the Rust CEM drives the Python environment).
+//! Rust, the GIL released, every worker thread of rayon's pool) or on
+//! Python `gymnasium.Env`s (the Rust CEM drives the Python environments,
+//! one per worker).
 //!
 //! Both paths run the same [`SelectorTask`], objective and [`Cem`] under
 //! core's [`Executor`], so the same seed gives the same selector when the
-//! Python environment's observations are the caaps environment's. The
-//! Python path runs on one worker, the calling thread ([`SerialEvaluator`],
-//! one episode at a time): every environment call takes the GIL, so more
-//! threads would only wait for it; it steps the one environment object it
-//! was given, resetting it with a seed before every episode.
+//! Python environments' observations are the caaps environment's. The
+//! Python path is given one environment object per worker (the package's
+//! `train_selector` makes them: a factory called once per worker, or
+//! copies of one env): with one, the population is evaluated on the calling
+//! thread ([`SerialEvaluator`]); with `n`, on a pool of `n` threads
+//! ([`RayonEvaluator`]), each member's episodes on an environment of the
+//! [`EnvPool`], one episode at a time. Every `reset` and `step` takes the
+//! GIL for that call only ([`PyEnv`]), and each worker holds a Python
+//! thread state for a whole member ([`Attached`]), so a worker runs its
+//! Rust forward passes while another steps its Python environment. Every
+//! episode resets with its own seed, so the numbers do not depend on the
+//! number of workers.
 
 use std::cell::RefCell;
 use std::rc::Rc;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
+use caaps::experiment::Channel;
+use caaps::experiment::study::observer::selector_trained;
 use caaps_cem::{Cem, CemConfig};
 use caaps_core::trainer::Observer;
 use caaps_core::vector::Execution;
 use caaps_core::{
-    BlackBox, CoreError, Env, EnvRegistry, Evaluator, Executor, Metrics, ModelMeta, Progress,
-    RayonEvaluator, RolloutSpec, RunRecord, SelectMode, SelectorTask, SerialEvaluator, TrainedWith,
+    BlackBox, CoreError, Env, EnvRegistry, Evaluator, Executor, Metrics, ModelMeta, Objective,
+    Progress, RayonEvaluator, RolloutSpec, RunRecord, SelectMode, SelectorTask, SerialEvaluator,
+    Space, TrainedWith,
 };
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
@@ -28,7 +39,8 @@ use pyo3::types::{PyDict, PyList, PyString};
 use crate::error::{self, value_error};
 use crate::meta::{candidate_set, parse_cost};
 use crate::models::Selector;
-use crate::pyenv::{Failure, PyEnv};
+use crate::pyenv::{EnvPool, Failure, PyEnv};
+use crate::study::print_line;
 
 /// The registry id under which a Python environment is trained on.
 const PY_ENV_ID: &str = "python-env";
@@ -67,20 +79,137 @@ fn take(failure: &Failure) -> Option<PyErr> {
     failure.lock().unwrap_or_else(|p| p.into_inner()).take()
 }
 
-/// The registry holding the Python environment `obj` (one object, shared:
-/// the Python path runs one episode at a time).
-fn python_registry(obj: &Bound<'_, PyAny>, failure: &Failure) -> PyResult<EnvRegistry> {
-    // Checks the spaces once here, so a bad environment fails at once.
-    PyEnv::new(obj, failure.clone())?;
-    let shared = obj.clone().unbind();
-    let fail = failure.clone();
+/// An objective whose every fitness runs with a Python thread state of
+/// the worker's own, the GIL released: the Python environments' calls
+/// then take and give back the GIL without making a thread state each.
+struct Attached<'a>(&'a dyn Objective);
+
+impl Objective for Attached<'_> {
+    fn dim(&self) -> usize {
+        self.0.dim()
+    }
+    fn fitness(&self, params: &[f64], seed: u64) -> caaps_core::Result<f64> {
+        Python::attach(|py| py.detach(|| self.0.fitness(params, seed)))
+    }
+    fn batch_hint(&self) -> usize {
+        self.0.batch_hint()
+    }
+}
+
+/// A space as an error message names it.
+fn describe(space: &Space) -> String {
+    match space {
+        Space::Discrete { n } => format!("Discrete({n})"),
+        Space::Box { low, .. } => format!("a Box of {} values", low.len()),
+    }
+}
+
+/// Refuses `env`, worker `i`'s, when it is not of worker 0's kind
+/// (`first`): other spaces or another time limit.
+fn same_kind(first: &PyEnv, env: &PyEnv, i: usize) -> PyResult<()> {
+    let what = |name: &str, a: &Space, b: &Space| {
+        let (da, db) = (describe(a), describe(b));
+        let how = if da == db {
+            format!("{da} with other bounds")
+        } else {
+            da
+        };
+        value_error(format!(
+            "the env of worker {i} has {name} of {how}, worker 0's has {db}: every worker needs an env of the same kind (the factory must return the same environment every time)"
+        ))
+    };
+    if env.observation_space() != first.observation_space() {
+        return Err(what(
+            "an observation space",
+            env.observation_space(),
+            first.observation_space(),
+        ));
+    }
+    if env.action_space() != first.action_space() {
+        return Err(what(
+            "an action space",
+            env.action_space(),
+            first.action_space(),
+        ));
+    }
+    if env.max_episode_steps() != first.max_episode_steps() {
+        let limit = |l: Option<usize>| {
+            l.map_or("no time limit".to_string(), |n| {
+                format!("a time limit of {n} steps")
+            })
+        };
+        return Err(value_error(format!(
+            "the env of worker {i} has {}, worker 0's {}: every worker needs an env of the same kind",
+            limit(env.max_episode_steps()),
+            limit(first.max_episode_steps())
+        )));
+    }
+    Ok(())
+}
+
+/// The registry holding the Python environments `objs`, one per worker
+/// (an [`EnvPool`]: each evaluation borrows one), and worker 0's id.
+///
+/// Every environment is checked here, so a bad one fails at once: a
+/// gymnasium.Env (`reset` and `step`), spaces caaps can drive, the same
+/// spaces and time limit as worker 0's, and an object of its own (two
+/// workers stepping one object would mix their episodes).
+fn python_registry(
+    py: Python<'_>,
+    objs: &[Bound<'_, PyAny>],
+    failure: &Failure,
+) -> PyResult<(EnvRegistry, String)> {
+    let n = objs.len();
+    if n == 0 {
+        return Err(value_error(
+            "env: an empty list of environments (one per worker is needed)",
+        ));
+    }
+    let mut envs: Vec<PyEnv> = Vec::with_capacity(n);
+    for (i, obj) in objs.iter().enumerate() {
+        let who = if n == 1 {
+            "env".to_string()
+        } else {
+            format!("the env of worker {i} (of {n})")
+        };
+        if !obj.hasattr("reset")? || !obj.hasattr("step")? {
+            return Err(value_error(format!(
+                "{who}: {} is not a gymnasium.Env (it has no reset and step)",
+                obj.repr()?
+            )));
+        }
+        let env = PyEnv::new(obj, failure.clone()).map_err(|e| {
+            if n == 1 {
+                return e;
+            }
+            let err = value_error(format!("{who}: {e}"));
+            err.set_cause(py, Some(e));
+            err
+        })?;
+        if let Some(j) = envs.iter().position(|other| obj.is(other.object())) {
+            return Err(value_error(format!(
+                "the envs of workers {j} and {i} are one object: every worker needs an env of its own (a factory must return a new env on each call)"
+            )));
+        }
+        if let Some(first) = envs.first() {
+            same_kind(first, &env, i)?;
+        }
+        envs.push(env);
+    }
+    let id = envs[0].id().to_string();
+    let pool = EnvPool::new(envs);
     let mut reg = EnvRegistry::new();
-    reg.register_fallible(PY_ENV_ID, "a Python gymnasium.Env", move || {
-        Python::attach(|py| PyEnv::new(shared.bind(py), fail.clone()))
-            .map(|e| Box::new(e) as Box<dyn Env>)
-            .map_err(|e| CoreError::External(e.to_string().into()))
+    reg.register_fallible(PY_ENV_ID, "Python gymnasium.Envs", move || {
+        Ok(Box::new(pool.lend()) as Box<dyn Env>)
     });
-    Ok(reg)
+    Ok((reg, id))
+}
+
+/// The number of workers `threads=None` means: as many as rayon's global
+/// pool has threads (the cores, or `RAYON_NUM_THREADS`).
+#[pyfunction]
+pub fn default_workers() -> usize {
+    RayonEvaluator::global().workers()
 }
 
 /// The seed the study (`caaps run`) trains the selector of its `index`-th
@@ -94,11 +223,17 @@ pub fn study_selector_seed(seed: u64, index: u64) -> u64 {
 /// Trains the argmax selector over `candidates` on `env` by CEM; returns
 /// `(selector, metrics, info)`: the metrics one dict per iteration
 /// (`iter` and CEM's metrics), `info` the termination, the iteration
-/// count, the seconds, the path taken (`"rust"` or `"python"`).
+/// count, the seconds, the path taken (`"rust"` or `"python"`), the
+/// number of workers.
 ///
-/// `settings` is a JSON object of `CemConfig` fields (unknown fields are
-/// refused, naming the field). The Python package's `train_selector`
-/// calls this.
+/// `env` is a caaps environment id (the Rust path, on `threads` workers,
+/// all cores by default), or a list of Python environments, one per worker
+/// (the Python path; `threads`, if given, must be their number), or one
+/// Python environment (one worker). `settings` is a JSON object of
+/// `CemConfig` fields (unknown fields are refused, naming the field).
+/// `progress` draws the progress bar of the `caaps train-selector`
+/// command and prints its line when the selector is trained. The Python
+/// package's `train_selector` calls this.
 #[pyfunction]
 #[pyo3(signature = (env, candidates, w, settings = "{}", cost = None, rollouts = 10, gamma = 0.99, switch_penalty = 0.0, hidden = None, seed = 0, min_dwell = 1, threads = None, progress = true, batched = true))]
 #[allow(clippy::too_many_arguments)]
@@ -125,6 +260,9 @@ pub fn train_selector_cem<'py>(
     if min_dwell == 0 {
         return Err(value_error("min_dwell must be at least 1"));
     }
+    if threads == Some(0) {
+        return Err(value_error("threads must be at least 1"));
+    }
     let set = candidate_set(&candidates)?;
     let cost = parse_cost(cost)?;
     let spec = RolloutSpec {
@@ -134,9 +272,22 @@ pub fn train_selector_cem<'py>(
         max_steps: None,
     };
     let failure: Failure = Arc::new(Mutex::new(None));
-    let (registry, env_id, python) = match env.cast::<PyString>() {
-        Ok(id) => (caaps_envs::registry(), id.extract::<String>()?, false),
-        Err(_) => (python_registry(env, &failure)?, PY_ENV_ID.to_string(), true),
+    // The registry, the id to make, the Python path's env id and workers.
+    let (registry, env_id, python) = if let Ok(id) = env.cast::<PyString>() {
+        (caaps_envs::registry(), id.extract::<String>()?, None)
+    } else {
+        let objs: Vec<Bound<'py, PyAny>> = match env.cast::<PyList>() {
+            Ok(list) => list.iter().collect(),
+            Err(_) => vec![env.clone()],
+        };
+        if let Some(t) = threads.filter(|t| *t != objs.len()) {
+            return Err(value_error(format!(
+                "threads={t}, but {} Python envs were given: the Python path runs one worker per env",
+                objs.len()
+            )));
+        }
+        let (reg, id) = python_registry(py, &objs, &failure)?;
+        (reg, PY_ENV_ID.to_string(), Some((id, objs.len())))
     };
     let mut task = SelectorTask::new(
         &registry,
@@ -149,20 +300,28 @@ pub fn train_selector_cem<'py>(
     )
     .map_err(|e| take(&failure).unwrap_or_else(|| error::core(e)))?;
     task.factory.min_dwell = min_dwell;
-    task.execution = if python || !batched {
+    task.execution = if python.is_some() || !batched {
         Execution::one_at_a_time()
     } else {
         Execution::default()
     };
-    let evaluator: Box<dyn Evaluator> = match (python, threads) {
-        (true, _) => Box::new(SerialEvaluator),
-        (false, Some(t)) => Box::new(RayonEvaluator::with_threads(t).map_err(error::core)?),
-        (false, None) => Box::new(RayonEvaluator::global()),
+    let evaluator: Box<dyn Evaluator> = match (&python, threads) {
+        (Some((_, 1)), _) => Box::new(SerialEvaluator),
+        (Some((_, n)), _) => Box::new(RayonEvaluator::with_threads(*n).map_err(error::core)?),
+        (None, Some(t)) => Box::new(RayonEvaluator::with_threads(t).map_err(error::core)?),
+        (None, None) => Box::new(RayonEvaluator::global()),
     };
+    let workers = evaluator.workers();
     let label = format!("cem w={w}");
     let signal_slot = failure.clone();
     let t0 = Instant::now();
-    let objective = task.objective(SelectMode::Argmax);
+    let rollout = task.objective(SelectMode::Argmax);
+    let attached = Attached(&rollout);
+    let objective: &dyn Objective = if python.is_some() {
+        &attached
+    } else {
+        &rollout
+    };
     let run = py.detach(|| {
         let curve = Rc::new(RefCell::new(Vec::new()));
         let record = RunRecord::new(&label).progress(if progress {
@@ -174,7 +333,7 @@ pub fn train_selector_cem<'py>(
             .record(record)
             .observe(Collect(curve.clone()))
             .observe(Signals(signal_slot))
-            .run(&BlackBox::new(&objective, evaluator.as_ref()));
+            .run(&BlackBox::new(objective, evaluator.as_ref()));
         let curve = curve.borrow().clone();
         out.map(|o| {
             (
@@ -189,10 +348,12 @@ pub fn train_selector_cem<'py>(
     let (params, iters, termination, curve) =
         run.map_err(|e| take(&failure).unwrap_or_else(|| error::cem(e)))?;
     let sel = task.factory.selector(&params).map_err(error::core)?;
-    let env_name = if python {
-        Python::attach(|_| PyEnv::new(env, failure.clone()).map(|e| e.id().to_string()))?
-    } else {
-        env_id.clone()
+    if progress {
+        print_line(Channel::Stdout, &selector_trained("mlp", w, "cem", seconds));
+    }
+    let env_name = match &python {
+        Some((id, _)) => id.clone(),
+        None => env_id.clone(),
     };
     let meta = ModelMeta {
         env_id: Some(env_name.clone()),
@@ -219,7 +380,8 @@ pub fn train_selector_cem<'py>(
     info.set_item("termination", termination)?;
     info.set_item("iters", iters)?;
     info.set_item("seconds", seconds)?;
-    info.set_item("path", if python { "python" } else { "rust" })?;
+    info.set_item("path", if python.is_some() { "python" } else { "rust" })?;
+    info.set_item("workers", workers)?;
     info.set_item("env_id", env_name)?;
     info.set_item("w", w)?;
     info.set_item("seed", seed)?;

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 
 import pytest
 
@@ -48,9 +49,11 @@ timing_steps = 400
 """
 
 
-def test_a_study_from_a_dict_returns_its_report(tmp_path):
+def test_a_study_from_a_dict_returns_its_report(tmp_path, capfd):
     out = tmp_path / "study"
     report = caaps.run_study(tiny(out))
+    # progress is off by default: nothing printed
+    assert capfd.readouterr() == ("", "")
     with open(out / "report.json") as f:
         assert report == json.load(f)
     assert report["env"] == "Pendulum-v1"
@@ -58,6 +61,50 @@ def test_a_study_from_a_dict_returns_its_report(tmp_path):
     # finished stages are reused: the same report comes back
     again = caaps.run_study(tiny(out))
     assert again["caaps"] == report["caaps"]
+    assert capfd.readouterr() == ("", "")
+
+
+#: The lines of ``caaps run`` on the tiny study, in order (``{out}`` its
+#: folder, ``S`` a time in seconds).
+RUN_LINES = [
+    r"\[policies\] 2 trained, 0 already there \(S s\) in {out}/policies",
+    r"\[selector w=0\] trained with cem in S s: {out}/selectors/w0/selector.safetensors",
+    r"\[selector w=2\] trained with cem in S s: {out}/selectors/w2/selector.safetensors",
+    r"\[evaluate\] \[\] +test return .* FLOPs/step .* ns/step",
+    r"\[evaluate\] \[64\] +test return .* FLOPs/step .* ns/step",
+    r"\[evaluate\] CAAPS w=0 +test return .* selector\) .* ns/step  usage \[.*\]",
+    r"\[evaluate\] CAAPS w=2 +test return .* selector\) .* ns/step  usage \[.*\]",
+    r"\[evaluate\] done in S s: {out}/evaluation.json",
+    r"\[report\] {out}/report.md",
+    r"study tiny done in S s: {out}/report.md",
+]
+
+
+def test_progress_prints_the_commands_lines(tmp_path, capfd):
+    out = tmp_path / "study"
+    caaps.run_study(tiny(out), progress=True)
+    printed, err = capfd.readouterr()
+    # stderr: the trainers' progress (log lines off a terminal, PPO's
+    # candidates training in parallel), as the command shows it
+    assert all(line.startswith("[ppo Pendulum-v1 ") for line in err.splitlines()), err
+    lines = printed.splitlines()
+    assert len(lines) == len(RUN_LINES), printed
+    for line, pattern in zip(lines, RUN_LINES):
+        pattern = pattern.replace("{out}", re.escape(str(out))).replace("S s", r"\d+\.\d s")
+        assert re.fullmatch(pattern, line), (line, pattern)
+    # a second run reuses every stage, and says so
+    caaps.run_study(tiny(out), progress=True)
+    printed, err = capfd.readouterr()
+    assert err == ""
+    lines = [re.sub(r"\d+\.\d s", "S s", line) for line in printed.splitlines()]
+    assert lines == [
+        f"[policies] 0 trained, 2 already there (S s) in {out}/policies",
+        f"[selector w=0] already trained: {out}/selectors/w0/selector.safetensors",
+        f"[selector w=2] already trained: {out}/selectors/w2/selector.safetensors",
+        f"[evaluate] already done: {out}/evaluation.json",
+        f"[report] {out}/report.md",
+        f"study tiny done in S s: {out}/report.md",
+    ], printed
 
 
 def test_a_study_from_a_toml_file(tmp_path):

@@ -2,6 +2,8 @@
 Python gymnasium.Env objects, which give the same selector for the same
 seed when their observations are the same."""
 
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -57,32 +59,71 @@ def test_the_same_seed_gives_the_same_selector(rust_run):
     assert not np.array_equal(other.params(), rust_run[0].params())
 
 
-@pytest.mark.parametrize(
-    "make",
-    [
-        lambda: caaps.make("Pendulum-v1"),
-        lambda: gym.make("caaps/Pendulum-v1"),
-        Delegate,
-    ],
-    ids=["caaps.make", "gymnasium.make", "python-subclass"],
-)
-def test_python_envs_give_the_same_selector_as_the_env_id(rust_run, make):
-    env = make()
-    sel, metrics = caaps.train_selector(env, TWO, w=1.0, **TINY)
-    assert metrics["path"] == "python"
+#: Factories of Python envs whose observations are the caaps env's.
+FACTORIES = [
+    lambda: caaps.make("Pendulum-v1"),
+    lambda: gym.make("caaps/Pendulum-v1"),
+    Delegate,
+]
+FACTORY_IDS = ["caaps.make", "gymnasium.make", "python-subclass"]
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3])
+@pytest.mark.parametrize("make", FACTORIES, ids=FACTORY_IDS)
+def test_python_envs_give_the_same_selector_as_the_env_id(rust_run, make, workers):
+    sel, metrics = caaps.train_selector(make, TWO, w=1.0, threads=workers, **TINY)
+    assert metrics["path"] == "python" and metrics["workers"] == workers
     assert np.array_equal(sel.params(), rust_run[0].params())
     assert [m["mean"] for m in metrics["curve"]] == [m["mean"] for m in rust_run[1]["curve"]]
 
 
-def test_a_factory_is_called_once():
+def test_one_env_object_takes_one_worker(rust_run):
+    env = Delegate()
+    sel, metrics = caaps.train_selector(env, TWO, w=1.0, **TINY)
+    assert metrics["path"] == "python" and metrics["workers"] == 1
+    assert np.array_equal(sel.params(), rust_run[0].params())
+    # 12 samples x 2 rollouts x 200 steps x 3 epochs, all on this object
+    assert env.calls == 12 * 2 * 200 * 3
+
+
+def test_a_factory_is_called_once_per_worker():
     made = []
 
     def factory():
         made.append(1)
         return Delegate()
 
-    sel, _ = caaps.train_selector(factory, TWO, w=1.0, **{**TINY, "epochs": 1})
-    assert len(made) == 1 and sel.num_candidates == 2
+    sel, metrics = caaps.train_selector(factory, TWO, w=1.0, threads=2, **{**TINY, "epochs": 1})
+    assert len(made) == 2 and metrics["workers"] == 2 and sel.num_candidates == 2
+    made.clear()
+    _, metrics = caaps.train_selector(factory, TWO, w=1.0, **{**TINY, "epochs": 1})
+    assert len(made) == caaps._caaps.default_workers() == metrics["workers"]
+
+
+def test_every_worker_steps_its_own_env():
+    envs = []
+
+    def factory():
+        envs.append(Delegate())
+        return envs[-1]
+
+    caaps.train_selector(factory, TWO, w=1.0, threads=3, **TINY)
+    # every step of the run on one of the three, whole episodes each
+    assert len(envs) == 3
+    assert sum(e.calls for e in envs) == 12 * 2 * 200 * 3
+    assert all(e.calls % 200 == 0 for e in envs)
+
+
+def test_copies_of_one_env_give_the_same_selector_for_any_workers():
+    runs = []
+    for workers in (1, 2, 3):
+        env = gym.make("Pendulum-v1")
+        sel, metrics = caaps.train_selector(env, TWO, w=0.5, threads=workers, **{**TINY, "epochs": 2})
+        assert metrics["workers"] == workers
+        # the given object is worker 0's env, not a copy
+        assert env.unwrapped.last_u is not None
+        runs.append(sel.params())
+    assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
 
 
 def test_gymnasiums_own_pendulum_trains():
@@ -123,6 +164,8 @@ def test_a_python_exception_in_step_comes_back_unchanged():
 
     with pytest.raises(RuntimeError, match="the simulator fell over"):
         caaps.train_selector(Broken(), TWO, w=1.0, **TINY)
+    with pytest.raises(RuntimeError, match="the simulator fell over"):
+        caaps.train_selector(Broken, TWO, w=1.0, threads=2, **TINY)
 
 
 def test_a_nan_observation_from_python_stops_the_run():
@@ -169,3 +212,59 @@ def test_the_trained_selector_acts_in_a_meta_policy(rust_run, tmp_path):
         if term or trunc:
             break
     assert trunc and meta.steps == 200
+
+
+class Wide(Delegate):
+    """The Pendulum of Delegate with a fourth, constant observation."""
+
+    def __init__(self):
+        super().__init__()
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = super().reset(seed=seed)
+        return np.append(obs, 0.0), info
+
+    def step(self, action):
+        obs, r, te, tr, info = super().step(action)
+        return np.append(obs, 0.0), r, te, tr, info
+
+
+def test_bad_python_envs_raise_value_error_naming_what_is_wrong():
+    kinds = iter([Delegate, Wide, Delegate])
+    with pytest.raises(ValueError, match="worker 1 has an observation space of a Box of 4 values, worker 0's has a Box of 3 values"):
+        caaps.train_selector(lambda: next(kinds)(), TWO, w=1.0, threads=3, **TINY)
+    one = Delegate()
+    with pytest.raises(ValueError, match="workers 0 and 1 are one object"):
+        caaps.train_selector(lambda: one, TWO, w=1.0, threads=2, **TINY)
+    narrow = Delegate()
+    narrow.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    made = iter([Delegate(), narrow])
+    with pytest.raises(ValueError, match="worker 1 has an action space of a Box of 1 values with other bounds"):
+        caaps.train_selector(lambda: next(made), TWO, w=1.0, threads=2, **TINY)
+    made = iter([Delegate(), gym.make("caaps/Pendulum-v1")])
+    with pytest.raises(ValueError, match="worker 1 has a time limit of 200 steps, worker 0's no time limit"):
+        caaps.train_selector(lambda: next(made), TWO, w=1.0, threads=2, **TINY)
+    with pytest.raises(ValueError, match="not a gymnasium.Env"):
+        caaps.train_selector(lambda: None, TWO, w=1.0, threads=2, **TINY)
+    # caaps' own envs hold a Rust object that copy.deepcopy cannot copy
+    with pytest.raises(ValueError, match="copy.deepcopy, which failed .*pass a factory"):
+        caaps.train_selector(caaps.make("Pendulum-v1"), TWO, w=1.0, threads=2, **TINY)
+    with pytest.raises(ValueError, match="threads must be at least 1"):
+        caaps.train_selector(Delegate, TWO, w=1.0, threads=0, **TINY)
+    with pytest.raises(ValueError, match="threads must be at least 1"):
+        caaps.train_selector("Pendulum-v1", TWO, w=1.0, threads=0, **TINY)
+    with pytest.raises(ValueError, match="threads=3, but 2 Python envs"):
+        caaps._caaps.train_selector_cem([Delegate(), Delegate()], TWO, 1.0, threads=3)
+
+
+def test_progress_prints_the_commands_line(capfd):
+    caaps.train_selector("Pendulum-v1", TWO, w=1.0, **{**TINY, "progress": True, "epochs": 1})
+    out, err = capfd.readouterr()
+    assert re.fullmatch(r"\[selector w=1\] trained with cem in \d+\.\d s\n", out), out
+    caaps.train_selector(Delegate, TWO, w=2.5, **{**TINY, "progress": True, "epochs": 1, "threads": 2})
+    out, err = capfd.readouterr()
+    assert re.fullmatch(r"\[selector w=2\.5\] trained with cem in \d+\.\d s\n", out), out
+    caaps.train_selector("Pendulum-v1", TWO, w=1.0, **{**TINY, "epochs": 1})
+    caaps.train_selector(Delegate, TWO, w=1.0, **{**TINY, "epochs": 1, "threads": 2})
+    assert capfd.readouterr() == ("", "")

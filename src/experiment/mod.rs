@@ -29,8 +29,9 @@
 //! # }
 //! ```
 //!
-//! The library prints nothing: what a study does is told to the
-//! [`StudyObserver`] its caller passes, and errors are
+//! The stages print nothing: what a study does is told to the
+//! [`StudyObserver`] its caller passes ([`Printer`], the `caaps`
+//! command's, prints one line per event), and errors are
 //! [`ExperimentError`]s.
 
 pub mod config;
@@ -49,4 +50,4 @@ pub use study as pipeline;
 pub use config::ExperimentConfig;
 pub use error::ExperimentError;
 pub use study::{BaselineEval, CaapsEval, Evaluation, Protocol, Trajectory};
-pub use study::{Quiet, Stage, Study, StudyEvent, StudyObserver};
+pub use study::{Channel, Printer, Quiet, Stage, Study, StudyEvent, StudyObserver};

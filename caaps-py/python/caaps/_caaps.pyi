@@ -202,7 +202,7 @@ def env_ids() -> List[Tuple[str, str]]:
     """The environment ids this build can make, with descriptions."""
 
 def train_selector_cem(
-    env: Any,
+    env: Union[str, Any, Sequence[Any]],
     candidates: Sequence[Union[Policy, _Path]],
     w: float,
     settings: str = "{}",
@@ -217,7 +217,19 @@ def train_selector_cem(
     progress: bool = True,
     batched: bool = True,
 ) -> Tuple[Selector, List[dict], dict]:
-    """CEM training of a selector (``caaps.train_selector`` calls this)."""
+    """CEM training of a selector (``caaps.train_selector`` calls this).
+
+    ``env``: a caaps environment id (the Rust path, on ``threads``
+    workers), a list of ``gymnasium.Env`` objects, one per worker (the
+    Python path; ``threads``, if given, must be their number; they must
+    have the same spaces and time limit and be distinct objects), or one
+    ``gymnasium.Env`` (one worker). ``progress``: the progress bar, then
+    the line ``[selector w=...] trained with cem in ... s`` on
+    ``sys.stdout``."""
+
+def default_workers() -> int:
+    """The workers ``threads=None`` means: the threads of rayon's global
+    pool (the cores, or ``RAYON_NUM_THREADS``)."""
 
 def run_study(
     text: str,
@@ -229,7 +241,9 @@ def run_study(
     progress: bool = False,
 ) -> Tuple[str, str]:
     """Runs a study; ``(report.json text, folder)`` (``caaps.run_study``
-    calls this)."""
+    calls this). ``progress``: the ``caaps run`` command's line per event
+    on ``sys.stdout`` (``sys.stderr`` for a lock taken over or a torn file)
+    and the trainers' progress bars; off, nothing is printed."""
 
 def study_selector_seed(seed: int, index: int) -> int:
     """The seed the study trains the selector of its ``index``-th ``w``

@@ -43,7 +43,7 @@ pub mod timing;
 
 pub use evaluation::{BaselineEval, CaapsEval, Evaluation, Protocol, Trajectory};
 pub use layout::Layout;
-pub use observer::{Quiet, StudyEvent, StudyObserver};
+pub use observer::{Channel, Printer, Quiet, StudyEvent, StudyObserver};
 
 /// The four stages of a study, in order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -3,9 +3,13 @@
 //! The pipeline prints nothing itself: every stage reports what it did as a
 //! [`StudyEvent`] to the [`StudyObserver`] the caller hands to
 //! [`Study::open`](super::Study::open) and to each stage (the `caaps`
-//! binary prints one line per event; a test passes [`Quiet`] or a closure
-//! that collects them). The observer also decides whether the trainers
-//! draw progress bars ([`StudyObserver::progress_bars`]).
+//! binary passes a [`Printer`], which prints one line per event; a test
+//! passes [`Quiet`] or a closure that collects them). The observer also
+//! decides whether the trainers draw progress bars
+//! ([`StudyObserver::progress_bars`]). The lines are
+//! [`StudyEvent::line`]: one formatting for the command and for every
+//! other caller that shows a study's progress (the Python package's
+//! `run_study`).
 //!
 //! ```
 //! use caaps::experiment::{StudyEvent, StudyObserver};
@@ -179,6 +183,239 @@ pub enum StudyEvent<'a> {
         /// The top-level `report.md`.
         report: &'a Path,
     },
+}
+
+/// Where the `caaps` command prints a [`StudyEvent`]'s line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Channel {
+    /// Standard output: what the study did.
+    Stdout,
+    /// Standard error: what went wrong before (a lock taken over, a torn
+    /// file set aside).
+    Stderr,
+}
+
+impl StudyEvent<'_> {
+    /// The line the `caaps` command prints for this event (without the
+    /// newline), and where; `None` for the events it does not print (a
+    /// stage's start and end).
+    ///
+    /// ```
+    /// use caaps::experiment::StudyEvent;
+    /// use caaps::experiment::study::observer::Channel;
+    ///
+    /// let e = StudyEvent::SelectorTrained {
+    ///     kind: "mlp",
+    ///     w: 2.0,
+    ///     trainer: "cem",
+    ///     seconds: 1.25,
+    ///     path: "runs/x/selectors/w2/selector.safetensors".as_ref(),
+    /// };
+    /// let line = "[selector w=2] trained with cem in 1.2 s: runs/x/selectors/w2/selector.safetensors";
+    /// assert_eq!(e.line(), Some((Channel::Stdout, line.to_string())));
+    /// let start = StudyEvent::StageStarted { stage: caaps::experiment::Stage::Report, seed: 0 };
+    /// assert_eq!(start.line(), None);
+    /// ```
+    pub fn line(&self) -> Option<(Channel, String)> {
+        use Channel::{Stderr, Stdout};
+        use StudyEvent as E;
+        let line = match self {
+            E::LockTakenOver { lock, holder } => (
+                Stderr,
+                format!(
+                    "[lock] {}: the run that held it ({holder}) is gone; taking it over",
+                    lock.display()
+                ),
+            ),
+            E::SetAside {
+                file,
+                reason,
+                moved_to,
+            } => (
+                Stderr,
+                format!(
+                    "caaps: {} is corrupt ({reason}); moved to {}, its stage is redone",
+                    file.display(),
+                    moved_to.display()
+                ),
+            ),
+            E::SeedStarted { seed, dir } => (
+                Stdout,
+                format!("[seeds] training seed {seed}: {}", dir.display()),
+            ),
+            E::ZooSeeded {
+                set,
+                copied,
+                shipped,
+            } => (
+                Stdout,
+                format!(
+                    "[zoo] {}: {shipped} files match the manifest, {copied} copied in",
+                    set.display()
+                ),
+            ),
+            E::PolicyFilesChecked { count } => (
+                Stdout,
+                format!("[policies] {count} given model files checked"),
+            ),
+            E::Distilled {
+                name,
+                teacher,
+                states,
+                final_mse,
+            } => (
+                Stdout,
+                format!(
+                    "[policies] {name}: DAgger from {teacher} ({states} states, final MSE {final_mse:.5})"
+                ),
+            ),
+            E::FineTuned { name, frames, kept } => (
+                Stdout,
+                format!(
+                    "[policies] {name} fine-tuned by PPO for {frames} frames{}",
+                    kept.map_or(String::new(), |(update, ret)| format!(
+                        " (kept update {update}, evaluation return {ret:.1})"
+                    ))
+                ),
+            ),
+            E::PoliciesDone {
+                trained,
+                reused,
+                seconds,
+                dir,
+            } => (
+                Stdout,
+                format!(
+                    "[policies] {trained} trained, {reused} already there ({seconds:.1} s) in {}",
+                    dir.display()
+                ),
+            ),
+            E::SelectorReused { kind, w, path } => (
+                Stdout,
+                format!(
+                    "{} already trained: {}",
+                    selector_label(kind, *w),
+                    path.display()
+                ),
+            ),
+            E::SelectorTrained {
+                kind,
+                w,
+                trainer,
+                seconds,
+                path,
+            } => (
+                Stdout,
+                format!(
+                    "{}: {}",
+                    selector_trained(kind, *w, trainer, *seconds),
+                    path.display()
+                ),
+            ),
+            E::EvaluationReused { path } => (
+                Stdout,
+                format!("[evaluate] already done: {}", path.display()),
+            ),
+            E::SinglePolicyEvaluated(b) => (
+                Stdout,
+                format!(
+                    "[evaluate] {:<18} test return {:9.2} ± {:7.2} (validation {:9.2})  {:6} FLOPs/step  {:7.1} ns/step",
+                    b.name,
+                    b.report.task_return.mean,
+                    b.report.task_return.ci95,
+                    b.validation.task_return.mean,
+                    b.flops,
+                    b.ns_per_step
+                ),
+            ),
+            E::MetaPolicyEvaluated { eval: c, budget } => {
+                let label = if *budget { "budget" } else { "w" };
+                (
+                    Stdout,
+                    format!(
+                        "[evaluate] CAAPS {label}={:<6} test return {:9.2} ± {:7.2} (validation {:9.2})  {:8.1} FLOPs/step (+{:.0} selector)  {:7.1} ns/step  usage {:?}",
+                        c.w,
+                        c.report.task_return.mean,
+                        c.report.task_return.ci95,
+                        c.validation.task_return.mean,
+                        c.report.policy_flops_per_step,
+                        c.report.selector_flops_per_step,
+                        c.ns_per_step,
+                        c.report
+                            .usage
+                            .iter()
+                            .map(|u| (u * 1000.0).round() / 1000.0)
+                            .collect::<Vec<_>>()
+                    ),
+                )
+            }
+            E::EvaluationDone { seconds, path } => (
+                Stdout,
+                format!("[evaluate] done in {seconds:.1} s: {}", path.display()),
+            ),
+            E::ReportWritten { path } => (Stdout, format!("[report] {}", path.display())),
+            E::StudyFinished {
+                name,
+                seconds,
+                report,
+            } => (
+                Stdout,
+                format!("study {name} done in {seconds:.1} s: {}", report.display()),
+            ),
+            E::StageStarted { .. } | E::StageFinished { .. } => return None,
+        };
+        Some(line)
+    }
+}
+
+/// How a selector's lines start: `[selector w=2]`, `[cascade w=2]`,
+/// `[budget selector]`, for the selector kind `kind` (`mlp`, `cascade`,
+/// `budget`) at cost weight `w`.
+pub fn selector_label(kind: &str, w: f64) -> String {
+    match kind {
+        "cascade" => format!("[cascade w={w}]"),
+        "budget" => "[budget selector]".into(),
+        _ => format!("[selector w={w}]"),
+    }
+}
+
+/// The line of a trained selector up to its file: `[selector w=2] trained
+/// with cem in 1.2 s` (the command adds `: <file>`; the Python package's
+/// `train_selector`, which writes no file, prints it as it is).
+pub fn selector_trained(kind: &str, w: f64, trainer: &str, seconds: f64) -> String {
+    format!(
+        "{} trained with {trainer} in {seconds:.1} s",
+        selector_label(kind, w)
+    )
+}
+
+/// The `caaps` command's observer: prints every event's
+/// [`StudyEvent::line`] (standard output, or standard error for
+/// [`Channel::Stderr`]) and draws the trainers' progress bars when
+/// `progress`.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Printer {
+    /// Draw the trainers' progress bars.
+    pub progress: bool,
+    /// Print nothing (the ranks of an MPI job other than 0).
+    pub silent: bool,
+}
+
+impl StudyObserver for Printer {
+    fn event(&mut self, event: &StudyEvent<'_>) {
+        if self.silent {
+            return;
+        }
+        match event.line() {
+            Some((Channel::Stdout, line)) => println!("{line}"),
+            Some((Channel::Stderr, line)) => eprintln!("{line}"),
+            None => {}
+        }
+    }
+
+    fn progress_bars(&self) -> bool {
+        self.progress
+    }
 }
 
 /// Receives the events of a study.
