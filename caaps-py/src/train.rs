@@ -13,7 +13,7 @@
 //! ([`RayonEvaluator`]), each member's episodes on an environment of the
 //! [`EnvPool`], one episode at a time. Every `reset` and `step` takes the
 //! GIL for that call only ([`PyEnv`]), and each worker holds a Python
-//! thread state for a whole member ([`Attached`]), so a worker runs its
+//! thread state for a whole member (`Attached`), so a worker runs its
 //! Rust forward passes while another steps its Python environment. Every
 //! episode resets with its own seed, so the numbers do not depend on the
 //! number of workers.

@@ -140,7 +140,9 @@ def train_selector(env, candidates: Iterable, w: float, trainer: str = "cem", **
     worker an object of its own (``ValueError`` otherwise, naming what
     differs). A ``reset`` or ``step`` takes the GIL for that call only, so a
     worker runs its Rust forward passes while another steps its env; the
-    Python steps themselves do not run at once. As every episode depends
+    Python steps themselves do not run at once, so with small policies and
+    a Python-heavy env one worker can be the faster (docs/RESULTS.md, "From
+    Python"). As every episode depends
     on its seed alone (as Gymnasium's envs do), the selector is the same
     whatever the number of workers.
 
