@@ -9,13 +9,17 @@ selector, reusing the rest), timed as a whole process. Python:
 `caaps.train_selector("Pendulum-v1", ...)` with the study's settings and its
 seed for that selector, timed around the call. Both selectors are compared
 with the committed one, parameter for parameter. Each side runs `--repeats`
-times, alternating; the medians are compared.
+times, alternating; the medians are compared, by wall-clock time and by CPU
+time (the command's as a child process's user + system time, Python's as
+the process time of the call, every thread included), which other work on a
+shared machine disturbs much less than wall-clock time.
 
 usage: python caaps-py/bench/train_time.py [--caaps target/release/caaps] [--repeats N]
 """
 
 import argparse
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -46,19 +50,23 @@ def cli_run(binary, tmp):
     cfg = os.path.join(tmp, "config.toml")
     with open(cfg, "w") as f:
         f.write(text)
-    t0 = time.perf_counter()
+    def children_cpu():
+        u = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return u.ru_utime + u.ru_stime
+
+    c0, t0 = children_cpu(), time.perf_counter()
     subprocess.run([binary, "train-selector", cfg, "--quiet"], check=True, stdout=subprocess.DEVNULL)
-    dt = time.perf_counter() - t0
-    return dt, caaps.load_selector(os.path.join(study, "selectors", "w2", "selector.safetensors"))
+    dt, cpu = time.perf_counter() - t0, children_cpu() - c0
+    return dt, cpu, caaps.load_selector(os.path.join(study, "selectors", "w2", "selector.safetensors"))
 
 
 def py_run():
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     sel, metrics = caaps.train_selector(
         "Pendulum-v1", CANDIDATES, w=W, samples=1000, elites=20, epochs=40, init_var=1.0,
         rollouts=10, gamma=0.99, cost="ln", seed=caaps._caaps.study_selector_seed(0, W_INDEX), progress=False,
     )
-    return time.perf_counter() - t0, sel
+    return time.perf_counter() - t0, time.process_time() - c0, sel
 
 
 def main():
@@ -67,17 +75,23 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     committed = caaps.load_selector(os.path.join(SEED0, "selectors", "w2", "selector.safetensors"))
-    cli, py = [], []
+    cli, py, cli_cpu, py_cpu = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.repeats):
-            t, s_cli = cli_run(args.caaps, tmp)
+            t, c, s_cli = cli_run(args.caaps, tmp)
             cli.append(t)
-            t, s_py = py_run()
+            cli_cpu.append(c)
+            t, c, s_py = py_run()
             py.append(t)
+            py_cpu.append(c)
             same = np.array_equal(s_cli.params(), committed.params()), np.array_equal(s_py.params(), committed.params())
-            print(f"run {r}: caaps {cli[-1]:.1f} s, Python {py[-1]:.1f} s; identical to the committed selector: command {same[0]}, Python {same[1]}")
+            print(f"run {r}: caaps {cli[-1]:.1f} s ({cli_cpu[-1]:.1f} s CPU), Python {py[-1]:.1f} s ({py_cpu[-1]:.1f} s CPU); "
+                  f"identical to the committed selector: command {same[0]}, Python {same[1]}")
     mc, mp = statistics.median(cli), statistics.median(py)
-    print(f"median: caaps train-selector {mc:.2f} s, caaps.train_selector {mp:.2f} s, Python / command = {mp / mc:.3f}")
+    cc, cp = statistics.median(cli_cpu), statistics.median(py_cpu)
+    print(f"median wall: caaps train-selector {mc:.2f} s, caaps.train_selector {mp:.2f} s, Python / command = {mp / mc:.3f}")
+    print(f"median CPU:  caaps train-selector {cc:.2f} s, caaps.train_selector {cp:.2f} s, Python / command = {cp / cc:.3f}")
+    print(f"(load: {' '.join(open('/proc/loadavg').read().split()[:3])})")
 
 
 if __name__ == "__main__":
