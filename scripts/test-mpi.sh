@@ -3,13 +3,15 @@
 # reuse): installs OpenMPI if it is missing (scripts/setup-mpi.sh), then
 #
 # 1. caaps-mpi's test program under `mpirun -np 2` and `-np 3` (uneven
-#    blocks): a CEM run and the evaluation episodes bit-identical with the
-#    local evaluator, and an error on the last rank reaching every rank;
+#    blocks): a CEM run, a hybrid run and the evaluation episodes
+#    bit-identical with the local evaluator, and an error on the last rank
+#    reaching every rank;
 # 2. a small study (PPO candidates, CEM selectors, evaluation, report)
 #    run locally and under `mpirun -np 2` and `-np 3 caaps run --mpi`: the
 #    same report.json numbers (timings aside), the same files in the study
-#    folder and no scratch folder left behind; and the cascade's and the
-#    budget selector's CEM, locally and over 3 and 2 ranks;
+#    folder and no scratch folder left behind; the cascade's and the
+#    budget selector's CEM, locally and over 3 and 2 ranks; and the CEM-RL
+#    hybrid (gradient members and evaluations spread), over 2 and 3 ranks;
 # 3. faults: rank 1 killed (SIGKILL) in the middle of CEM: mpirun returns,
 #    non-zero, naming rank 1 (a hang would be caught by `timeout`), and
 #    the study resumed on this machine from rank 0's checkpoint gives the
@@ -133,6 +135,20 @@ for v in cascade:3 budget:2; do
     check "$name study, local" logged "$name-local.log" "$caaps" run --quiet "$name.toml" --out "$name-local"
     check "$name study under mpirun -np $n" logged "$name-np$n.log" timeout 300 "${mpirun[@]}" -np "$n" "$caaps" run --quiet --mpi "$name.toml" --out "$name-np$n"
     check "$name np $n report.json = local" same_report "$name-local" "$name-np$n"
+done
+
+# The CEM-RL hybrid (its gradient members and its members' evaluations
+# spread over the ranks), on the local run's candidates: 10 members, 5 of
+# them gradient members, uneven over 3 ranks; the same report.json over 2
+# and 3 ranks.
+study_config 3 | sed -e 's/^name = "mpi"/name = "hybrid"/' \
+    -e 's/^kind = "cem"$/kind = "hybrid"\npg_steps = 1\n[trainer.cem]/' >hybrid.toml
+grep -q '^kind = "hybrid"' hybrid.toml
+for d in hybrid-local hybrid-np2 hybrid-np3; do with_policies local "$d"; done
+check "hybrid study, local" logged hybrid-local.log "$caaps" run --quiet hybrid.toml --out hybrid-local
+for n in 2 3; do
+    check "hybrid study under mpirun -np $n" logged "hybrid-np$n.log" timeout 300 "${mpirun[@]}" -np "$n" "$caaps" run --quiet --mpi hybrid.toml --out "hybrid-np$n"
+    check "hybrid np $n report.json = local" same_report hybrid-local "hybrid-np$n"
 done
 
 # 3. Faults.

@@ -12,5 +12,8 @@ scripts/setup-mpi.sh --quiet
 eval "$(scripts/setup-mujoco.sh --quiet)"
 export LD_LIBRARY_PATH="${MUJOCO_DYNAMIC_LINK_DIR}${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
 cargo test --workspace --all-features "$@"
+# The binary without the `mpi` feature: it refuses `--mpi` and
+# `[execution] evaluator = "mpi"`, saying how to rebuild.
+cargo test -p caaps --features mujoco --test without_mpi "$@"
 # The rover crate without its optional figure dependency (plotters).
 cargo test -p caaps-obks --no-default-features --lib --tests "$@"

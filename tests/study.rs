@@ -311,6 +311,84 @@ fn reinforce_and_hybrid_train_selectors_through_the_same_command() {
     }
 }
 
+/// An evaluator that counts the calls of the hybrid's seam
+/// (`Evaluator::gather`) and serves them one item at a time, as a
+/// distributed evaluator splits them.
+struct CountingGather(std::sync::atomic::AtomicUsize);
+
+impl caaps::core::Evaluator for CountingGather {
+    fn evaluate(
+        &self,
+        objective: &dyn caaps::core::Objective,
+        population: &[Vec<f64>],
+        seeds: &[u64],
+    ) -> caaps::core::Result<Vec<f64>> {
+        caaps::core::SerialEvaluator.evaluate(objective, population, seeds)
+    }
+    fn workers(&self) -> usize {
+        1
+    }
+    fn gather(
+        &self,
+        n: usize,
+        run: &caaps::core::ItemBlock<'_>,
+    ) -> caaps::core::Result<Vec<Vec<u8>>> {
+        self.0.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let mut out = Vec::with_capacity(n);
+        for i in 0..n {
+            out.extend(run(i..i + 1)?);
+        }
+        Ok(out)
+    }
+}
+
+#[test]
+fn the_hybrid_trains_through_the_study_evaluator() {
+    let trainer =
+        "kind = \"hybrid\"\npg_steps = 1\n[trainer.cem]\nsamples = 6\nelites = 2\nepochs = 2";
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let cfg =
+        |d: &std::path::Path| ExperimentConfig::from_toml(&tiny(d, trainer), "tiny.toml").unwrap();
+    let local = open(cfg(a.path()), false).unwrap();
+    local.train_policies(&mut Quiet).unwrap();
+    local.train_selectors(&mut Quiet).unwrap();
+    // the same candidates, the selectors trained through another evaluator
+    fn copy(from: &std::path::Path, to: &std::path::Path) {
+        std::fs::create_dir_all(to).unwrap();
+        for f in std::fs::read_dir(from).unwrap() {
+            let f = f.unwrap();
+            if f.file_type().unwrap().is_dir() {
+                copy(&f.path(), &to.join(f.file_name()));
+            } else {
+                std::fs::copy(f.path(), to.join(f.file_name())).unwrap();
+            }
+        }
+    }
+    copy(&a.path().join("policies"), &b.path().join("policies"));
+    let counter = std::sync::Arc::new(CountingGather(Default::default()));
+    let other = open(cfg(b.path()), false)
+        .unwrap()
+        .with_evaluator(counter.clone());
+    other.train_policies(&mut Quiet).unwrap();
+    other.train_selectors(&mut Quiet).unwrap();
+    // two collective steps a generation, 2 generations, 2 values of w
+    assert_eq!(
+        counter.0.load(std::sync::atomic::Ordering::Relaxed),
+        2 * 2 * 2
+    );
+    for w in [0.0, 2.0] {
+        let bits = |s: &Study| -> Vec<u64> {
+            s.selector(w)
+                .unwrap()
+                .params_flat()
+                .iter()
+                .map(|x| x.to_bits())
+                .collect()
+        };
+        assert_eq!(bits(&other), bits(&local), "w = {w}");
+    }
+}
+
 #[test]
 fn every_shipped_config_parses() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/configs");

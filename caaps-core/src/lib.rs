@@ -52,6 +52,7 @@ pub mod testing;
 pub mod trained_with;
 pub mod trainer;
 pub mod vector;
+pub mod wire;
 
 pub use agent::{Agent, Decision, MetaPolicy, SinglePolicyAgent};
 pub use config::{ConfigError, ConfigReason};
@@ -63,8 +64,8 @@ pub use mlp::{Activation, BatchBuf, ForwardBuf, Head, Layer, Mlp};
 pub use model::{ModelKind, ModelMeta};
 pub use normalizer::RunningNorm;
 pub use objective::{
-    AgentFactory, BlackBox, EpisodeBlock, Evaluator, FnObjective, Objective, RayonEvaluator,
-    RolloutObjective, SelectorFactory, SelectorTask, SerialEvaluator,
+    AgentFactory, BlackBox, EpisodeBlock, Evaluator, FnObjective, ItemBlock, Objective,
+    RayonEvaluator, RolloutObjective, SelectorFactory, SelectorTask, SerialEvaluator, gather_on,
 };
 pub use policy::Policy;
 pub use policy_set::PolicySet;

@@ -22,6 +22,7 @@ use crate::rng::derive_seed;
 use crate::rollout::{EpisodeStats, RolloutSpec, run_episode};
 use crate::selector::{MlpSelector, SelectMode};
 use crate::vector::{BatchAgent, BatchEpisode, Execution, MetaBatch, VecEnv, run_batch};
+use crate::wire::Wire;
 
 /// Seed stream for the episodes of one fitness evaluation.
 use crate::streams::OBJECTIVE_ROLLOUT as STREAM_ROLLOUT;
@@ -213,6 +214,94 @@ pub trait Evaluator: Send + Sync {
         check_block(0..n, &eps)?;
         Ok(eps)
     }
+    /// The results `0..n` of any computation split into independent items,
+    /// in order, each as the bytes `run` encoded it: `run(a..b)` gives the
+    /// encoded results of the items `a..b` (`b - a` of them). The seam for
+    /// work that is not a fitness or an evaluation episode (the hybrid
+    /// trainer's gradient members and its members' episodes); callers use
+    /// the typed [`gather_on`], which encodes with [`crate::wire`]. The
+    /// default runs the whole range on this process; a distributed
+    /// evaluator hands each process a block and gathers the blocks on every
+    /// process, so, as every item is computed from its own index and
+    /// seeds, the result is the same.
+    ///
+    /// # Errors
+    ///
+    /// `run`'s, and [`CoreError::Dimension`] when it gives a block of
+    /// another length.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::{Evaluator, SerialEvaluator};
+    /// let items = SerialEvaluator.gather(3, &|r| Ok(r.map(|i| vec![i as u8; i]).collect()))?;
+    /// assert_eq!(items, [vec![], vec![1], vec![2, 2]]);
+    /// assert!(SerialEvaluator.gather(3, &|_| Ok(vec![])).is_err());
+    /// # Ok::<(), caaps_core::CoreError>(())
+    /// ```
+    fn gather(&self, n: usize, run: &ItemBlock<'_>) -> Result<Vec<Vec<u8>>> {
+        let items = run(0..n)?;
+        check_items(0..n, items.len())?;
+        Ok(items)
+    }
+}
+
+/// What [`Evaluator::gather`] runs: the encoded results of a block of
+/// items, one byte vector per item.
+pub type ItemBlock<'a> = dyn Fn(std::ops::Range<usize>) -> Result<Vec<Vec<u8>>> + Sync + 'a;
+
+/// Refuses a block of `got` items for `range`.
+///
+/// # Errors
+///
+/// [`CoreError::Dimension`] when `got` is not `range.len()`.
+pub fn check_items(range: std::ops::Range<usize>, got: usize) -> Result<()> {
+    if got != range.len() {
+        return Err(CoreError::Dimension {
+            what: format!("items of the block {range:?}"),
+            expected: range.len(),
+            got,
+        });
+    }
+    Ok(())
+}
+
+/// The results `0..n` of `run` through `evaluator`, in order, typed:
+/// [`Evaluator::gather`] with every item encoded by [`Wire`] (by its bits,
+/// so what comes back from another process is what was computed there).
+/// `run(a..b)` gives the items `a..b`; each must depend on its index and
+/// the caller's data only, never on which other items share its block,
+/// for the result to be the same on any evaluator.
+///
+/// # Errors
+///
+/// `run`'s; [`CoreError::Dimension`] when it gives a block of another
+/// length; [`CoreError::External`] for an item that does not decode (a
+/// reader of another type than the writer's).
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::{RayonEvaluator, SerialEvaluator, gather_on};
+/// // (index, its square root): the same on every evaluator, to the bit
+/// let run = |r: std::ops::Range<usize>| Ok(r.map(|i| (i, (i as f64).sqrt())).collect());
+/// let a = gather_on(&SerialEvaluator, 5, &run)?;
+/// let b = gather_on(&RayonEvaluator::with_threads(2)?, 5, &run)?;
+/// assert_eq!(a, b);
+/// assert_eq!(a[4], (4, 2.0));
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
+pub fn gather_on<T: Wire>(
+    evaluator: &dyn Evaluator,
+    n: usize,
+    run: &(dyn Fn(std::ops::Range<usize>) -> Result<Vec<T>> + Sync),
+) -> Result<Vec<T>> {
+    let items = evaluator.gather(n, &|r: std::ops::Range<usize>| {
+        let items = run(r.clone())?;
+        check_items(r, items.len())?;
+        Ok(items.iter().map(crate::wire::to_bytes).collect())
+    })?;
+    items.iter().map(|b| crate::wire::from_bytes(b)).collect()
 }
 
 /// What [`Evaluator::episodes`] runs: the episodes of a block of indices.
@@ -288,7 +377,7 @@ pub struct RayonEvaluator {
 impl RayonEvaluator {
     /// Uses rayon's global pool (as many threads as cores, or
     /// `RAYON_NUM_THREADS`).
-    pub fn global() -> Self {
+    pub const fn global() -> Self {
         RayonEvaluator { pool: None }
     }
 
@@ -361,6 +450,15 @@ impl Evaluator for RayonEvaluator {
         };
         check_block(0..n, &eps)?;
         Ok(eps)
+    }
+    /// The whole range, on this evaluator's pool.
+    fn gather(&self, n: usize, run: &ItemBlock<'_>) -> Result<Vec<Vec<u8>>> {
+        let items = match &self.pool {
+            Some(pool) => pool.install(|| run(0..n))?,
+            None => run(0..n)?,
+        };
+        check_items(0..n, items.len())?;
+        Ok(items)
     }
 }
 

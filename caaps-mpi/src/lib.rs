@@ -20,7 +20,12 @@
 //! result is bit-identical to [`RayonEvaluator`]'s whatever the number of
 //! ranks and threads. The evaluation stage's episodes go the same way
 //! ([`Evaluator::episodes`]): contiguous blocks of episodes, gathered in
-//! order.
+//! order. So does any work of independent items ([`Evaluator::gather`],
+//! typed by [`caaps_core::gather_on`]: each item's result encoded by its
+//! bits with [`caaps_core::wire`]): the CEM-RL hybrid's gradient members
+//! (new parameters and training episodes) and its members' evaluation
+//! episodes, which every rank needs whole, since every rank's critic
+//! learns from all of them.
 //!
 //! MPI is fail-stop: an error in an evaluation reaches every rank as an
 //! `Err` (no rank waits forever on another), and a rank that dies is
@@ -51,9 +56,11 @@ use std::sync::Mutex;
 use std::thread::ThreadId;
 use std::time::Instant;
 
-use caaps_core::objective::check_block;
+use caaps_core::objective::{check_block, check_items};
+use caaps_core::wire::{Wire, WireReader};
 use caaps_core::{
-    CoreError, EpisodeBlock, EpisodeStats, Evaluator, Objective, RayonEvaluator, Result,
+    CoreError, EpisodeBlock, EpisodeStats, Evaluator, ItemBlock, Objective, RayonEvaluator, Result,
+    gather_on,
 };
 use mpi::Threading;
 use mpi::datatype::PartitionMut;
@@ -225,7 +232,8 @@ pub fn block(n: usize, rank: usize, size: usize) -> Range<usize> {
 /// seen from this rank.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct CommStats {
-    /// Collective evaluations (one per population or block of episodes).
+    /// Collective steps (one per population, block of episodes or block
+    /// of items: the hybrid takes two a generation).
     pub calls: u64,
     /// Bytes of the broadcasts (population, seeds, header), as received
     /// (or sent, on rank 0).
@@ -240,8 +248,25 @@ pub struct CommStats {
     pub local_seconds: f64,
 }
 
-/// Scores populations and runs evaluation episodes over every rank of an
-/// MPI job (see the crate docs); the same numbers as [`RayonEvaluator`].
+/// Scores populations, runs evaluation episodes and gathers blocks of
+/// items ([`Evaluator::gather`]: the hybrid trainer's population work)
+/// over every rank of an MPI job (see the crate docs); the same numbers as
+/// [`RayonEvaluator`].
+///
+/// # Examples
+///
+/// Any work of independent items, typed, over the ranks (run alone or
+/// under `mpirun -np N`, with the same output):
+///
+/// ```no_run
+/// use caaps_core::{RayonEvaluator, gather_on};
+/// let mpi = caaps_mpi::init()?;
+/// let ev = mpi.evaluator(Some(1))?;
+/// // each rank computes its block of the 10 items; every rank gets all 10
+/// let run = |r: std::ops::Range<usize>| Ok(r.map(|i| (i, vec![(i as f64).sqrt(); i])).collect());
+/// assert_eq!(gather_on(&ev, 10, &run)?, gather_on(&RayonEvaluator::global(), 10, &run)?);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub struct MpiEvaluator {
     local: RayonEvaluator,
     rank: usize,
@@ -376,29 +401,18 @@ impl Evaluator for MpiEvaluator {
                 .evaluate(objective, &pop[r.clone()], &seed_buf[r])
         };
         let local = t.elapsed().as_secs_f64();
-        let (mine, own) = match result {
-            Ok(fit) => {
-                let mut b = Vec::with_capacity(1 + 8 * fit.len());
-                b.push(0u8);
-                for f in fit {
-                    b.extend_from_slice(&f.to_le_bytes());
-                }
-                (b, None)
-            }
-            Err(e) => (status_err(&e.to_string()), Some(e)),
+        let sent = Sent {
+            bytes: (8 * (3 + n * d + ns)) as u64,
+            seconds: bcast,
         };
-        let t = Instant::now();
-        let (blocks, gathered) = all_gather_bytes(&world, &mine, self.size);
-        let gather = t.elapsed().as_secs_f64();
-        self.record(|c| {
-            c.calls += 1;
-            c.broadcast_bytes += (8 * (3 + n * d + ns)) as u64;
-            c.gather_bytes += gathered as u64;
-            c.broadcast_seconds += bcast;
-            c.gather_seconds += gather;
-            c.local_seconds += local;
+        let mine = result.map(|fit| {
+            let mut b = Vec::with_capacity(8 * fit.len());
+            for f in fit {
+                f.encode(&mut b);
+            }
+            b
         });
-        let parts = self.collect(blocks, own)?;
+        let parts = self.exchange(&world, mine, sent, local)?;
         let mut out = Vec::with_capacity(n);
         for p in parts {
             out.extend(
@@ -421,65 +435,106 @@ impl Evaluator for MpiEvaluator {
         self.size * self.local.workers()
     }
 
+    /// The episodes as [`Evaluator::gather`]'s items (each encoded by
+    /// [`Wire`]): contiguous blocks over the ranks, gathered in order.
     fn episodes(&self, n: usize, run: &EpisodeBlock<'_>) -> Result<Vec<EpisodeStats>> {
+        let eps = gather_on(self, n, &|r: Range<usize>| {
+            let eps = run(r.clone())?;
+            check_block(r, &eps)?;
+            Ok(eps)
+        })?;
+        check_block(0..n, &eps)?;
+        Ok(eps)
+    }
+
+    /// Rank `k` computes the items [`block`]`(n, k, size)` on its local
+    /// pool; every rank's items are gathered on every rank, in order.
+    fn gather(&self, n: usize, run: &ItemBlock<'_>) -> Result<Vec<Vec<u8>>> {
         self.check_thread()?;
         let world = SimpleCommunicator::world();
         let t = Instant::now();
         let mut head = [n as u64];
         world.process_at_rank(0).broadcast_into(&mut head[..]);
-        let bcast = t.elapsed().as_secs_f64();
+        let sent = Sent {
+            bytes: 8,
+            seconds: t.elapsed().as_secs_f64(),
+        };
         let t = Instant::now();
+        let r = block(n, self.rank, self.size);
         let result = if head[0] as usize != n {
             Err(CoreError::External(
                 format!(
-                    "rank {} evaluates {n} episodes, rank 0 {}: the ranks do not run the same program",
+                    "rank {} gathers {n} items, rank 0 {}: the ranks do not run the same program",
                     self.rank, head[0]
                 )
                 .into(),
             ))
         } else {
-            let r = block(n, self.rank, self.size);
             self.local
-                .episodes(r.len(), &|sub: Range<usize>| {
+                .gather(r.len(), &|sub: Range<usize>| {
                     run(r.start + sub.start..r.start + sub.end)
                 })
-                .and_then(|eps| check_block(r, &eps).map(|()| eps))
+                .and_then(|items| check_items(r.clone(), items.len()).map(|()| items))
         };
         let local = t.elapsed().as_secs_f64();
-        let (mine, own) = match result {
-            Ok(eps) => {
-                let mut b = vec![0u8];
-                for e in &eps {
-                    encode_episode(e, &mut b);
-                }
+        let mine = result.map(|items| encode_items(&items));
+        let parts = self.exchange(&world, mine, sent, local)?;
+        let mut out = Vec::with_capacity(n);
+        for (rank, p) in parts.iter().enumerate() {
+            out.extend(decode_items(p).map_err(|e| {
+                CoreError::External(
+                    format!("rank {rank} sent a malformed block of items: {e}").into(),
+                )
+            })?);
+        }
+        check_items(0..n, out.len())?;
+        Ok(out)
+    }
+}
+
+/// What a collective step broadcast before the ranks' work.
+struct Sent {
+    /// Bytes.
+    bytes: u64,
+    /// Seconds.
+    seconds: f64,
+}
+
+impl MpiEvaluator {
+    /// The end of every collective step: this rank's outcome (its
+    /// payload, or its error) with a status byte, gathered from every rank
+    /// on every rank (`MPI_Allgatherv`), the step's communication recorded
+    /// with what was `sent` before and the `local` seconds of this rank's
+    /// share; every rank's payload in rank order, or on every rank the
+    /// lowest failing rank's error ([`MpiEvaluator::collect`]).
+    fn exchange(
+        &self,
+        world: &SimpleCommunicator,
+        outcome: Result<Vec<u8>>,
+        sent: Sent,
+        local: f64,
+    ) -> Result<Vec<Vec<u8>>> {
+        let (mine, own) = match outcome {
+            Ok(payload) => {
+                let mut b = Vec::with_capacity(1 + payload.len());
+                b.push(0u8);
+                b.extend_from_slice(&payload);
                 (b, None)
             }
             Err(e) => (status_err(&e.to_string()), Some(e)),
         };
         let t = Instant::now();
-        let (blocks, gathered) = all_gather_bytes(&world, &mine, self.size);
+        let (blocks, gathered) = all_gather_bytes(world, &mine, self.size);
         let gather = t.elapsed().as_secs_f64();
         self.record(|c| {
             c.calls += 1;
-            c.broadcast_bytes += 8;
+            c.broadcast_bytes += sent.bytes;
             c.gather_bytes += gathered as u64;
-            c.broadcast_seconds += bcast;
+            c.broadcast_seconds += sent.seconds;
             c.gather_seconds += gather;
             c.local_seconds += local;
         });
-        let mut out = Vec::with_capacity(n);
-        for (rank, p) in self.collect(blocks, own)?.into_iter().enumerate() {
-            let mut at = 0;
-            while at < p.len() {
-                out.push(decode_episode(&p, &mut at).ok_or_else(|| {
-                    CoreError::External(
-                        format!("rank {rank} sent a truncated episode record").into(),
-                    )
-                })?);
-            }
-        }
-        check_block(0..n, &out)?;
-        Ok(out)
+        self.collect(blocks, own)
     }
 }
 
@@ -497,6 +552,27 @@ fn err_of(block: &[u8]) -> Option<String> {
         Some(_) => Some(String::from_utf8_lossy(&block[1..]).into_owned()),
         None => Some("an empty status block".into()),
     }
+}
+
+/// A block of items as one payload: each item's length, then its bytes.
+fn encode_items(items: &[Vec<u8>]) -> Vec<u8> {
+    let mut b = Vec::with_capacity(items.iter().map(|i| 8 + i.len()).sum());
+    for i in items {
+        i.len().encode(&mut b);
+        b.extend_from_slice(i);
+    }
+    b
+}
+
+/// The items of an [`encode_items`] payload.
+fn decode_items(payload: &[u8]) -> Result<Vec<Vec<u8>>> {
+    let mut rd = WireReader::new(payload);
+    let mut out = Vec::new();
+    while rd.remaining() > 0 {
+        let len = usize::decode(&mut rd)?;
+        out.push(rd.take(len)?.to_vec());
+    }
+    Ok(out)
 }
 
 /// Every rank's `mine`, in rank order, and the bytes received.
@@ -526,59 +602,6 @@ fn all_gather_bytes(world: &SimpleCommunicator, mine: &[u8], size: usize) -> (Ve
     (blocks, total + 8 * size)
 }
 
-fn put_u64(b: &mut Vec<u8>, v: u64) {
-    b.extend_from_slice(&v.to_le_bytes());
-}
-
-/// One episode's statistics as bytes (every float by its bits).
-fn encode_episode(e: &EpisodeStats, b: &mut Vec<u8>) {
-    for f in [
-        e.task_return,
-        e.augmented_return,
-        e.policy_flops,
-        e.selector_flops,
-    ] {
-        put_u64(b, f.to_bits());
-    }
-    put_u64(b, e.length as u64);
-    put_u64(b, u64::from(e.terminated));
-    put_u64(b, e.switches);
-    put_u64(b, e.usage.len() as u64);
-    for u in &e.usage {
-        put_u64(b, *u);
-    }
-}
-
-/// The episode at `*at`, moving `at` past it; `None` when truncated.
-fn decode_episode(b: &[u8], at: &mut usize) -> Option<EpisodeStats> {
-    let mut next = || -> Option<u64> {
-        let v = u64::from_le_bytes(b.get(*at..*at + 8)?.try_into().ok()?);
-        *at += 8;
-        Some(v)
-    };
-    let (task_return, augmented_return, policy_flops, selector_flops) = (
-        f64::from_bits(next()?),
-        f64::from_bits(next()?),
-        f64::from_bits(next()?),
-        f64::from_bits(next()?),
-    );
-    let length = next()? as usize;
-    let terminated = next()? != 0;
-    let switches = next()?;
-    let k = next()? as usize;
-    let usage = (0..k).map(|_| next()).collect::<Option<Vec<u64>>>()?;
-    Some(EpisodeStats {
-        task_return,
-        augmented_return,
-        length,
-        terminated,
-        policy_flops,
-        selector_flops,
-        usage,
-        switches,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -596,35 +619,37 @@ mod tests {
     }
 
     #[test]
-    fn episodes_round_trip_to_the_bit() {
-        let eps = [
-            EpisodeStats {
-                task_return: -0.1 - 0.2,
-                augmented_return: f64::MIN_POSITIVE / 3.0,
-                length: 200,
-                terminated: true,
-                policy_flops: 1e300,
-                selector_flops: -0.0,
-                usage: vec![1, 2, u64::MAX],
-                switches: 7,
-            },
-            EpisodeStats::default(),
+    fn item_blocks_round_trip_to_the_bit() {
+        use caaps_core::wire::{from_bytes, to_bytes};
+        // items as the hybrid sends them: awkward floats, empty items
+        let floats = vec![
+            0.1 + 0.2,
+            -0.0,
+            f64::MIN_POSITIVE / 3.0,
+            f64::from_bits(0x7ff8_0000_0000_0001),
         ];
-        let mut b = Vec::new();
-        for e in &eps {
-            encode_episode(e, &mut b);
+        let items = vec![
+            to_bytes(&floats),
+            Vec::new(),
+            to_bytes(&(7usize, vec![1.5f32])),
+        ];
+        let payload = encode_items(&items);
+        assert_eq!(
+            payload.len(),
+            3 * 8 + items.iter().map(Vec::len).sum::<usize>()
+        );
+        let back = decode_items(&payload).unwrap();
+        assert_eq!(back, items);
+        let f: Vec<f64> = from_bytes(&back[0]).unwrap();
+        assert_eq!(
+            f.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            floats.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        );
+        assert_eq!(decode_items(&[]).unwrap(), Vec::<Vec<u8>>::new());
+        // cut anywhere inside a record: refused, never a short item
+        for cut in [1, 7, 9, payload.len() - 1] {
+            assert!(decode_items(&payload[..cut]).is_err(), "cut at {cut}");
         }
-        let mut at = 0;
-        let back: Vec<EpisodeStats> = (0..2)
-            .map(|_| decode_episode(&b, &mut at).unwrap())
-            .collect();
-        assert_eq!(at, b.len());
-        assert_eq!(back, eps);
-        assert_eq!(back[0].selector_flops.to_bits(), (-0.0f64).to_bits());
-        let mut at = 0;
-        assert!(decode_episode(&b[..b.len() - 9 - 8 * 4], &mut at).is_some());
-        let mut at = 0;
-        assert!(decode_episode(&b[..20], &mut at).is_none());
     }
 
     #[test]

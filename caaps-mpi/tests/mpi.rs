@@ -1,4 +1,5 @@
-//! The MPI evaluator against the local one, on any number of ranks: run
+//! The MPI evaluator against the local one, on any number of ranks (CEM,
+//! the CEM-RL hybrid, the evaluation episodes, errors): run
 //! by `cargo test` (a job of one rank) and by scripts/test-mpi.sh under
 //! `mpirun -np 2` and `-np 3` (uneven blocks). Every rank checks; rank 0
 //! prints one line per check and `N passed, N failed`, and the exit code
@@ -7,6 +8,7 @@
 use std::sync::Arc;
 
 use caaps_cem::{Cem, CemConfig, CemState};
+use caaps_core::digest::Digest;
 use caaps_core::vector::Execution;
 use caaps_core::{
     Activation, Agent, BlackBox, CoreError, CostModel, Evaluator, Executor, Head, Metrics, Mlp,
@@ -14,6 +16,7 @@ use caaps_core::{
     SinglePolicyAgent, evaluate_on, evaluate_with, rng::rng,
 };
 use caaps_mpi::{Mpi, MpiEvaluator, block};
+use caaps_pg::{Hybrid, HybridConfig, HybridState};
 
 /// The thesis' four candidate shapes on Pendulum-v1, random weights.
 fn pendulum_task(rollouts: usize) -> SelectorTask {
@@ -78,6 +81,79 @@ fn cem_run(ev: &MpiEvaluator) -> std::result::Result<String, String> {
         done.push(samples);
     }
     Ok(format!("CEM states equal for populations {done:?}"))
+}
+
+/// A few generations of the CEM-RL hybrid (REINFORCE steps on the
+/// gradient members, the evaluation of every member, the shared critic
+/// learnt from all their episodes), its population work through `ev`.
+fn hybrid(
+    task: &SelectorTask,
+    ev: &dyn Evaluator,
+    cfg: &HybridConfig,
+) -> std::result::Result<(HybridState, Metrics), String> {
+    let h = Hybrid::new(cfg.clone())
+        .map_err(|e| e.to_string())?
+        .with_evaluator(ev);
+    let out = Executor::new(h, 11).run(task).map_err(|e| e.to_string())?;
+    Ok((out.state, out.last_metrics))
+}
+
+/// The bits of a hybrid's state: its JSON (serde_json's `float_roundtrip`:
+/// every float printed by its shortest exact form) and the CEM mean's bits.
+fn state_digest(s: &HybridState) -> std::result::Result<u64, String> {
+    let json = serde_json::to_string(s).map_err(|e| e.to_string())?;
+    let bits: Vec<f64> = s.cem.mean.clone();
+    Ok(Digest::new().bytes(json.as_bytes()).f64s(&bits).finish())
+}
+
+/// The hybrid with its gradient members and evaluations spread over the
+/// ranks (populations of 7 and 5: 4 and 3 gradient members, uneven over 2
+/// and 3 ranks), batched and one at a time: after 3 generations the same
+/// state and metrics as on one local thread, to the bit, and two
+/// collective steps per generation (the work did go through the ranks).
+fn hybrid_run(ev: &MpiEvaluator) -> std::result::Result<String, String> {
+    let local = RayonEvaluator::with_threads(1).map_err(|e| e.to_string())?;
+    let mut digests = Vec::new();
+    for (samples, batched) in [(7, true), (5, false)] {
+        let mut task = pendulum_task(2);
+        if !batched {
+            task.execution = Execution::one_at_a_time();
+        }
+        let mut cfg = HybridConfig {
+            cem: CemConfig::default().samples(samples).elites(2).epochs(3),
+            pg_steps: 2,
+            ..HybridConfig::default()
+        };
+        cfg.pg.episodes_per_iter = 2;
+        let before = ev.comm_stats().calls;
+        let a = hybrid(&task, ev, &cfg)?;
+        let calls = ev.comm_stats().calls - before;
+        let b = hybrid(&task, &local, &cfg)?;
+        let (da, db) = (state_digest(&a.0)?, state_digest(&b.0)?);
+        if a.0 != b.0 || da != db {
+            return Err(format!(
+                "{samples} samples (batched {batched}): the MPI run's state differs from the local one's (digest {da:016x} against {db:016x})"
+            ));
+        }
+        let metric_bits = |m: &Metrics| {
+            m.0.iter()
+                .map(|(k, v)| (k.clone(), v.to_bits()))
+                .collect::<Vec<_>>()
+        };
+        if metric_bits(&a.1) != metric_bits(&b.1) {
+            return Err(format!(
+                "{samples} samples: metrics {:?} against {:?}",
+                a.1, b.1
+            ));
+        }
+        if calls != 2 * 3 {
+            return Err(format!(
+                "{samples} samples: {calls} collective steps in 3 generations, not 2 per generation"
+            ));
+        }
+        digests.push(format!("{da:016x}"));
+    }
+    Ok(format!("hybrid states equal, digests {digests:?}"))
 }
 
 /// The evaluation stage's episodes: spread over the ranks, the same report
@@ -150,7 +226,9 @@ fn worker_error(ev: &MpiEvaluator) -> std::result::Result<String, String> {
         let m = e.to_string();
         let named = format!("MPI rank {failing} of {size}");
         let ok = if rank == failing {
-            m.contains("environment reset failed") || m.contains("episode 3 failed")
+            m.contains("environment reset failed")
+                || m.contains("episode 3 failed")
+                || m.contains(&format!("item {bad} failed"))
         } else {
             m.contains(&named)
         };
@@ -179,6 +257,30 @@ fn worker_error(ev: &MpiEvaluator) -> std::result::Result<String, String> {
         Ok(_) => return Err("episodes: no error".into()),
         Err(e) => check(e, "episodes")?,
     }
+    // the hybrid's seam: opaque items, uneven blocks, empty items
+    let item = |i: usize| vec![i as u8; i % 3];
+    let items_fail = |r: std::ops::Range<usize>| -> Result<Vec<Vec<u8>>> {
+        if r.contains(&bad) {
+            return Err(CoreError::InvalidAction(format!("item {bad} failed")));
+        }
+        Ok(r.map(item).collect())
+    };
+    match ev.gather(n, &items_fail) {
+        Ok(v) => return Err(format!("items: no error, {v:?}")),
+        Err(e) => {
+            let m = e.to_string();
+            if rank == failing && !m.contains(&format!("item {bad} failed")) {
+                return Err(format!("items: rank {rank} got {m:?}"));
+            }
+            check(e, "items")?
+        }
+    }
+    let items = ev
+        .gather(n, &|r: std::ops::Range<usize>| Ok(r.map(item).collect()))
+        .map_err(|e| e.to_string())?;
+    if items != (0..n).map(item).collect::<Vec<_>>() {
+        return Err(format!("items after the error: {items:?}"));
+    }
     Ok(format!("rank {failing}'s error reached every rank"))
 }
 
@@ -188,8 +290,9 @@ type Check = fn(&MpiEvaluator) -> std::result::Result<String, String>;
 fn main() {
     let mpi: Mpi = caaps_mpi::init().expect("MPI");
     let ev = mpi.evaluator(Some(1)).expect("evaluator");
-    let checks: [(&str, Check); 3] = [
+    let checks: [(&str, Check); 4] = [
         ("cem_run_bit_identical", cem_run),
+        ("hybrid_run_bit_identical", hybrid_run),
         ("evaluation_bit_identical", evaluation),
         ("worker_error_named_on_every_rank", worker_error),
     ];

@@ -10,7 +10,8 @@
 //! 2. The first `rl_fraction` of the members (CEM-RL: half) each take
 //!    `pg_steps` REINFORCE steps on the softmax selector, from their own
 //!    sampled parameters, with their own episodes (`pg.episodes_per_iter`
-//!    per step) and a fresh Adam, all members in parallel.
+//!    per step) and a fresh Adam, all members in parallel (through the
+//!    trainer's [`Evaluator`], see below).
 //! 3. Every member, moved or not, is evaluated as CEM evaluates: the
 //!    argmax selector's mean discounted augmented return over the task's
 //!    `rollouts` episodes.
@@ -40,10 +41,25 @@
 //! Everything random derives from the generation's generator in a fixed
 //! order, and members run in parallel only on their own seeds, so results
 //! do not depend on the number of threads.
+//!
+//! **Where the population work runs.** Steps 2 and 3 are each one call of
+//! [`caaps_core::gather_on`] on the trainer's [`Evaluator`]
+//! ([`Hybrid::with_evaluator`]; rayon's global pool by default): step 2's
+//! items are the gradient members (each gives back its new parameters and
+//! its training episodes), step 3's are all members (each gives back its
+//! evaluation episodes, from which its fitness is the mean augmented
+//! return). The items travel by their bits ([`caaps_core::wire`]), so
+//! caaps-mpi's `MpiEvaluator` spreads both over the ranks of an MPI job
+//! and every rank, running the same trainer, receives every member's
+//! parameters and episodes: the critic learns from the same experience
+//! on every rank, and the run is the same, to the bit, on any number of
+//! ranks and threads.
 
 use caaps_cem::{Cem, CemConfig, CemState};
 use caaps_core::rng::{Rng, derive_seed};
-use caaps_core::{Metrics, MlpSelector, SelectMode, SelectorTask, Trainer};
+use caaps_core::{
+    Evaluator, Metrics, MlpSelector, RayonEvaluator, SelectMode, SelectorTask, Trainer, gather_on,
+};
 use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -235,13 +251,18 @@ pub struct HybridState {
 /// assert!(total / 10.0 >= 18.5, "mean return {}", total / 10.0); // of 20
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
-pub struct Hybrid {
+pub struct Hybrid<'a> {
     cfg: HybridConfig,
     cem: Cem<'static>,
+    evaluator: &'a dyn Evaluator,
 }
 
-impl Hybrid {
-    /// A trainer; validates `cfg`.
+/// The evaluator of [`Hybrid::new`]: rayon's global pool.
+static LOCAL: RayonEvaluator = RayonEvaluator::global();
+
+impl Hybrid<'static> {
+    /// A trainer whose population work runs on rayon's global pool (see
+    /// [`Hybrid::with_evaluator`] for another evaluator); validates `cfg`.
     ///
     /// # Errors
     ///
@@ -263,7 +284,54 @@ impl Hybrid {
     pub fn new(cfg: HybridConfig) -> Result<Self> {
         cfg.validate()?;
         let cem = Cem::new(cfg.cem.clone()).map_err(cem_rejection)?;
-        Ok(Hybrid { cfg, cem })
+        Ok(Hybrid {
+            cfg,
+            cem,
+            evaluator: &LOCAL,
+        })
+    }
+}
+
+impl<'a> Hybrid<'a> {
+    /// The same trainer with its population work done through
+    /// `evaluator` ([`caaps_core::gather_on`]): the gradient members'
+    /// REINFORCE steps and the evaluation of every member, each a block of
+    /// independent items. Every item carries its own seeds, so the run is
+    /// the same, to the bit, on any evaluator: a rayon pool of any size,
+    /// or caaps-mpi's `MpiEvaluator` over any number of ranks (every rank
+    /// runs the same trainer and receives every member's results, the
+    /// experience the shared critic learns from included).
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// # use std::sync::Arc;
+    /// # use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+    /// # use caaps_core::{CostModel, PolicySet, RolloutSpec, SelectorTask};
+    /// # let set = PolicySet::new(vec![
+    /// #     ("+1".into(), constant_policy(&[], 1.0)),
+    /// #     ("-1".into(), constant_policy(&[], -1.0)),
+    /// # ])?;
+    /// # let task = SelectorTask::new(
+    /// #     &sign_registry(), SignEnv::ID, Arc::new(set), &CostModel::Thesis, RolloutSpec::default(), 2, None,
+    /// # )?;
+    /// // `task`: the sign task of the type's example
+    /// use caaps_core::{Executor, RayonEvaluator, SerialEvaluator};
+    /// use caaps_pg::{Hybrid, HybridConfig};
+    ///
+    /// let cfg = HybridConfig::default();
+    /// let run = |h: Hybrid<'_>| Executor::new(h, 3).max_iters(2).run(&task).map(|o| o.state);
+    /// let serial = run(Hybrid::new(cfg.clone())?.with_evaluator(&SerialEvaluator))?;
+    /// let three = RayonEvaluator::with_threads(3)?;
+    /// assert_eq!(run(Hybrid::new(cfg)?.with_evaluator(&three))?, serial);
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn with_evaluator<'b>(self, evaluator: &'b dyn Evaluator) -> Hybrid<'b> {
+        Hybrid {
+            cfg: self.cfg,
+            cem: self.cem,
+            evaluator,
+        }
     }
 
     /// The configuration (see [`Hybrid::new`]'s example).
@@ -279,26 +347,48 @@ impl Hybrid {
     }
 }
 
-/// Mean augmented return of every member over `rollouts` argmax episodes
-/// each (the CEM fitness), with the episodes for the critic.
-fn evaluate_members(
+/// The argmax episodes of every member of `population` (`task.rollouts`
+/// each, from the member's evaluation seed), through `evaluator`: one item
+/// per member, its episodes.
+fn member_episodes(
+    evaluator: &dyn Evaluator,
     task: &SelectorTask,
-    members: &[MlpSelector],
+    population: &[Vec<f64>],
     seeds: &[u64],
-) -> Result<(Vec<f64>, Vec<SelectorEpisode>)> {
+) -> Result<Vec<Vec<SelectorEpisode>>> {
     let r = task.rollouts;
-    let jobs: Vec<(usize, u64)> = (0..members.len())
-        .flat_map(|m| (0..r).map(move |j| (m, derive_seed(seeds[m], STREAM_EVAL, j as u64))))
-        .collect();
-    let eps = crate::reinforce::run_member_episodes(task, members, SelectMode::Argmax, &jobs)?;
-    let fitness = eps
-        .chunks(r)
-        .map(|c| c.iter().map(|e| e.augmented_return).sum::<f64>() / r as f64)
-        .collect();
-    Ok((fitness, eps))
+    let block = |range: std::ops::Range<usize>| -> caaps_core::Result<Vec<Vec<SelectorEpisode>>> {
+        let members: Vec<MlpSelector> = population[range.clone()]
+            .iter()
+            .map(|p| {
+                let mut s = task.factory.selector(p)?;
+                refresh_norm(&mut s);
+                Ok(s)
+            })
+            .collect::<caaps_core::Result<_>>()?;
+        let jobs: Vec<(usize, u64)> = range
+            .clone()
+            .enumerate()
+            .flat_map(|(k, m)| {
+                (0..r).map(move |j| (k, derive_seed(seeds[m], STREAM_EVAL, j as u64)))
+            })
+            .collect();
+        let eps = crate::reinforce::run_member_episodes(task, &members, SelectMode::Argmax, &jobs)?;
+        Ok(eps
+            .chunks(r.max(1))
+            .map(<[SelectorEpisode]>::to_vec)
+            .collect())
+    };
+    Ok(gather_on(evaluator, population.len(), &block)?)
 }
 
-impl Trainer for Hybrid {
+/// The CEM fitness of a member: the mean augmented return of its
+/// evaluation episodes.
+fn fitness_of(eps: &[SelectorEpisode]) -> f64 {
+    eps.iter().map(|e| e.augmented_return).sum::<f64>() / eps.len() as f64
+}
+
+impl Trainer for Hybrid<'_> {
     /// The means of an empty half of the population (no RL members, or
     /// no ES members) are undefined, and so is the value loss of a
     /// baseline without a value function.
@@ -366,56 +456,49 @@ impl Trainer for Hybrid {
             temperature: cfg.pg.temperature,
         };
         let baseline = &state.baseline;
-        // Gradient members, in parallel; the critic is read-only here.
-        let moved: Vec<(Vec<f64>, Vec<SelectorEpisode>)> = pop[..n_rl]
-            .par_iter()
-            .zip(pg_seeds.par_iter())
-            .with_max_len(1)
-            .map(|(params, seeds)| {
-                let mut sel = task.factory.selector(params)?;
-                refresh_norm(&mut sel);
-                let mut adam = Adam::new(sel.num_params());
-                let mut all = Vec::new();
-                for s in seeds {
-                    let eps = run_selector_episodes(task, &sel, mode, s)?;
-                    let base = baseline.predict(&eps);
-                    let adv =
-                        advantages(&eps, &base, cfg.pg.gae_lambda, cfg.pg.normalize_advantage);
-                    let (mut g, _) = selector_gradient(
-                        &sel,
-                        &eps,
-                        &adv,
-                        cfg.pg.temperature,
-                        cfg.pg.entropy_coef,
-                    );
-                    apply_gradient(
-                        &mut sel,
-                        &mut adam,
-                        &mut g,
-                        cfg.pg.learning_rate,
-                        cfg.pg.max_grad_norm,
-                    );
-                    all.extend(eps);
-                }
-                Ok((sel.params_flat(), all))
-            })
-            .collect::<Result<_>>()?;
+        // Gradient members, through the evaluator (in parallel, and over
+        // the ranks of an MPI job); the critic is read-only here.
+        let step = |params: &Vec<f64>,
+                    seeds: &Vec<Vec<u64>>|
+         -> Result<(Vec<f64>, Vec<SelectorEpisode>)> {
+            let mut sel = task.factory.selector(params)?;
+            refresh_norm(&mut sel);
+            let mut adam = Adam::new(sel.num_params());
+            let mut all = Vec::new();
+            for s in seeds {
+                let eps = run_selector_episodes(task, &sel, mode, s)?;
+                let base = baseline.predict(&eps);
+                let adv = advantages(&eps, &base, cfg.pg.gae_lambda, cfg.pg.normalize_advantage);
+                let (mut g, _) =
+                    selector_gradient(&sel, &eps, &adv, cfg.pg.temperature, cfg.pg.entropy_coef);
+                apply_gradient(
+                    &mut sel,
+                    &mut adam,
+                    &mut g,
+                    cfg.pg.learning_rate,
+                    cfg.pg.max_grad_norm,
+                );
+                all.extend(eps);
+            }
+            Ok((sel.params_flat(), all))
+        };
+        let moved = gather_on(self.evaluator, n_rl, &|r: std::ops::Range<usize>| {
+            pop[r.clone()]
+                .par_iter()
+                .zip(pg_seeds[r].par_iter())
+                .with_max_len(1)
+                .map(|(params, seeds)| step(params, seeds).map_err(caaps_core::CoreError::from))
+                .collect::<caaps_core::Result<Vec<_>>>()
+        })?;
         let mut population = pop;
         let mut experience = Vec::new();
         for (i, (p, eps)) in moved.into_iter().enumerate() {
             population[i] = p;
             experience.extend(eps);
         }
-        let members: Vec<MlpSelector> = population
-            .iter()
-            .map(|p| {
-                let mut s = task.factory.selector(p)?;
-                refresh_norm(&mut s);
-                Ok(s)
-            })
-            .collect::<caaps_core::Result<_>>()?;
-        let (fitness, eval_eps) = evaluate_members(task, &members, &eval_seeds)?;
-        experience.extend(eval_eps);
+        let evaluated = member_episodes(self.evaluator, task, &population, &eval_seeds)?;
+        let fitness: Vec<f64> = evaluated.iter().map(|e| fitness_of(e)).collect();
+        experience.extend(evaluated.into_iter().flatten());
         let steps: u64 = experience.iter().map(|e| e.length as u64).sum();
         state.steps += steps;
         let vloss = state.baseline.learn(&experience, &cfg.pg);

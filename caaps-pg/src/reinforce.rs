@@ -28,6 +28,7 @@
 //! the result does not depend on the number of threads.
 
 use caaps_core::rng::{Rng, derive_seed, rng};
+use caaps_core::wire::{Wire, WireReader};
 use caaps_core::{
     Activation, Agent, Decision, Env, EpisodeRecorder, EpisodeStats, Head, MetaPolicy, Metrics,
     Mlp, MlpSelector, SelectMode, SelectorTask, Trainer,
@@ -164,6 +165,59 @@ impl SelectorEpisode {
             self.segment_rewards.push(to_go[t] - d * next);
             self.segment_discounts.push(d);
         }
+    }
+}
+
+/// By its bits, field by field ([`caaps_core::wire`]): the hybrid's
+/// episodes computed on another MPI rank come back as they were recorded.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::wire::{from_bytes, to_bytes};
+/// use caaps_pg::reinforce::SelectorEpisode;
+///
+/// let ep = SelectorEpisode {
+///     inputs: vec![0.1, -0.0],
+///     choices: vec![1],
+///     steps: vec![0],
+///     returns: vec![0.1 + 0.2],
+///     augmented_return: 0.1 + 0.2,
+///     length: 3,
+///     usage: vec![0, 3],
+///     ..Default::default()
+/// };
+/// assert_eq!(from_bytes::<SelectorEpisode>(&to_bytes(&ep))?, ep);
+/// # Ok::<(), caaps_core::CoreError>(())
+/// ```
+impl Wire for SelectorEpisode {
+    fn encode(&self, out: &mut Vec<u8>) {
+        self.inputs.encode(out);
+        self.choices.encode(out);
+        self.steps.encode(out);
+        self.returns.encode(out);
+        self.segment_rewards.encode(out);
+        self.segment_discounts.encode(out);
+        self.augmented_return.encode(out);
+        self.task_return.encode(out);
+        self.length.encode(out);
+        self.usage.encode(out);
+        self.switches.encode(out);
+    }
+    fn decode(r: &mut WireReader<'_>) -> caaps_core::Result<Self> {
+        Ok(SelectorEpisode {
+            inputs: Vec::decode(r)?,
+            choices: Vec::decode(r)?,
+            steps: Vec::decode(r)?,
+            returns: Vec::decode(r)?,
+            segment_rewards: Vec::decode(r)?,
+            segment_discounts: Vec::decode(r)?,
+            augmented_return: f64::decode(r)?,
+            task_return: f64::decode(r)?,
+            length: usize::decode(r)?,
+            usage: Vec::decode(r)?,
+            switches: u64::decode(r)?,
+        })
     }
 }
 
@@ -1223,6 +1277,61 @@ mod tests {
         }
         let td = advantages(std::slice::from_ref(&ep), &b, 0.0, false);
         assert!((td[0] - (1.0 - 0.2 - 0.5)).abs() < 1e-12);
+    }
+
+    /// Recorded episodes (softmax, the sign task) through the wire
+    /// encoding: every field back to the bit, and a record cut short or
+    /// read as another type refused.
+    #[test]
+    fn selector_episodes_round_trip_to_the_bit() {
+        use caaps_core::testing::{SignEnv, constant_policy, sign_registry};
+        use caaps_core::wire::{from_bytes, to_bytes};
+        use caaps_core::{CostModel, PolicySet, RolloutSpec};
+        let set = PolicySet::new(vec![
+            ("+1".into(), constant_policy(&[], 1.0)),
+            ("-1".into(), constant_policy(&[], -1.0)),
+        ])
+        .unwrap();
+        let spec = RolloutSpec {
+            w: 0.3,
+            ..Default::default()
+        };
+        let task = SelectorTask::new(
+            &sign_registry(),
+            SignEnv::ID,
+            std::sync::Arc::new(set),
+            &CostModel::Thesis,
+            spec,
+            1,
+            None,
+        )
+        .unwrap();
+        let mut sel = task.factory.template.clone();
+        sel.net_mut().init_orthogonal(1.0, &mut rng(3));
+        let mode = SelectMode::Softmax { temperature: 0.7 };
+        let mut eps = run_selector_episodes(&task, &sel, mode, &[1, 2, 3]).unwrap();
+        eps[0].returns[0] = -0.0;
+        eps[1].inputs[0] = f32::from_bits(1);
+        assert!(eps.iter().all(|e| !e.choices.is_empty() && e.length > 0));
+        let bytes = to_bytes(&eps);
+        let back: Vec<SelectorEpisode> = from_bytes(&bytes).unwrap();
+        assert_eq!(back, eps);
+        let bits = |v: &[SelectorEpisode]| -> Vec<u64> {
+            v.iter()
+                .flat_map(|e| {
+                    e.returns
+                        .iter()
+                        .chain(&e.segment_rewards)
+                        .chain(&e.segment_discounts)
+                        .chain([&e.augmented_return, &e.task_return])
+                        .map(|x| x.to_bits())
+                        .chain(e.inputs.iter().map(|x| u64::from(x.to_bits())))
+                })
+                .collect()
+        };
+        assert_eq!(bits(&back), bits(&eps));
+        assert!(from_bytes::<Vec<SelectorEpisode>>(&bytes[..bytes.len() - 1]).is_err());
+        assert!(from_bytes::<Vec<EpisodeStats>>(&bytes).is_err());
     }
 
     /// Finite differences of the REINFORCE loss (score-function term and

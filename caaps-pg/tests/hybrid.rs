@@ -166,3 +166,110 @@ fn steps_to_solve_the_sign_task() {
         );
     }
 }
+
+/// An evaluator that serves [`caaps_core::Evaluator::gather`] as a
+/// distributed one would: in blocks of 1, 2, 3, ... items, computed last
+/// block first, each item through its bytes, counting the calls.
+struct Blocks {
+    calls: std::sync::atomic::AtomicUsize,
+}
+
+impl caaps_core::Evaluator for Blocks {
+    fn evaluate(
+        &self,
+        objective: &dyn caaps_core::Objective,
+        population: &[Vec<f64>],
+        seeds: &[u64],
+    ) -> caaps_core::Result<Vec<f64>> {
+        caaps_core::SerialEvaluator.evaluate(objective, population, seeds)
+    }
+    fn workers(&self) -> usize {
+        1
+    }
+    fn gather(
+        &self,
+        n: usize,
+        run: &caaps_core::ItemBlock<'_>,
+    ) -> caaps_core::Result<Vec<Vec<u8>>> {
+        self.calls
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let mut ranges = Vec::new();
+        let (mut at, mut len) = (0, 1);
+        while at < n {
+            ranges.push(at..(at + len).min(n));
+            at += len;
+            len += 1;
+        }
+        let mut parts = Vec::new();
+        for r in ranges.into_iter().rev() {
+            parts.push(run(r)?);
+        }
+        Ok(parts.into_iter().rev().flatten().collect())
+    }
+}
+
+#[test]
+fn population_work_goes_through_the_evaluator_to_the_same_bits() {
+    let task = sign_task(2);
+    let mut cfg = HybridConfig::default();
+    cfg.cem.samples = 9;
+    cfg.cem.elites = 3;
+    let local = Executor::new(Hybrid::new(cfg.clone()).unwrap(), 6)
+        .max_iters(3)
+        .run(&task)
+        .unwrap();
+    let blocks = Blocks {
+        calls: Default::default(),
+    };
+    let split = Executor::new(Hybrid::new(cfg.clone()).unwrap().with_evaluator(&blocks), 6)
+        .max_iters(3)
+        .run(&task)
+        .unwrap();
+    // two collective steps a generation: the gradient members, then every
+    // member's evaluation
+    assert_eq!(
+        blocks.calls.load(std::sync::atomic::Ordering::Relaxed),
+        2 * 3
+    );
+    assert_eq!(split.state, local.state);
+    assert_eq!(
+        serde_json::to_string(&split.state).unwrap(),
+        serde_json::to_string(&local.state).unwrap()
+    );
+    assert_eq!(split.last_metrics, local.last_metrics);
+
+    // an evaluator's error ends the generation with that error
+    struct Broken;
+    impl caaps_core::Evaluator for Broken {
+        fn evaluate(
+            &self,
+            _: &dyn caaps_core::Objective,
+            _: &[Vec<f64>],
+            _: &[u64],
+        ) -> caaps_core::Result<Vec<f64>> {
+            unreachable!("the hybrid evaluates through gather")
+        }
+        fn workers(&self) -> usize {
+            1
+        }
+        fn gather(
+            &self,
+            _: usize,
+            _: &caaps_core::ItemBlock<'_>,
+        ) -> caaps_core::Result<Vec<Vec<u8>>> {
+            Err(caaps_core::CoreError::External(
+                "MPI rank 2 of 3: environment reset failed".into(),
+            ))
+        }
+    }
+    let e = Executor::new(Hybrid::new(cfg).unwrap().with_evaluator(&Broken), 6)
+        .max_iters(1)
+        .run(&task)
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string()
+            .contains("MPI rank 2 of 3: environment reset failed"),
+        "{e}"
+    );
+}

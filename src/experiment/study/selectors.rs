@@ -228,9 +228,11 @@ impl Study {
                 Ok(out.state.params())
             }
             SelectorTrainerConfig::Hybrid(c) => {
-                let out = Executor::new(caaps_pg::Hybrid::new(c.clone())?, seed)
-                    .record(record(1))
-                    .run(task)?;
+                // The population work (gradient members, evaluations)
+                // through the study's evaluator, as CEM's.
+                let hybrid =
+                    caaps_pg::Hybrid::new(c.clone())?.with_evaluator(self.evaluator.as_ref());
+                let out = Executor::new(hybrid, seed).record(record(1)).run(task)?;
                 Ok(caaps_pg::Hybrid::solution(&out.state).to_vec())
             }
         }
