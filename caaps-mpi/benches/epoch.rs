@@ -17,59 +17,16 @@
 
 use std::cell::RefCell;
 use std::rc::Rc;
-use std::sync::Arc;
 use std::time::Instant;
 
 use caaps_cem::{Cem, CemConfig};
 use caaps_core::vector::Execution;
 use caaps_core::{
-    Activation, Agent, BlackBox, CostModel, Evaluator, Executor, FnObjective, Head, Metrics, Mlp,
-    Observer, PolicySet, RolloutSpec, SelectMode, SelectorTask, evaluate_with, rng::rng,
+    Agent, BlackBox, Evaluator, Executor, FnObjective, RolloutSpec, SelectMode, evaluate_with,
 };
 
-/// The thesis' four candidate shapes for `env`, seeded random weights.
-fn task(env: &str, rollouts: usize) -> SelectorTask {
-    let reg = caaps_envs::registry();
-    let probe = reg.maker(env).and_then(|m| m()).expect("environment");
-    let (obs, act) = (
-        probe.observation_space().flat_dim(),
-        probe.action_space().flat_dim(),
-    );
-    let shapes: [&[usize]; 4] = [&[], &[64], &[64, 64], &[64, 64, 64]];
-    let members = shapes
-        .iter()
-        .enumerate()
-        .map(|(i, h)| {
-            let mut m = Mlp::new(obs, h, act, Activation::Tanh, Head::Gaussian);
-            m.init_normal(&mut rng(i as u64));
-            (format!("{h:?}"), m)
-        })
-        .collect();
-    let set = Arc::new(PolicySet::new(members).expect("set"));
-    let spec = RolloutSpec {
-        w: 1.0,
-        ..Default::default()
-    };
-    SelectorTask::new(&reg, env, set, &CostModel::Ln, spec, rollouts, None).expect("task")
-}
-
-/// The end time of every iteration.
-struct Clock(Rc<RefCell<Vec<Instant>>>);
-impl Observer for Clock {
-    fn iteration(&mut self, _: usize, _: &Metrics) -> caaps_core::Result<()> {
-        self.0.borrow_mut().push(Instant::now());
-        Ok(())
-    }
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() {
-        f64::NAN
-    } else {
-        v[v.len() / 2]
-    }
-}
+mod common;
+use common::{Clock, median, task};
 
 fn main() {
     let args: Vec<String> = std::env::args()

@@ -16,63 +16,19 @@
 
 use std::cell::RefCell;
 use std::rc::Rc;
-use std::sync::Arc;
 use std::time::Instant;
 
 use caaps_cem::CemConfig;
 use caaps_core::digest::Digest;
-use caaps_core::{
-    Activation, CostModel, Executor, Head, Metrics, Mlp, Observer, PolicySet, RolloutSpec,
-    SelectorTask, rng::rng,
-};
+use caaps_core::{Executor, SelectorTask};
 use caaps_pg::{Hybrid, HybridConfig};
+
+mod common;
+use common::{Clock, median};
 
 /// The thesis' four candidate shapes on Pendulum-v1, seeded random weights.
 fn task(rollouts: usize) -> SelectorTask {
-    let reg = caaps_envs::registry();
-    let shapes: [&[usize]; 4] = [&[], &[64], &[64, 64], &[64, 64, 64]];
-    let members = shapes
-        .iter()
-        .enumerate()
-        .map(|(i, h)| {
-            let mut m = Mlp::new(3, h, 1, Activation::Tanh, Head::Gaussian);
-            m.init_normal(&mut rng(i as u64));
-            (format!("{h:?}"), m)
-        })
-        .collect();
-    let set = Arc::new(PolicySet::new(members).expect("set"));
-    let spec = RolloutSpec {
-        w: 1.0,
-        ..Default::default()
-    };
-    SelectorTask::new(
-        &reg,
-        "Pendulum-v1",
-        set,
-        &CostModel::Ln,
-        spec,
-        rollouts,
-        None,
-    )
-    .expect("task")
-}
-
-/// The end time of every iteration.
-struct Clock(Rc<RefCell<Vec<Instant>>>);
-impl Observer for Clock {
-    fn iteration(&mut self, _: usize, _: &Metrics) -> caaps_core::Result<()> {
-        self.0.borrow_mut().push(Instant::now());
-        Ok(())
-    }
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() {
-        f64::NAN
-    } else {
-        v[v.len() / 2]
-    }
+    common::task("Pendulum-v1", rollouts)
 }
 
 fn main() {
