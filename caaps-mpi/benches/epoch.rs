@@ -26,7 +26,7 @@ use caaps_core::{
 };
 
 mod common;
-use common::{Clock, median, task};
+use common::{Clock, intervals, median, task};
 
 fn main() {
     let args: Vec<String> = std::env::args()
@@ -95,16 +95,7 @@ fn main() {
         .run(&BlackBox::new(&objective, &ev))
         .expect("run");
     let after = ev.comm_stats();
-    let mut last = start;
-    let per_epoch: Vec<f64> = clock
-        .borrow()
-        .iter()
-        .map(|t| {
-            let d = t.duration_since(last).as_secs_f64();
-            last = *t;
-            d
-        })
-        .collect();
+    let per_epoch = intervals(start, &clock.borrow());
     let n = epochs as f64;
     // The communication alone: the same collective steps on a population
     // of the same size whose fitness costs nothing.

@@ -24,7 +24,7 @@ use caaps_core::{Executor, SelectorTask};
 use caaps_pg::{Hybrid, HybridConfig};
 
 mod common;
-use common::{Clock, median};
+use common::{Clock, intervals, median};
 
 /// The thesis' four candidate shapes on Pendulum-v1, seeded random weights.
 fn task(rollouts: usize) -> SelectorTask {
@@ -64,16 +64,7 @@ fn main() {
         .run(&task)
         .expect("run");
     let after = ev.comm_stats();
-    let mut last = start;
-    let per_gen: Vec<f64> = clock
-        .borrow()
-        .iter()
-        .map(|t| {
-            let d = t.duration_since(last).as_secs_f64();
-            last = *t;
-            d
-        })
-        .collect();
+    let per_gen = intervals(start, &clock.borrow());
     let json = serde_json::to_string(&out.state).expect("state");
     let digest = Digest::new().bytes(json.as_bytes()).finish();
     let n = generations as f64;

@@ -55,3 +55,16 @@ pub fn median(mut v: Vec<f64>) -> f64 {
         v[v.len() / 2]
     }
 }
+
+/// The seconds between `start` and the first end, then between each end
+/// and the next: the time of every iteration.
+pub fn intervals(start: Instant, ends: &[Instant]) -> Vec<f64> {
+    let mut last = start;
+    ends.iter()
+        .map(|t| {
+            let d = t.duration_since(last).as_secs_f64();
+            last = *t;
+            d
+        })
+        .collect()
+}
