@@ -38,7 +38,11 @@ kind, name = sys.argv[1], sys.argv[2]
 for line in sys.stdin:
     m = json.loads(line)
     t = m.get("target", {})
-    if m.get("reason") == "compiler-artifact" and m.get("executable") and kind in t.get("kind", []) and t.get("name") == name:
+    # A bin target comes twice under `cargo test`: the program and its
+    # unit-test harness (profile.test); the program is wanted.
+    harness = m.get("profile", {}).get("test", False)
+    if m.get("reason") == "compiler-artifact" and m.get("executable") and kind in t.get("kind", []) \
+            and t.get("name") == name and (kind != "bin" or not harness):
         print(m["executable"]); break
 ' "$1" "$2" <<<"$artifacts"
 }
