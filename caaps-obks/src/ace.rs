@@ -777,6 +777,21 @@ impl Ace {
         Ok(rep)
     }
 
+    /// ACE's first stage alone: the envelope's bounds over the square wheel
+    /// boxes (one cache line a wheel). Sound as [`Ace::check`] is (the
+    /// square boxes hold every wheel of every state in the envelope), but
+    /// calls more safe poses unsafe; the cascade checker
+    /// ([`crate::planner::AceObksChecker`]) hands those to OBKS.
+    pub fn check_square(
+        &self,
+        terrain: &Terrain,
+        maps: &AceMaps,
+        pose: &PlanarPose,
+    ) -> Result<AceReport> {
+        self.map_check(terrain, pose)?;
+        Ok(self.check_level(maps, pose, 0, true))
+    }
+
     /// The bounds and verdict of attitude level `level` at `pose`.
     ///
     /// `square`: read each wheel's interval from the per-map square filters

@@ -519,14 +519,29 @@ pub enum CheckerKind {
     Ace,
     /// Optimization-Based Kinematic Settling.
     Obks,
+    /// The cascade: ACE's first stage (the square wheel boxes, its cheap
+    /// path), and OBKS on every pose that stage does not call safe. Sound
+    /// as ACE is, so it calls safe exactly what OBKS would (up to the rare
+    /// pose OBKS cannot settle), and pays OBKS only where ACE is unsure.
+    AceObks,
 }
 
 impl CheckerKind {
-    /// Short lower-case name.
+    /// Short lower-case name (as in configs: `"ace"`, `"obks"`, `"ace_obks"`).
     pub fn name(self) -> &'static str {
         match self {
             CheckerKind::Ace => "ace",
             CheckerKind::Obks => "obks",
+            CheckerKind::AceObks => "ace_obks",
+        }
+    }
+
+    /// Name for tables and figures (`"ACE"`, `"OBKS"`, `"ACE>OBKS"`).
+    pub fn label(self) -> &'static str {
+        match self {
+            CheckerKind::Ace => "ACE",
+            CheckerKind::Obks => "OBKS",
+            CheckerKind::AceObks => "ACE>OBKS",
         }
     }
 }
@@ -654,6 +669,21 @@ impl PlannerConfig {
     }
 }
 
+/// Which wrong pick's regret weighs a training map of the selector
+/// (`select.regret`, with `select.cost_weighted`): the map's copies grow
+/// with what picking another checker than its label costs on it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RegretRule {
+    /// The worst wrong pick (the default): a map where one checker would
+    /// search for a minute counts as such, whatever the others cost.
+    Worst,
+    /// The cheapest wrong pick (the first three-checker runs of issue 23):
+    /// with the cascade beside OBKS, a map where ACE costs most can count
+    /// least, since the other two are close.
+    Cheapest,
+}
+
 /// Which planning time labels the selector's training maps: the measured
 /// wall time of each traversal, or the planner's cost model
 /// (`planner.cost_model`) applied to its deterministic work counts.
@@ -746,17 +776,19 @@ impl PlanningCostModel {
         Ok(())
     }
 
-    /// Cost of one pose check by `checker` (us).
+    /// Cost of one pose check by `checker` (us); for the cascade, its
+    /// first stage (ACE's square boxes).
     pub fn check_us(&self, checker: CheckerKind) -> f64 {
         match checker {
-            CheckerKind::Ace => self.ace_check_us,
+            CheckerKind::Ace | CheckerKind::AceObks => self.ace_check_us,
             CheckerKind::Obks => self.obks_check_us,
         }
     }
 
     /// Modeled planning time (s) of a traversal of `cycles` cycles with
-    /// `pose_checks` checks by `checker`, `scans` of them on ACE's costlier
-    /// path, its map preparation included.
+    /// `pose_checks` checks by `checker`, `scans` of them on its costlier
+    /// path (ACE: bounded again over the oriented boxes; the cascade: handed
+    /// to OBKS), its map preparation included.
     pub fn time_s(
         &self,
         checker: CheckerKind,
@@ -767,6 +799,7 @@ impl PlanningCostModel {
         let (prepare, scan) = match checker {
             CheckerKind::Ace => (self.ace_prepare_us, scans as f64 * self.ace_scan_us),
             CheckerKind::Obks => (0.0, 0.0),
+            CheckerKind::AceObks => (self.ace_prepare_us, scans as f64 * self.obks_check_us),
         };
         1e-6 * (self.cost_map_us
             + prepare
@@ -941,8 +974,9 @@ impl Default for SelectTrainer {
 ///
 /// Training maps have a CFA drawn uniformly from `train_cfa_range`; the
 /// held-out test maps sit at `test_cfas` (the thesis' levels),
-/// `test_maps_per_cfa` each. Both checkers drive every map; the label is the
-/// checker that reaches the goal in the least planning time (success first).
+/// `test_maps_per_cfa` each. Every checker of `checkers` drives every map;
+/// the label is the checker that reaches the goal in the least planning time
+/// (success first).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SelectConfig {
@@ -973,6 +1007,17 @@ pub struct SelectConfig {
     /// that time (its rows repeated, up to 9 times; see
     /// `experiments::MAX_COST_WEIGHT`). Default true.
     pub cost_weighted: bool,
+    /// Which wrong pick's regret weighs a training map under
+    /// `cost_weighted`. Default `worst`; the two agree with two checkers.
+    pub regret: RegretRule,
+    /// The checkers the selector chooses among, in its output order (every
+    /// fixed checker drives every map and is reported either way). Default
+    /// `["obks", "ace_obks"]`, the two that reach the goal wherever OBKS
+    /// does; the thesis' pair is `["ace", "obks"]`, all three
+    /// `["ace", "obks", "ace_obks"]` (docs/RESULTS.md, "A third checker",
+    /// compares them over five map draws). Ties in the label go to the
+    /// earlier one.
+    pub checkers: Vec<CheckerKind>,
     /// The selector trainer.
     pub trainer: SelectTrainer,
     /// Terrain (its `cfa` is overridden per map).
@@ -986,7 +1031,7 @@ pub struct SelectConfig {
 impl Default for SelectConfig {
     fn default() -> Self {
         Self {
-            train_maps: 240,
+            train_maps: 480,
             train_cfa_range: [0.01, 0.20],
             test_cfas: crate::experiments::THESIS_CFAS.to_vec(),
             test_maps_per_cfa: 12,
@@ -996,6 +1041,8 @@ impl Default for SelectConfig {
             corridor_half_width: 3.0,
             time_basis: TimeBasis::Modeled,
             cost_weighted: true,
+            regret: RegretRule::Worst,
+            checkers: vec![CheckerKind::Obks, CheckerKind::AceObks],
             trainer: SelectTrainer::default(),
             terrain: TerrainConfig::default(),
             rover: RoverConfig::default(),
@@ -1026,6 +1073,25 @@ impl SelectConfig {
         }
         at_least_one("select.test_maps_per_cfa", self.test_maps_per_cfa)?;
         hidden_widths("select.hidden", &self.hidden)?;
+        if self.checkers.len() < 2 {
+            return Err(ConfigError::other(
+                "select.checkers",
+                format!(
+                    "{} checker(s): the selector chooses among at least 2",
+                    self.checkers.len()
+                ),
+            )
+            .into());
+        }
+        for (i, k) in self.checkers.iter().enumerate() {
+            if self.checkers[..i].contains(k) {
+                return Err(ConfigError::other(
+                    "select.checkers",
+                    format!("\"{}\" is listed twice", k.name()),
+                )
+                .into());
+            }
+        }
         positive("select.corridor_half_width", self.corridor_half_width)?;
         if self.time_basis == TimeBasis::Measured
             && self.planner.cost_model != CostModelKind::Measured
@@ -1068,6 +1134,7 @@ impl SelectConfig {
 ///
 /// [select]
 /// train_maps = 120
+/// checkers = ["ace", "obks"]
 /// trainer = { kind = "gradient", epochs = 400 }
 /// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

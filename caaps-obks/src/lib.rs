@@ -125,6 +125,6 @@ pub use config::{SelectConfig, StudyConfig};
 pub use error::{ObksError, Result};
 pub use experiments::{Experiment, run_experiment_from_file, run_select, write_select};
 pub use obks::{Obks, ObksReport, ObksSolver, ObksState, SettleProblem, Settled};
-pub use planner::{AceChecker, ObksChecker, Planner, SafetyChecker};
+pub use planner::{AceChecker, AceObksChecker, ObksChecker, Planner, SafetyChecker};
 pub use rover::{PlanarPose, Rover, Verdict};
 pub use terrain::{HeightMap, Terrain};

@@ -127,6 +127,67 @@ impl SafetyChecker for ObksChecker {
     }
 }
 
+/// The cascade behind [`SafetyChecker`]: ACE's square-box stage
+/// ([`Ace::check_square`]) first, and OBKS (warm-started along the path)
+/// on every pose that stage does not call safe, or whose ACE footprint
+/// leaves the map. A pose the first stage calls safe is OBKS-safe (ACE is
+/// sound), so the cascade judges as OBKS does and costs an ACE check where
+/// ACE is sure. Why not ACE's oriented-box stage before OBKS: it costs
+/// about 0.8 of an OBKS check (`MEASURED_ACE_SCAN_US`), so running it
+/// first only pays where it settles most of the poses the square boxes
+/// reject, which it does not on the ground where the cascade matters.
+/// [`SafetyChecker::scans`] counts the poses handed to OBKS.
+#[derive(Clone, Debug)]
+pub struct AceObksChecker {
+    ace: Ace,
+    maps: Option<AceMaps>,
+    obks: ObksChecker,
+    fallbacks: usize,
+}
+
+impl AceObksChecker {
+    /// Build from a rover config.
+    pub fn new(cfg: &RoverConfig) -> Result<Self> {
+        Ok(Self {
+            ace: Ace::new(cfg)?,
+            maps: None,
+            obks: ObksChecker::new(cfg)?,
+            fallbacks: 0,
+        })
+    }
+}
+
+impl SafetyChecker for AceObksChecker {
+    fn name(&self) -> &str {
+        "ace_obks"
+    }
+    fn prepare(&mut self, terrain: &Terrain) -> Result<()> {
+        self.maps = Some(self.ace.prepare(terrain));
+        self.obks.prepare(terrain)?;
+        self.fallbacks = 0;
+        Ok(())
+    }
+    fn begin_path(&mut self) {
+        self.obks.begin_path();
+    }
+    fn scans(&self) -> usize {
+        self.fallbacks
+    }
+    fn check(&mut self, terrain: &Terrain, pose: &PlanarPose) -> Result<Verdict> {
+        if self.maps.is_none() {
+            self.prepare(terrain)?;
+        }
+        let maps = self.maps.as_ref().expect("prepared above");
+        match self.ace.check_square(terrain, maps, pose) {
+            Ok(rep) if rep.verdict.safe => return Ok(rep.verdict),
+            Ok(_) | Err(ObksError::OffMap { .. }) => {}
+            Err(e) => return Err(e),
+        }
+        self.fallbacks += 1;
+        self.obks.check(terrain, pose)
+    }
+}
+
 /// Arc end pose from `p` with curvature `k` over length `s`.
 pub fn arc(p: &PlanarPose, k: f64, s: f64) -> PlanarPose {
     if k.abs() < 1e-9 {

@@ -3,6 +3,7 @@
 use caaps_obks::ace::Ace;
 use caaps_obks::config::{RoverConfig, TerrainConfig};
 use caaps_obks::obks::Obks;
+use caaps_obks::planner::{AceObksChecker, SafetyChecker};
 use caaps_obks::rover::PlanarPose;
 use caaps_obks::terrain::Terrain;
 use proptest::prelude::*;
@@ -33,6 +34,8 @@ proptest! {
         let obks = Obks::new(&cfg).unwrap();
         let t = random_terrain(cfa, slope, seed);
         let maps = ace.prepare(&t);
+        let mut cascade = AceObksChecker::new(&cfg).unwrap();
+        cascade.prepare(&t).unwrap();
         for &(x, y, yaw) in &poses {
             let pose = PlanarPose::new(x, y, yaw);
             let a = ace.check(&t, &maps, &pose).unwrap();
@@ -41,6 +44,16 @@ proptest! {
             // no settled verdict to be sound against; see the sweep below.
             if a.verdict.safe && !o.unsettled() {
                 prop_assert!(o.verdict.safe, "ACE safe, OBKS unsafe at {pose:?}: ace {a:?} obks {o:?}");
+            }
+            // The square boxes alone are sound too, and call no pose safe
+            // that the whole of ACE rejects.
+            let sq = ace.check_square(&t, &maps, &pose).unwrap();
+            prop_assert!(!sq.verdict.safe || a.verdict.safe, "square safe, ACE unsafe at {pose:?}");
+            // The cascade judges as OBKS does (from a cold start, as here).
+            cascade.begin_path();
+            let c = cascade.check(&t, &pose).unwrap();
+            if !o.unsettled() {
+                prop_assert_eq!(c.safe, o.verdict.safe, "cascade against OBKS at {:?}", pose);
             }
         }
     }

@@ -71,10 +71,23 @@ fn traverse_runs_and_records_features_and_outcomes() {
     let r = run_traverse(&cfg, &mut |_| {}).unwrap();
     assert_eq!(r.maps.len(), 2);
     for m in &r.maps {
-        assert_eq!(m.runs.len(), 2);
+        // ACE, OBKS and the ACE>OBKS cascade.
+        assert_eq!(m.runs.len(), 3);
         assert!(m.features.rocks_per_100m2 >= 0.0);
+        // On this easy ground the cascade finds OBKS's path: the same
+        // checks, the same ending, with OBKS run only on the poses ACE's
+        // square boxes do not pass. (On rocky ground the two can part: OBKS
+        // warm-starts from the previous pose it settled, which the cascade
+        // skips when ACE passes a pose, and a warm start can settle a pose
+        // differently.)
+        let (obks, cascade) = (&m.runs[1], &m.runs[2]);
+        assert_eq!(
+            (cascade.success, cascade.pose_checks, cascade.cycles),
+            (obks.success, obks.pose_checks, obks.cycles)
+        );
+        assert!(cascade.scans <= cascade.pose_checks);
     }
-    // Near-flat ground: both checkers reach the goal.
+    // Near-flat ground: every checker reaches the goal.
     assert!(
         r.maps[0].runs.iter().all(|run| run.success),
         "{:?}",

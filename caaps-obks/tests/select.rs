@@ -2,6 +2,7 @@
 //! than the majority class, configs are rejected field by field, and the
 //! experiment is deterministic in its seed whatever the thread count.
 
+use caaps_core::Selector;
 use caaps_obks::config::*;
 use caaps_obks::error::ObksError;
 use caaps_obks::experiments::*;
@@ -60,7 +61,7 @@ fn selector_beats_the_majority_class_on_a_cfa_split() {
         SelectTrainer::Gradient(GradientTrainConfig::default()),
         SelectTrainer::Cem(cem),
     ] {
-        let sel = train_selector(&xtr, &ytr, &[8], &trainer, 5, 2).unwrap();
+        let sel = train_selector(&xtr, &ytr, 2, &[8], &trainer, 5, 2).unwrap();
         let acc = accuracy(&sel, &xte, &yte);
         assert!(
             acc > base + 0.1 && acc > 0.85,
@@ -72,7 +73,7 @@ fn selector_beats_the_majority_class_on_a_cfa_split() {
 #[test]
 fn training_data_is_checked() {
     let t = SelectTrainer::default();
-    let err = |x: Vec<Vec<f64>>, y: Vec<usize>| train_selector(&x, &y, &[4], &t, 0, 1);
+    let err = |x: Vec<Vec<f64>>, y: Vec<usize>| train_selector(&x, &y, 2, &[4], &t, 0, 1);
     assert!(matches!(
         err(vec![], vec![]),
         Err(ObksError::InvalidDataset(_))
@@ -87,6 +88,11 @@ fn training_data_is_checked() {
     ));
     assert!(matches!(
         err(vec![vec![1.0]], vec![2]),
+        Err(ObksError::InvalidDataset(_))
+    ));
+    // Fewer than two classes is no choice.
+    assert!(matches!(
+        train_selector(&[vec![1.0]], &[0], 1, &[4], &t, 0, 1),
         Err(ObksError::InvalidDataset(_))
     ));
 }
@@ -161,7 +167,9 @@ fn select_is_deterministic_across_threads_and_writes_its_outputs() {
     assert!(calls >= 2);
     assert_eq!(deterministic_part(&one), deterministic_part(&two));
     assert_eq!(one.maps.len(), 8 + 4);
-    assert_eq!(one.rows.len(), 2 * 4);
+    // Per level: each of the three fixed checkers, the selector, the oracle.
+    assert_eq!(one.checkers, vec![CheckerKind::Obks, CheckerKind::AceObks]);
+    assert_eq!(one.rows.len(), 2 * 5);
     assert_eq!(one.train_label_counts.iter().sum::<usize>(), 8);
     // The oracle is never worse than either fixed checker.
     for cfa in [0.02, 0.15] {
@@ -173,8 +181,31 @@ fn select_is_deterministic_across_threads_and_writes_its_outputs() {
         };
         let o = row(SelectPolicy::Oracle);
         assert_eq!(o.accuracy, 1.0);
-        assert!(o.success_rate >= row(SelectPolicy::AlwaysAce).success_rate);
-        assert!(o.success_rate >= row(SelectPolicy::AlwaysObks).success_rate);
+        for k in CHECKERS {
+            let fixed = row(SelectPolicy::Always(k));
+            assert!(o.success_rate >= fixed.success_rate);
+            if o.success_rate == fixed.success_rate {
+                assert!(o.mean_modeled_time_s <= fixed.mean_modeled_time_s + 1e-12);
+            }
+            // A fixed checker the selector can pick picks itself on every map.
+            if let Some(at) = one.checkers.iter().position(|&c| c == k) {
+                assert_eq!(fixed.pick_fractions[at], 1.0);
+            }
+        }
+    }
+    // The cascade judges as OBKS does: it reaches the goal on the same maps
+    // (up to a pose OBKS cannot settle, which these maps do not hold).
+    for m in &one.maps {
+        // The selector's checkers first, then ACE.
+        let [obks, cascade, ace] = &m.runs[..] else {
+            panic!("three runs a map")
+        };
+        assert_eq!(
+            [obks.checker, cascade.checker, ace.checker],
+            [CheckerKind::Obks, CheckerKind::AceObks, CheckerKind::Ace]
+        );
+        assert_eq!(obks.success, cascade.success, "map {}", m.seed);
+        assert!(cascade.scans <= cascade.pose_checks);
     }
     let other_seed = run_select(
         &SelectConfig {
@@ -200,11 +231,47 @@ fn select_is_deterministic_across_threads_and_writes_its_outputs() {
         caaps_core::model::load_selector(&dir.path().join("selector.safetensors")).unwrap();
     assert_eq!(
         meta.candidates,
-        Some(vec!["ace".to_string(), "obks".to_string()])
+        Some(vec!["obks".to_string(), "ace_obks".to_string()])
     );
     let x: Vec<Vec<f64>> = one.maps.iter().map(|m| m.features.to_vec()).collect();
-    let chosen: Vec<usize> = one.maps.iter().map(|m| checker_index(m.chosen)).collect();
+    let index = |k: CheckerKind| one.checkers.iter().position(|&c| c == k).unwrap();
+    let chosen: Vec<usize> = one.maps.iter().map(|m| index(m.chosen)).collect();
     assert_eq!(predict(&sel, &x), chosen);
+}
+
+#[test]
+fn select_over_the_thesis_pair_and_all_three() {
+    let three = run_select(
+        &SelectConfig {
+            checkers: CHECKERS.to_vec(),
+            threads: 2,
+            ..tiny()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(three.selector.num_candidates(), 3);
+    assert!(three.maps.iter().all(|m| m.runs.len() == 3));
+    assert_eq!(three.train_label_counts.len(), 3);
+    let two = run_select(
+        &SelectConfig {
+            checkers: vec![CheckerKind::Ace, CheckerKind::Obks],
+            threads: 2,
+            ..tiny()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    // The three fixed checkers are reported whatever the selector picks
+    // among; the selector and the oracle pick only its two.
+    assert_eq!(two.rows.len(), 2 * 5);
+    assert!(two.maps.iter().all(|m| m.runs.len() == 3));
+    assert_eq!(two.selector.num_candidates(), 2);
+    assert!(
+        two.maps
+            .iter()
+            .all(|m| m.best != CheckerKind::AceObks && m.chosen != CheckerKind::AceObks)
+    );
 }
 
 #[test]
@@ -260,6 +327,18 @@ fn select_config_rejections() {
         }),
         "hidden"
     );
+    for checkers in [
+        vec![CheckerKind::Obks],
+        vec![CheckerKind::Ace, CheckerKind::Obks, CheckerKind::Ace],
+    ] {
+        assert_eq!(
+            bad(SelectConfig {
+                checkers,
+                ..ok.clone()
+            }),
+            "checkers"
+        );
+    }
     assert_eq!(
         bad(SelectConfig {
             corridor_half_width: -1.0,

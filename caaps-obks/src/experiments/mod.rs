@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{CheckerKind, PlannerConfig, RoverConfig, StudyConfig, TerrainConfig};
 use crate::error::{ObksError, Result};
-use crate::planner::{AceChecker, ObksChecker, SafetyChecker};
+use crate::planner::{AceChecker, AceObksChecker, ObksChecker, SafetyChecker};
 use crate::rover::PlanarPose;
 use crate::terrain::Terrain;
 
@@ -45,7 +45,8 @@ pub use placement::{
     run_placement,
 };
 pub use select::{
-    MAX_COST_WEIGHT, SelectMapRecord, SelectPolicy, SelectResults, SelectRow, Split, run_select,
+    MAX_COST_WEIGHT, PairedDiff, SelectMapRecord, SelectPolicy, SelectResults, SelectRow, Split,
+    run_select,
 };
 pub use traverse::{
     TraverseConfig, TraverseMapRecord, TraverseResult, TraverseRow, TraverseRun, run_traverse,
@@ -98,6 +99,7 @@ fn checker_for(kind: CheckerKind, rover: &RoverConfig) -> Result<Box<dyn SafetyC
     Ok(match kind {
         CheckerKind::Ace => Box::new(AceChecker::new(rover)?),
         CheckerKind::Obks => Box::new(ObksChecker::new(rover)?),
+        CheckerKind::AceObks => Box::new(AceObksChecker::new(rover)?),
     })
 }
 

@@ -7,9 +7,9 @@ use std::path::{Path, PathBuf};
 
 use super::{PlacementResult, SelectPolicy, SelectResults, TraverseResult};
 use crate::ace::ACE_TERMS;
+use crate::config::CheckerKind;
 use crate::config::{CostModelKind, CostModels, SelectTrainer, TimeBasis};
 use crate::error::Result;
-use crate::select::CHECKERS;
 
 /// Write `placement.md`, `placement.json` and (with the `plots` feature)
 /// `fig4_1.svg`, `fig4_1.png` into `dir`; returns the paths.
@@ -144,20 +144,27 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
     std::fs::create_dir_all(dir)?;
     let c = &result.config;
     let n_test: usize = result.test_label_counts.iter().sum();
+    let labels = slash(
+        &result
+            .checkers
+            .iter()
+            .map(|k| k.label())
+            .collect::<Vec<_>>(),
+    );
     let mut md = format!(
         "# Learned checker selector (Fig. 4.3)\n\n\
          {} training maps (CFA uniform in [{:.0}, {:.0}] %), {} held-out maps ({} per CFA level); \
          label = the checker that reaches the goal, then the one with the lower {} planning time. \
-         Selector: {} features -> MLP {:?} -> 2 scores, trainer `{}`.\n\n\
+         Selector: {} features -> MLP {:?} -> {} scores ({}), trainer `{}`.\n\n\
          | | ours (held out) | thesis (CNN, test) |\n|---|---|---|\n\
          | best-checker accuracy | {:.1} % | 92 % (planning time) |\n\
          | picks a succeeding checker when one exists | {:.1} % | 81 % (success) |\n\
          | majority-class baseline (always {}) | {:.1} % | - |\n\
          | training accuracy | {:.1} % | - |\n\n\
-         Labels (ACE / OBKS): training {} / {}, held out {} / {}.\n\n\
+         Labels ({}): training {}, held out {}.\n\n\
          Planning time measured (wall time on this machine) and under the flight cost model \
          ({}); labels by the `{}` model. Mean over maps ± 95 % interval.\n\n\
-         | CFA % | policy | maps | success rate | planning time (s, measured) | planning time (s, flight) | picks the label | picks OBKS |\n\
+         | CFA % | policy | maps | success rate | planning time (s, measured) | planning time (s, flight) | picks the label | picks ({}) |\n\
          |---|---|---|---|---|---|---|---|\n",
         c.train_maps,
         100.0 * c.train_cfa_range[0],
@@ -170,6 +177,8 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
         },
         result.feature_names.len(),
         c.hidden,
+        result.checkers.len(),
+        labels,
         match c.trainer {
             SelectTrainer::Gradient(_) => "gradient",
             SelectTrainer::Cem(_) => "cem",
@@ -179,16 +188,16 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
         result.majority_class.name().to_uppercase(),
         100.0 * result.majority_test_accuracy,
         100.0 * result.train_accuracy,
-        result.train_label_counts[0],
-        result.train_label_counts[1],
-        result.test_label_counts[0],
-        result.test_label_counts[1],
+        labels,
+        slash(&result.train_label_counts),
+        slash(&result.test_label_counts),
         flight_note(&c.planner.costs),
         c.planner.cost_model.name(),
+        labels,
     );
     for r in result.rows.iter().chain(&result.overall) {
         md += &format!(
-            "| {} | {} | {} | {:.2} ± {:.2} | {} ± {} | {} ± {} | {:.2} | {:.2} |\n",
+            "| {} | {} | {} | {:.2} ± {:.2} | {} ± {} | {} ± {} | {:.2} | {} |\n",
             r.cfa
                 .map(|c| format!("{:.0}", 100.0 * c))
                 .unwrap_or_else(|| "all".into()),
@@ -201,7 +210,12 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
             fmt(r.mean_flight_time_s, 2),
             fmt(r.flight_time_ci95, 2),
             r.accuracy,
-            r.obks_fraction,
+            slash(
+                &r.pick_fractions
+                    .iter()
+                    .map(|f| format!("{f:.2}"))
+                    .collect::<Vec<_>>()
+            ),
         );
     }
     md += &select_verdict(result);
@@ -222,7 +236,13 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
         &caaps_core::ModelMeta {
             env_id: Some("rover-checker-select".into()),
             name: Some(format!("rover selector {:?}", c.hidden)),
-            candidates: Some(CHECKERS.iter().map(|k| k.name().to_string()).collect()),
+            candidates: Some(
+                result
+                    .checkers
+                    .iter()
+                    .map(|k| k.name().to_string())
+                    .collect(),
+            ),
             extra,
             ..Default::default()
         },
@@ -257,33 +277,92 @@ fn fmt(v: f64, p: usize) -> String {
     }
 }
 
+/// `items` joined by `" / "`.
+fn slash<T: std::fmt::Display>(items: &[T]) -> String {
+    items
+        .iter()
+        .map(|x| x.to_string())
+        .collect::<Vec<_>>()
+        .join(" / ")
+}
+
 /// The selector against the fixed checkers under the flight model, as the
 /// report's closing lines: its planning time over every level against
-/// always-OBKS (the fixed checker that succeeds most), against always-ACE
-/// at each level where ACE succeeds as often as OBKS, and its success rate.
+/// always-OBKS (the thesis' checker that succeeds most) and every other
+/// fixed checker, against the fastest fixed checker that succeeds as often
+/// as always-OBKS, against always-ACE at each level where ACE succeeds as
+/// often as OBKS, and its success rate.
 fn select_verdict(result: &SelectResults) -> String {
     let find = |rows: &[super::SelectRow], cfa: Option<f64>, p: SelectPolicy| {
         rows.iter().find(|r| r.cfa == cfa && r.policy == p).cloned()
     };
-    let (Some(sel), Some(obks), Some(ace)) = (
+    let (Some(sel), Some(obks)) = (
         find(&result.overall, None, SelectPolicy::Selector),
-        find(&result.overall, None, SelectPolicy::AlwaysObks),
-        find(&result.overall, None, SelectPolicy::AlwaysAce),
+        find(
+            &result.overall,
+            None,
+            SelectPolicy::Always(CheckerKind::Obks),
+        ),
     ) else {
         return String::new();
     };
+    let pct = |a: f64, b: f64| 100.0 * (a / b - 1.0);
     let mut md = format!(
         "\nUnder the flight model, over every level: the selector plans in {:.2} s against {:.2} s \
-         for always-OBKS ({:+.1} %) and {:.2} s for always-ACE, succeeding on {:.2} of the maps \
-         against {:.2} and {:.2}.\n",
+         for always-OBKS ({:+.1} %), succeeding on {:.2} of the maps against {:.2}",
         sel.mean_flight_time_s,
         obks.mean_flight_time_s,
-        100.0 * (sel.mean_flight_time_s / obks.mean_flight_time_s - 1.0),
-        ace.mean_flight_time_s,
+        pct(sel.mean_flight_time_s, obks.mean_flight_time_s),
         sel.success_rate,
         obks.success_rate,
-        ace.success_rate,
     );
+    let fixed: Vec<super::SelectRow> = crate::select::CHECKERS
+        .iter()
+        .filter_map(|&k| find(&result.overall, None, SelectPolicy::Always(k)))
+        .collect();
+    for r in fixed.iter().filter(|r| r.policy != obks.policy) {
+        md += &format!(
+            "; {} plans in {:.2} s ({:+.1} % against always-OBKS), succeeding on {:.2}",
+            r.policy.name(),
+            r.mean_flight_time_s,
+            pct(r.mean_flight_time_s, obks.mean_flight_time_s),
+            r.success_rate,
+        );
+    }
+    md += ".\n";
+    if !result.paired.is_empty() {
+        md += &format!(
+            "Paired over the {} held-out maps (selector's pick minus the fixed checker, flight model, \
+             mean ± 95 % interval): {}.\n",
+            result.test_label_counts.iter().sum::<usize>(),
+            result
+                .paired
+                .iter()
+                .map(|p| format!(
+                    "against always-{} {:+.2} ± {:.2} s ({:+.1} %)",
+                    p.against.label(),
+                    p.mean_diff_s,
+                    p.ci95_s,
+                    100.0 * p.relative
+                ))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    if let Some(best) = fixed
+        .iter()
+        .filter(|r| r.success_rate >= obks.success_rate)
+        .min_by(|a, b| a.mean_flight_time_s.total_cmp(&b.mean_flight_time_s))
+    {
+        md += &format!(
+            "Against the fastest fixed checker that succeeds as often as always-OBKS ({}): \
+             {:.2} s against {:.2} s ({:+.1} %).\n",
+            best.policy.name(),
+            sel.mean_flight_time_s,
+            best.mean_flight_time_s,
+            pct(sel.mean_flight_time_s, best.mean_flight_time_s),
+        );
+    }
     let mut levels = Vec::new();
     for r in &result.rows {
         let Some(cfa) = r.cfa else { continue };
@@ -291,8 +370,16 @@ fn select_verdict(result: &SelectResults) -> String {
             continue;
         }
         let (Some(a), Some(o)) = (
-            find(&result.rows, Some(cfa), SelectPolicy::AlwaysAce),
-            find(&result.rows, Some(cfa), SelectPolicy::AlwaysObks),
+            find(
+                &result.rows,
+                Some(cfa),
+                SelectPolicy::Always(CheckerKind::Ace),
+            ),
+            find(
+                &result.rows,
+                Some(cfa),
+                SelectPolicy::Always(CheckerKind::Obks),
+            ),
         ) else {
             continue;
         };

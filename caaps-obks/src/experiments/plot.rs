@@ -18,7 +18,7 @@ use crate::error::{ObksError, Result};
 pub(super) fn placement_figure(result: &PlacementResult, dir: &Path) -> Result<Vec<PathBuf>> {
     let keys: Vec<(CheckerKind, String)> = [CheckerKind::Ace, CheckerKind::Obks]
         .iter()
-        .map(|&k| (k, k.name().to_uppercase()))
+        .map(|&k| (k, k.label().to_string()))
         .collect();
     let series = |f: &dyn Fn(&PlacementRow) -> f64| {
         cfa_lines(&result.rows, &keys, |r| r.checker, |r| r.cfa, f)
@@ -51,7 +51,7 @@ pub(super) fn traverse_figure(result: &TraverseResult, dir: &Path) -> Result<Vec
         .config
         .checkers
         .iter()
-        .map(|&k| (k, k.name().to_uppercase()))
+        .map(|&k| (k, k.label().to_string()))
         .collect();
     let series = |f: &dyn Fn(&TraverseRow) -> f64| {
         cfa_lines(&result.rows, &keys, |r| r.checker, |r| r.cfa, f)
@@ -84,14 +84,11 @@ pub(super) fn traverse_figure(result: &TraverseResult, dir: &Path) -> Result<Vec
 /// Fig. 4.3 (success, measured and flight-model planning time per policy) as
 /// `fig4_3.svg` and `fig4_3.png` in `dir`; returns the two paths.
 pub(super) fn select_figure(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> {
-    let keys: Vec<(SelectPolicy, String)> = [
-        SelectPolicy::AlwaysAce,
-        SelectPolicy::AlwaysObks,
-        SelectPolicy::Selector,
-    ]
-    .iter()
-    .map(|&p| (p, p.name().to_string()))
-    .collect();
+    let keys: Vec<(SelectPolicy, String)> = SelectPolicy::all(&result.checkers)
+        .into_iter()
+        .filter(|p| *p != SelectPolicy::Oracle)
+        .map(|p| (p, p.name()))
+        .collect();
     let series = |f: &dyn Fn(&SelectRow) -> f64| {
         cfa_lines(
             &result.rows,

@@ -1,9 +1,10 @@
 //! The learned checker selector experiment (thesis Fig. 4.3): training
 //! maps with CFA drawn uniformly from a range and held-out maps per CFA
-//! level, both checkers driven over each (`select_map`), the label the
-//! better of the two; the selector ([`crate::select::train_selector`]) is
-//! trained on the training maps' [`SelectorFeatures`] and scored on the
-//! held-out ones against always-ACE, always-OBKS and the oracle.
+//! level, every checker driven over each (`select_map`), the label the
+//! best of the selector's (`select.checkers`); the selector
+//! ([`crate::select::train_selector`]) is trained on the training maps'
+//! [`SelectorFeatures`] and scored on the held-out ones against each fixed
+//! checker and the oracle.
 
 use std::time::Instant;
 
@@ -12,12 +13,14 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use super::{Progress, TraverseRun, checker_for, clear_start, protocol};
-use crate::config::{CheckerKind, CostModelKind, SelectConfig, TerrainConfig, TimeBasis};
+use crate::config::{
+    CheckerKind, CostModelKind, RegretRule, SelectConfig, TerrainConfig, TimeBasis,
+};
 use crate::error::{ObksError, Result};
 use crate::planner::Planner;
 use crate::select::{
-    CHECKERS, FEATURE_NAMES, SelectorFeatures, accuracy, checker_index, predict, selector_features,
-    thread_count, train_selector,
+    CHECKERS, FEATURE_NAMES, SelectorFeatures, accuracy, predict, selector_features, thread_count,
+    train_selector,
 };
 use crate::terrain::Terrain;
 
@@ -36,8 +39,8 @@ pub enum Split {
     Test,
 }
 
-/// One map of the selector experiment: its features, both checkers'
-/// traversals, the label and the trained selector's pick.
+/// One map of the selector experiment: its features, every checker's
+/// traversal, the label and the trained selector's pick.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SelectMapRecord {
     /// Train or test.
@@ -48,20 +51,29 @@ pub struct SelectMapRecord {
     pub seed: u64,
     /// The selector's input.
     pub features: SelectorFeatures,
-    /// One traversal per checker, in [`CHECKERS`] order.
+    /// One traversal per checker: the selector's (`select.checkers`, in
+    /// order), then every other fixed checker of [`crate::select::CHECKERS`]
+    /// (reported beside them, never picked).
     pub runs: Vec<TraverseRun>,
-    /// Modeled planning time (s) per checker, in [`CHECKERS`] order.
+    /// Modeled planning time (s) per run, in `runs` order.
     pub modeled_time_s: Vec<f64>,
-    /// The label: the checker that succeeds, then the faster (by
-    /// `time_basis`).
+    /// The label: the selector's checker that succeeds, then the faster
+    /// (by `time_basis`).
     pub best: CheckerKind,
     /// The trained selector's pick.
     pub chosen: CheckerKind,
 }
 
 impl SelectMapRecord {
+    /// Position of `k` among the map's runs (`select.checkers` order).
+    fn index(&self, k: CheckerKind) -> usize {
+        self.runs
+            .iter()
+            .position(|r| r.checker == k)
+            .expect("every pick is one of the map's checkers")
+    }
     fn run(&self, k: CheckerKind) -> &TraverseRun {
-        &self.runs[checker_index(k)]
+        &self.runs[self.index(k)]
     }
 }
 
@@ -69,39 +81,38 @@ impl SelectMapRecord {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SelectPolicy {
-    /// ACE on every map.
-    AlwaysAce,
-    /// OBKS on every map.
-    AlwaysObks,
+    /// The same checker on every map.
+    Always(CheckerKind),
     /// The learned selector's pick.
     Selector,
-    /// The label (the best checker, known only in hindsight).
+    /// The label (the best of the selector's checkers, known only in
+    /// hindsight).
     Oracle,
 }
 
 impl SelectPolicy {
-    /// All four, in table order.
-    pub const ALL: [SelectPolicy; 4] = [
-        SelectPolicy::AlwaysAce,
-        SelectPolicy::AlwaysObks,
-        SelectPolicy::Selector,
-        SelectPolicy::Oracle,
-    ];
+    /// Every policy over `checkers`, in table order: each of them fixed,
+    /// the selector, the oracle.
+    pub fn all(checkers: &[CheckerKind]) -> Vec<SelectPolicy> {
+        checkers
+            .iter()
+            .map(|&k| SelectPolicy::Always(k))
+            .chain([SelectPolicy::Selector, SelectPolicy::Oracle])
+            .collect()
+    }
 
-    /// Short name.
-    pub fn name(self) -> &'static str {
+    /// Short name (`"always ACE"`, `"selector"`).
+    pub fn name(self) -> String {
         match self {
-            SelectPolicy::AlwaysAce => "always ACE",
-            SelectPolicy::AlwaysObks => "always OBKS",
-            SelectPolicy::Selector => "selector",
-            SelectPolicy::Oracle => "oracle",
+            SelectPolicy::Always(k) => format!("always {}", k.label()),
+            SelectPolicy::Selector => "selector".into(),
+            SelectPolicy::Oracle => "oracle".into(),
         }
     }
 
     fn pick(self, m: &SelectMapRecord) -> CheckerKind {
         match self {
-            SelectPolicy::AlwaysAce => CheckerKind::Ace,
-            SelectPolicy::AlwaysObks => CheckerKind::Obks,
+            SelectPolicy::Always(k) => k,
             SelectPolicy::Selector => m.chosen,
             SelectPolicy::Oracle => m.best,
         }
@@ -137,8 +148,24 @@ pub struct SelectRow {
     pub flight_time_ci95: f64,
     /// Fraction of maps on which this policy picks the label.
     pub accuracy: f64,
-    /// Fraction of maps on which it picks OBKS.
-    pub obks_fraction: f64,
+    /// Fraction of maps on which it picks each checker, in
+    /// `select.checkers` order.
+    pub pick_fractions: Vec<f64>,
+}
+
+/// The selector against one fixed checker on the same held-out maps, under
+/// the flight model: the per-map difference of planning times, paired.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PairedDiff {
+    /// The fixed checker.
+    pub against: CheckerKind,
+    /// Mean over the held-out maps of (selector's pick - `against`) flight
+    /// planning time (s).
+    pub mean_diff_s: f64,
+    /// Half-width of its Student-t 95 % interval over the maps.
+    pub ci95_s: f64,
+    /// `mean_diff_s` over `against`'s mean flight time.
+    pub relative: f64,
 }
 
 /// Result of [`run_select`].
@@ -148,7 +175,9 @@ pub struct SelectResults {
     pub config: SelectConfig,
     /// Names of the selector's inputs.
     pub feature_names: Vec<String>,
-    /// The trained selector (scores for ACE, OBKS), with its normaliser.
+    /// The checkers chosen among, in the selector's output order.
+    pub checkers: Vec<CheckerKind>,
+    /// The trained selector (a score per checker), with its normaliser.
     pub selector: MlpSelector,
     /// Accuracy on the training maps.
     pub train_accuracy: f64,
@@ -162,7 +191,7 @@ pub struct SelectResults {
     /// Held-out maps on which the pick reaches the goal whenever some
     /// checker does (success-prediction accuracy).
     pub test_success_accuracy: f64,
-    /// Labels per checker on the training maps, in [`CHECKERS`] order.
+    /// Labels per checker on the training maps, in `checkers` order.
     pub train_label_counts: Vec<usize>,
     /// Labels per checker on the held-out maps.
     pub test_label_counts: Vec<usize>,
@@ -170,6 +199,9 @@ pub struct SelectResults {
     pub rows: Vec<SelectRow>,
     /// Held-out table over every level together, per policy.
     pub overall: Vec<SelectRow>,
+    /// The selector against each fixed checker over every held-out map,
+    /// paired, under the flight model.
+    pub paired: Vec<PairedDiff>,
     /// Every map.
     pub maps: Vec<SelectMapRecord>,
     /// Wall time of the training step alone (s).
@@ -182,7 +214,14 @@ struct MapJob {
     seed: u64,
 }
 
-/// Generate one map, drive both checkers over it, label it.
+/// The checkers every map is driven with: `arms` (the selector's, in
+/// order), then the other fixed checkers of [`CHECKERS`].
+fn driven(arms: &[CheckerKind]) -> Vec<CheckerKind> {
+    let rest = CHECKERS.iter().filter(|k| !arms.contains(k));
+    arms.iter().chain(rest).copied().collect()
+}
+
+/// Generate one map, drive every checker over it, label it.
 fn select_map(cfg: &SelectConfig, planner: &Planner, job: &MapJob) -> Result<SelectMapRecord> {
     let (start, goal) = protocol(&cfg.terrain, &cfg.planner)?;
     let tcfg = TerrainConfig {
@@ -200,7 +239,8 @@ fn select_map(cfg: &SelectConfig, planner: &Planner, job: &MapJob) -> Result<Sel
     );
     let mut runs = Vec::new();
     let mut modeled = Vec::new();
-    for kind in CHECKERS {
+    let k = cfg.checkers.len();
+    for kind in driven(&cfg.checkers) {
         let mut checker = checker_for(kind, &cfg.rover)?;
         let out = planner.traverse(&terrain, checker.as_mut(), start, goal)?;
         let run = TraverseRun::from_outcome(kind, out, &cfg.planner.costs);
@@ -214,14 +254,17 @@ fn select_map(cfg: &SelectConfig, planner: &Planner, job: &MapJob) -> Result<Sel
         TimeBasis::Modeled => modeled[i],
         TimeBasis::Measured => runs[i].planning_time_s,
     };
-    // Success first, then time; exact ties go to ACE (the cheaper check).
-    let (a, o) = (&runs[0], &runs[1]);
-    let obks_better = (o.success && !a.success) || (o.success == a.success && time(1) < time(0));
-    let best = if obks_better {
-        CheckerKind::Obks
-    } else {
-        CheckerKind::Ace
-    };
+    // Over the selector's checkers: success first, then time; exact ties
+    // go to the earlier checker.
+    let mut b = 0;
+    for i in 1..k {
+        if (runs[i].success && !runs[b].success)
+            || (runs[i].success == runs[b].success && time(i) < time(b))
+        {
+            b = i;
+        }
+    }
+    let best = cfg.checkers[b];
     Ok(SelectMapRecord {
         split: job.split,
         cfa: job.cfa,
@@ -304,9 +347,10 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
     let xy = |split: Split| -> (Vec<Vec<f64>>, Vec<usize>) {
         maps.iter()
             .filter(|m| m.split == split)
-            .map(|m| (m.features.to_vec(), checker_index(m.best)))
+            .map(|m| (m.features.to_vec(), m.index(m.best)))
             .unzip()
     };
+    let k = cfg.checkers.len();
     let (xtr, ytr) = xy(Split::Train);
     let (xte, yte) = xy(Split::Test);
     // The training target follows the cost model: with `cost_weighted`, a
@@ -316,7 +360,7 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
     let train_maps: Vec<&SelectMapRecord> =
         maps.iter().filter(|m| m.split == Split::Train).collect();
     let (xfit, yfit) = if cfg.cost_weighted {
-        let reps = cost_weights(&train_maps);
+        let reps = cost_weights(&train_maps, k, cfg.regret);
         let mut x = Vec::new();
         let mut y = Vec::new();
         for ((row, &label), &r) in xtr.iter().zip(&ytr).zip(&reps) {
@@ -333,6 +377,7 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
     let selector = train_selector(
         &xfit,
         &yfit,
+        k,
         &cfg.hidden,
         &cfg.trainer,
         caaps_core::derive_seed(cfg.seed, STREAM_SELECTOR, 0),
@@ -346,21 +391,24 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
     });
     for m in maps.iter_mut() {
         let p = predict(&selector, &[m.features.to_vec()])[0];
-        m.chosen = CHECKERS[p];
+        m.chosen = cfg.checkers[p];
     }
     let counts = |y: &[usize]| -> Vec<usize> {
-        (0..CHECKERS.len())
+        (0..k)
             .map(|k| y.iter().filter(|&&l| l == k).count())
             .collect()
     };
     let train_label_counts = counts(&ytr);
     let test_label_counts = counts(&yte);
-    // Majority label; a tie goes to ACE.
-    let majority = if train_label_counts[1] > train_label_counts[0] {
-        1
-    } else {
-        0
-    };
+    // Majority label; a tie goes to the earlier checker.
+    let majority = (0..k).fold(0, |b, i| {
+        if train_label_counts[i] > train_label_counts[b] {
+            i
+        } else {
+            b
+        }
+    });
+    let policies = SelectPolicy::all(&CHECKERS);
     let frac = |n: usize, d: usize| n as f64 / d.max(1) as f64;
     let test: Vec<&SelectMapRecord> = maps.iter().filter(|m| m.split == Split::Test).collect();
     let test_success_accuracy = frac(
@@ -372,27 +420,51 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
     let mut rows = Vec::new();
     for &cfa in &cfg.test_cfas {
         let at: Vec<&SelectMapRecord> = test.iter().copied().filter(|m| m.cfa == cfa).collect();
-        for policy in SelectPolicy::ALL {
-            rows.push(policy_row(Some(cfa), policy, &at));
+        for &policy in &policies {
+            rows.push(policy_row(Some(cfa), policy, &cfg.checkers, &at));
         }
     }
-    let overall = SelectPolicy::ALL
+    let overall = policies
         .iter()
-        .map(|&p| policy_row(None, p, &test))
+        .map(|&p| policy_row(None, p, &cfg.checkers, &test))
+        .collect();
+    let paired = CHECKERS
+        .iter()
+        .map(|&k| {
+            let d: Vec<f64> = test
+                .iter()
+                .map(|m| m.run(m.chosen).flight_time_s - m.run(k).flight_time_s)
+                .collect();
+            let base = Summary::of(
+                &test
+                    .iter()
+                    .map(|m| m.run(k).flight_time_s)
+                    .collect::<Vec<_>>(),
+            );
+            let s = Summary::of(&d);
+            PairedDiff {
+                against: k,
+                mean_diff_s: s.mean,
+                ci95_s: s.ci95,
+                relative: s.mean / base.mean,
+            }
+        })
         .collect();
     Ok(SelectResults {
         config: cfg.clone(),
         feature_names: FEATURE_NAMES.iter().map(|s| s.to_string()).collect(),
         train_accuracy: accuracy(&selector, &xtr, &ytr),
         test_accuracy: accuracy(&selector, &xte, &yte),
-        majority_class: CHECKERS[majority],
+        majority_class: cfg.checkers[majority],
         majority_test_accuracy: frac(yte.iter().filter(|&&l| l == majority).count(), yte.len()),
         test_success_accuracy,
         train_label_counts,
         test_label_counts,
+        checkers: cfg.checkers.clone(),
         selector,
         rows,
         overall,
+        paired,
         maps,
         train_time_s,
     })
@@ -402,15 +474,39 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
 pub const MAX_COST_WEIGHT: usize = 9;
 
 /// Copies of each training map under `cost_weighted`: `1 + round(4 r /
-/// mean r)`, at most [`MAX_COST_WEIGHT`], with `r` the regret of the wrong
-/// pick (the modeled time difference of the two checkers; the largest
-/// weight where only one checker reaches the goal).
-fn cost_weights(maps: &[&SelectMapRecord]) -> Vec<usize> {
+/// mean r)`, at most [`MAX_COST_WEIGHT`], with `r` what a wrong pick costs
+/// by `rule`. [`RegretRule::Worst`]: the largest modeled time of another
+/// checker less the label's (the largest weight where some checker fails
+/// where the label succeeds). [`RegretRule::Cheapest`]: the smallest, over
+/// the checkers that succeed as the label does (the largest weight where
+/// none does). With two checkers both are their time difference, or the
+/// largest weight where only one reaches the goal.
+///
+/// Why the worst wrong pick by default: with the cascade beside
+/// OBKS, the cheapest wrong pick on a map where ACE's false rejections make
+/// it search for a minute is the other of the two, a few hundred
+/// milliseconds away, so the map where picking ACE costs most counted
+/// least (docs/RESULTS.md, "A third checker", has the run that showed it).
+fn cost_weights(maps: &[&SelectMapRecord], arms: usize, rule: RegretRule) -> Vec<usize> {
     let regret: Vec<Option<f64>> = maps
         .iter()
         .map(|m| {
-            (m.runs[0].success == m.runs[1].success)
-                .then(|| (m.modeled_time_s[0] - m.modeled_time_s[1]).abs())
+            let b = m.index(m.best);
+            // The selector's checkers come first in `runs`.
+            let others = (0..arms).filter(|&i| i != b);
+            if rule == RegretRule::Worst
+                && others
+                    .clone()
+                    .any(|i| m.runs[i].success != m.runs[b].success)
+            {
+                return None;
+            }
+            let others = others.filter(|&i| m.runs[i].success == m.runs[b].success);
+            let regrets = others.map(|i| m.modeled_time_s[i] - m.modeled_time_s[b]);
+            match rule {
+                RegretRule::Worst => regrets.max_by(f64::total_cmp),
+                RegretRule::Cheapest => regrets.min_by(f64::total_cmp),
+            }
         })
         .collect();
     let timed: Vec<f64> = regret.iter().flatten().copied().collect();
@@ -430,8 +526,13 @@ fn cost_weights(maps: &[&SelectMapRecord]) -> Vec<usize> {
 }
 
 /// The row of `policy` over the held-out maps `at` (of level `cfa`, or of
-/// every level).
-fn policy_row(cfa: Option<f64>, policy: SelectPolicy, at: &[&SelectMapRecord]) -> SelectRow {
+/// every level) with their `checkers`.
+fn policy_row(
+    cfa: Option<f64>,
+    policy: SelectPolicy,
+    checkers: &[CheckerKind],
+    at: &[&SelectMapRecord],
+) -> SelectRow {
     let frac = |n: usize| n as f64 / at.len().max(1) as f64;
     let picks: Vec<(CheckerKind, &SelectMapRecord)> =
         at.iter().map(|m| (policy.pick(m), *m)).collect();
@@ -449,16 +550,14 @@ fn policy_row(cfa: Option<f64>, policy: SelectPolicy, at: &[&SelectMapRecord]) -
         success_ci95: success.ci95,
         mean_planning_time_s: wall.mean,
         planning_time_ci95: wall.ci95,
-        mean_modeled_time_s: of(&|k, m| m.modeled_time_s[checker_index(k)]).mean,
+        mean_modeled_time_s: of(&|k, m| m.modeled_time_s[m.index(k)]).mean,
         mean_model_time_s: of(&|k, m| m.run(k).model_time_s).mean,
         mean_flight_time_s: flight.mean,
         flight_time_ci95: flight.ci95,
         accuracy: frac(picks.iter().filter(|(k, m)| *k == m.best).count()),
-        obks_fraction: frac(
-            picks
-                .iter()
-                .filter(|(k, _)| *k == CheckerKind::Obks)
-                .count(),
-        ),
+        pick_fractions: checkers
+            .iter()
+            .map(|c| frac(picks.iter().filter(|(k, _)| k == c).count()))
+            .collect(),
     }
 }

@@ -47,7 +47,7 @@ impl Default for TraverseConfig {
             terrain: TerrainConfig::default(),
             rover: RoverConfig::default(),
             planner: PlannerConfig::default(),
-            checkers: vec![CheckerKind::Ace, CheckerKind::Obks],
+            checkers: crate::select::CHECKERS.to_vec(),
         }
     }
 }

@@ -1,6 +1,6 @@
 //! The learned checker selector (thesis Fig. 4.3): map features, labels and
-//! the training of a [`caaps_core::MlpSelector`] that scores the two
-//! checkers (index 0 = ACE, 1 = OBKS) from a map.
+//! the training of a [`caaps_core::MlpSelector`] that scores the checkers
+//! a study chooses among (`select.checkers`, in that order) from a map.
 //!
 //! The thesis trained a 4-layer CNN on the raw 30 m x 30 m height map. Ours
 //! reads [`SelectorFeatures`], a few numbers a rover computes from its map
@@ -31,7 +31,7 @@
 //! let x: Vec<Vec<f64>> = (0..40).map(|i| vec![i as f64 / 40.0]).collect();
 //! let y: Vec<usize> = x.iter().map(|v| (v[0] > 0.5) as usize).collect();
 //! let trainer = SelectTrainer::Gradient(GradientTrainConfig::default());
-//! let sel = train_selector(&x, &y, &[4], &trainer, 1, 1)?;
+//! let sel = train_selector(&x, &y, 2, &[4], &trainer, 1, 1)?;
 //! assert!(accuracy(&sel, &x, &y) > 0.9);
 //! # Ok::<(), caaps_obks::error::ObksError>(())
 //! ```
@@ -52,16 +52,9 @@ mod fit;
 
 pub use fit::{FitSet, SelectorFit, SelectorFitState};
 
-/// The checkers in selector-output order.
-pub const CHECKERS: [CheckerKind; 2] = [CheckerKind::Ace, CheckerKind::Obks];
-
-/// Index of `kind` in the selector's scores.
-pub fn checker_index(kind: CheckerKind) -> usize {
-    match kind {
-        CheckerKind::Ace => 0,
-        CheckerKind::Obks => 1,
-    }
-}
+/// Every fixed checker, in report order: ACE, OBKS, and the ACE>OBKS
+/// cascade.
+pub const CHECKERS: [CheckerKind; 3] = [CheckerKind::Ace, CheckerKind::Obks, CheckerKind::AceObks];
 
 /// Names of the entries of [`SelectorFeatures::to_vec`], in order.
 pub const FEATURE_NAMES: [&str; 16] = [
@@ -363,8 +356,8 @@ pub(crate) fn thread_count(threads: usize) -> usize {
     }
 }
 
-/// Train a selector over `k = 2` checkers on feature rows `x` with labels
-/// `y` (indices into [`CHECKERS`]): hidden widths `hidden`, trainer
+/// Train a selector over `classes` checkers on feature rows `x` with labels
+/// `y` (indices into the study's checker list): hidden widths `hidden`, trainer
 /// `trainer`, seed `seed`; `threads` workers for the CEM evaluator (0 =
 /// one per core). The result carries `x`'s normaliser.
 ///
@@ -377,12 +370,18 @@ pub(crate) fn thread_count(threads: usize) -> usize {
 pub fn train_selector(
     x: &[Vec<f64>],
     y: &[usize],
+    classes: usize,
     hidden: &[usize],
     trainer: &SelectTrainer,
     seed: u64,
     threads: usize,
 ) -> Result<MlpSelector> {
-    let k = CHECKERS.len();
+    let k = classes;
+    if k < 2 {
+        return Err(ObksError::InvalidDataset(format!(
+            "{k} classes: a selector chooses among at least 2"
+        )));
+    }
     let d = check_dataset(x, y, k)?;
     let norm = fit_normalizer(x);
     let mut sel = MlpSelector::with_hidden(d, hidden, k).with_norm(Some(norm.clone()));
