@@ -551,3 +551,23 @@ terrain = { size_x = 10.0, size_y = 8.0, resolution = 0.1 }
         Err(ObksError::UnknownExperiment(_))
     ));
 }
+
+#[test]
+fn every_shipped_rover_config_loads() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/configs/rover");
+    let mut n = 0;
+    for f in std::fs::read_dir(&dir).unwrap() {
+        let p = f.unwrap().path();
+        // ace_before.toml is valid at commit b056ea2 only, as it says.
+        if p.extension().is_some_and(|e| e == "toml") && !p.ends_with("ace_before.toml") {
+            let text = std::fs::read_to_string(&p).unwrap();
+            let c = StudyConfig::from_toml_str(&text, &p.display().to_string())
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            c.select
+                .validate()
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            n += 1;
+        }
+    }
+    assert!(n >= 4, "found only {n} rover configs");
+}
