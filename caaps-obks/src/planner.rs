@@ -63,6 +63,22 @@ impl AceChecker {
     pub fn ace(&self) -> &Ace {
         &self.ace
     }
+
+    /// Prepare the per-map filters of `terrain` if no map is prepared.
+    fn ensure_prepared(&mut self, terrain: &Terrain) -> Result<()> {
+        if self.maps.is_none() {
+            self.prepare(terrain)?;
+        }
+        Ok(())
+    }
+
+    /// ACE's first stage alone ([`Ace::check_square`]); not counted in
+    /// [`SafetyChecker::scans`].
+    pub fn check_square(&mut self, terrain: &Terrain, pose: &PlanarPose) -> Result<Verdict> {
+        self.ensure_prepared(terrain)?;
+        let maps = self.maps.as_ref().expect("prepared above");
+        Ok(self.ace.check_square(terrain, maps, pose)?.verdict)
+    }
 }
 
 impl SafetyChecker for AceChecker {
@@ -78,9 +94,7 @@ impl SafetyChecker for AceChecker {
         self.scans
     }
     fn check(&mut self, terrain: &Terrain, pose: &PlanarPose) -> Result<Verdict> {
-        if self.maps.is_none() {
-            self.prepare(terrain)?;
-        }
+        self.ensure_prepared(terrain)?;
         let maps = self.maps.as_ref().expect("prepared above");
         let rep = self.ace.check(terrain, maps, pose)?;
         self.scans += rep.scanned as usize;
@@ -139,8 +153,7 @@ impl SafetyChecker for ObksChecker {
 /// [`SafetyChecker::scans`] counts the poses handed to OBKS.
 #[derive(Clone, Debug)]
 pub struct AceObksChecker {
-    ace: Ace,
-    maps: Option<AceMaps>,
+    ace: AceChecker,
     obks: ObksChecker,
     fallbacks: usize,
 }
@@ -149,8 +162,7 @@ impl AceObksChecker {
     /// Build from a rover config.
     pub fn new(cfg: &RoverConfig) -> Result<Self> {
         Ok(Self {
-            ace: Ace::new(cfg)?,
-            maps: None,
+            ace: AceChecker::new(cfg)?,
             obks: ObksChecker::new(cfg)?,
             fallbacks: 0,
         })
@@ -162,7 +174,7 @@ impl SafetyChecker for AceObksChecker {
         "ace_obks"
     }
     fn prepare(&mut self, terrain: &Terrain) -> Result<()> {
-        self.maps = Some(self.ace.prepare(terrain));
+        self.ace.prepare(terrain)?;
         self.obks.prepare(terrain)?;
         self.fallbacks = 0;
         Ok(())
@@ -174,12 +186,8 @@ impl SafetyChecker for AceObksChecker {
         self.fallbacks
     }
     fn check(&mut self, terrain: &Terrain, pose: &PlanarPose) -> Result<Verdict> {
-        if self.maps.is_none() {
-            self.prepare(terrain)?;
-        }
-        let maps = self.maps.as_ref().expect("prepared above");
-        match self.ace.check_square(terrain, maps, pose) {
-            Ok(rep) if rep.verdict.safe => return Ok(rep.verdict),
+        match self.ace.check_square(terrain, pose) {
+            Ok(v) if v.safe => return Ok(v),
             Ok(_) | Err(ObksError::OffMap { .. }) => {}
             Err(e) => return Err(e),
         }
