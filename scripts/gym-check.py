@@ -9,6 +9,11 @@ compares the mean undiscounted returns with the study's `report.json`.
 
     usage: scripts/gym-check.py STUDY_DIR [--episodes N] [--seed S]
                                 [--training-seed K] [--json OUT]
+           scripts/gym-check.py --model FILE --env ID [--episodes N] [--seed S]
+
+The second form replays one policy model file alone (a trained candidate
+before its study is evaluated, say) and prints its mean return with the
+95% interval, with nothing to compare against.
 
 Episodes are reset with seeds S, S+1, ..., S+N-1 (default 100 episodes from
 20_000_000, disjoint from the study's own seeds). A row agrees when
@@ -364,7 +369,9 @@ def print_table(rows, cand_names):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("study_dir", type=Path, metavar="STUDY_DIR")
+    ap.add_argument("study_dir", type=Path, metavar="STUDY_DIR", nargs="?")
+    ap.add_argument("--model", type=Path, metavar="FILE", help="replay this policy file alone")
+    ap.add_argument("--env", metavar="ID", help="with --model: its environment id")
     ap.add_argument("--episodes", type=int, default=100, metavar="N", help="episodes per row")
     ap.add_argument("--seed", type=int, default=20_000_000, metavar="S", help="first reset seed")
     ap.add_argument("--training-seed", metavar="K", help="only the folder seed<K> (multi-seed)")
@@ -374,6 +381,20 @@ def main(argv=None):
         ap.error("--episodes must be at least 1")
     log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
     seeds = [a.seed + i for i in range(a.episodes)]
+    if (a.model is None) == (a.study_dir is None):
+        ap.error("give STUDY_DIR, or --model FILE with --env ID")
+    if a.model is not None:
+        if a.env is None:
+            ap.error("--model needs --env ID")
+        try:
+            agent = Agent([Mlp(a.model, "policy")])
+            r = run(make_env(a.env), agent, seeds, 1)
+        except (CheckError, OSError, ValueError) as e:
+            print(f"gym-check: {e}", file=sys.stderr)
+            return 2
+        print(f"{a.model} in gymnasium {a.env}: mean return {r['mean']:.1f} +- {r['ci95']:.1f} "
+              f"(std {r['std']:.1f}, {r['n']} episodes, seeds {a.seed}..{seeds[-1]})")
+        return 0
     try:
         report = json.loads((a.study_dir / "report.json").read_text())
         runs = []
