@@ -84,7 +84,7 @@ pub(super) fn traverse_figure(result: &TraverseResult, dir: &Path) -> Result<Vec
 /// Fig. 4.3 (success, measured and flight-model planning time per policy) as
 /// `fig4_3.svg` and `fig4_3.png` in `dir`; returns the two paths.
 pub(super) fn select_figure(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> {
-    let keys: Vec<(SelectPolicy, String)> = SelectPolicy::all(&result.checkers)
+    let keys: Vec<(SelectPolicy, String)> = SelectPolicy::all(&crate::select::CHECKERS)
         .into_iter()
         .filter(|p| *p != SelectPolicy::Oracle)
         .map(|p| (p, p.name()))
