@@ -34,9 +34,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let terrain = Terrain::generate(&tcfg, cfg.geometry.contact_patch_radius, 5)?;
     let ace = Ace::new(&cfg)?;
     let obks = Obks::new(&cfg)?;
-    let t0 = Instant::now();
-    let maps = ace.prepare(&terrain);
-    let prepare = t0.elapsed().as_secs_f64();
     let mut rng = caaps_core::rng::rng(9);
     let poses: Vec<PlanarPose> = (0..n)
         .map(|_| {
@@ -47,6 +44,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             )
         })
         .collect();
+    // The filters' time in OBKS checks: 15 rounds of one preparation beside
+    // 300 OBKS checks, the median of the rounds' ratios (the machine is
+    // shared; a round's two timings see the same load).
+    let mut ratios = Vec::new();
+    let mut prepares = Vec::new();
+    for r in 0..15 {
+        let t0 = Instant::now();
+        std::hint::black_box(ace.prepare(&terrain));
+        let prepare = t0.elapsed().as_secs_f64();
+        let t0 = Instant::now();
+        for p in poses.iter().cycle().skip(300 * r).take(300) {
+            std::hint::black_box(obks.check(&terrain, p, None)?);
+        }
+        ratios.push(prepare / (t0.elapsed().as_secs_f64() / 300.0));
+        prepares.push(prepare);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (prepare, prepare_checks) = (median(&mut prepares), median(&mut ratios));
+    let maps = ace.prepare(&terrain);
     let (mut t_square, mut n_square, mut t_scan, mut n_scan, mut safe_a) = (0.0, 0, 0.0, 0, 0);
     for p in &poses {
         let t0 = Instant::now();
@@ -71,7 +90,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let scan = t_scan / n_scan.max(1) as f64;
     println!(
         "cfa {:.0} %: ACE square path {:.2} us ({n_square} checks), scanned {:.2} us ({n_scan} checks, extra {:.2} us), {safe_a} safe; \
-         OBKS {:.2} us ({safe_o} safe); ratios to OBKS: square {:.3}, extra scan {:.3}; ACE prepare {:.1} ms",
+         OBKS {:.2} us ({safe_o} safe); ratios to OBKS: square {:.3}, extra scan {:.3}; ACE prepare {:.1} ms, {:.0} OBKS checks (medians of 15 rounds)",
         100.0 * cfa,
         1e6 * square,
         1e6 * scan,
@@ -79,7 +98,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         1e6 * to,
         square / to,
         (scan - square) / to,
-        1e3 * prepare
+        1e3 * prepare,
+        prepare_checks
     );
     Ok(())
 }

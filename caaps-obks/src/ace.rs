@@ -692,14 +692,7 @@ impl Ace {
             .map(|level| {
                 // The coarse lookup snaps to a point up to STRIDE/2 cells away.
                 let wb = self.cells(res, level.cover_radius) + BELLY_STRIDE.div_ceil(2);
-                let bfull = terrain.raw().square_filter(wb, false);
-                let mut belly_max = Vec::with_capacity(bnx * bny);
-                for j in 0..bny {
-                    for i in 0..bnx {
-                        belly_max.push(bfull.get(i * BELLY_STRIDE, j * BELLY_STRIDE));
-                    }
-                }
-                belly_max
+                terrain.raw().square_filter_strided(wb, false, BELLY_STRIDE)
             })
             .collect();
         AceMaps {

@@ -745,10 +745,14 @@ pub const MEASURED_ACE_SCAN_US: f64 = 0.8 * MEASURED_OBKS_CHECK_US;
 /// median `cost_map_time_s` of the default traverse run (0.62 ms;
 /// docs/RESULTS.md, "Rover study").
 pub const MEASURED_COST_MAP_US: f64 = 600.0;
-/// This machine's cost of ACE's filters on a 30 m map (us): the
-/// `ace_speed` example's prepare time (320-400 ms with OBKS at 41-47 us a
-/// check, about 3x its unloaded 13.3 us), scaled to an unloaded machine.
-pub const MEASURED_ACE_PREPARE_US: f64 = 120_000.0;
+/// This machine's cost of ACE's filters on a 30 m map (us). Before the
+/// filters' block scheme (`terrain::sliding`, van Herk / Gil-Werman) it was
+/// 120 ms: the `ace_speed` example's prepare time (320-400 ms with OBKS at
+/// 41-47 us a check, about 3x its unloaded 13.3 us), scaled to an unloaded
+/// machine. The new filters take 0.30 of the old ones' time (medians of 15,
+/// 47-55 ms against 144-203 ms, the two builds run by turns on the loaded
+/// machine; docs/RESULTS.md), so 36 ms.
+pub const MEASURED_ACE_PREPARE_US: f64 = 36_000.0;
 
 impl Default for PlanningCostModel {
     fn default() -> Self {

@@ -286,6 +286,10 @@ pub struct CycleRecord {
     pub candidates_checked: usize,
     /// Pose checks run (after memoisation).
     pub pose_checks: usize,
+    /// Of them, checks that took the checker's costlier path
+    /// ([`SafetyChecker::scans`] over the cycle).
+    #[serde(default)]
+    pub scans: usize,
     /// A path passed.
     pub found: bool,
 }
@@ -481,6 +485,7 @@ impl Planner {
         goal: [f64; 2],
     ) -> Result<(Option<Vec<PlanarPose>>, CycleRecord)> {
         let t0 = Instant::now();
+        let scans0 = checker.scans();
         let n = self.samples_per_arc();
         let cands = self.candidates(pose, goal, costs);
         // Memo of shared prefixes: (heading, c1, sample index) for samples on
@@ -530,6 +535,7 @@ impl Planner {
             time_s: t0.elapsed().as_secs_f64(),
             candidates_checked: tried,
             pose_checks: checks,
+            scans: checker.scans() - scans0,
             found: found.is_some(),
         };
         Ok((found, rec))

@@ -281,18 +281,23 @@ impl HeightMap {
             }
         }
         HeightMap {
+            nx: self.nx,
+            ny: self.ny,
+            resolution: self.resolution,
             data: out,
-            ..self.clone()
         }
     }
 
     /// 1-D max (or min) over `[ix - w, ix + w]` along each row.
     fn row_window(&self, w: usize, min: bool) -> Vec<f64> {
         let mut out = vec![0.0; self.data.len()];
-        for iy in 0..self.ny {
-            let row = &self.data[iy * self.nx..(iy + 1) * self.nx];
-            let dst = &mut out[iy * self.nx..(iy + 1) * self.nx];
-            sliding(row, dst, w, min);
+        let mut scratch = Vec::new();
+        for (row, dst) in self
+            .data
+            .chunks_exact(self.nx)
+            .zip(out.chunks_exact_mut(self.nx))
+        {
+            sliding(row, dst, w, min, &mut scratch);
         }
         out
     }
@@ -300,23 +305,46 @@ impl HeightMap {
     /// Max (or min) over the square `[ix - w, ix + w] x [iy - w, iy + w]`,
     /// clipped at the edges.
     pub fn square_filter(&self, w: usize, min: bool) -> HeightMap {
-        let rows = self.row_window(w, min);
-        let mut out = vec![0.0; rows.len()];
-        let mut col = vec![0.0; self.ny];
-        let mut dst = vec![0.0; self.ny];
-        for ix in 0..self.nx {
-            for iy in 0..self.ny {
-                col[iy] = rows[iy * self.nx + ix];
-            }
-            sliding(&col, &mut dst, w, min);
-            for iy in 0..self.ny {
-                out[iy * self.nx + ix] = dst[iy];
-            }
-        }
         HeightMap {
-            data: out,
-            ..self.clone()
+            nx: self.nx,
+            ny: self.ny,
+            resolution: self.resolution,
+            data: self.square_filter_strided(w, min, 1),
         }
+    }
+
+    /// [`square_filter`](Self::square_filter) at the cells whose indices
+    /// are both multiples of `stride` (> 0), row-major over that coarse
+    /// grid of `(nx - 1) / stride + 1` by `(ny - 1) / stride + 1` points:
+    /// the vertical pass runs on those columns only.
+    pub fn square_filter_strided(&self, w: usize, min: bool, stride: usize) -> Vec<f64> {
+        assert!(stride > 0, "stride must be positive");
+        let rows = self.row_window(w, min);
+        let (nx, ny) = (self.nx, self.ny);
+        let (bnx, bny) = ((nx - 1) / stride + 1, (ny - 1) / stride + 1);
+        let mut out = vec![0.0; bnx * bny];
+        // Columns are gathered eight at a time, so that each row's read
+        // brings one cache line, not one per column.
+        const LANES: usize = 8;
+        let mut cols = vec![0.0; LANES * ny];
+        let mut dst = vec![0.0; ny];
+        let mut scratch = Vec::new();
+        let coarse: Vec<usize> = (0..bnx).collect();
+        for group in coarse.chunks(LANES) {
+            for iy in 0..ny {
+                let row = &rows[iy * nx..(iy + 1) * nx];
+                for (l, &bx) in group.iter().enumerate() {
+                    cols[l * ny + iy] = row[bx * stride];
+                }
+            }
+            for (l, &bx) in group.iter().enumerate() {
+                sliding(&cols[l * ny..(l + 1) * ny], &mut dst, w, min, &mut scratch);
+                for by in 0..bny {
+                    out[by * bnx + bx] = dst[by * stride];
+                }
+            }
+        }
+        out
     }
 
     /// Value of the cell nearest `(x, y)`, clamped to the map.
@@ -337,35 +365,72 @@ impl HeightMap {
     }
 }
 
-/// Sliding-window max/min with half-width `w` (monotone deque, O(n)).
-fn sliding(src: &[f64], dst: &mut [f64], w: usize, min: bool) {
+/// Sliding-window max (or min) of half-width `w` along `src`, clipped at
+/// the ends, into `dst`; `scratch` is reused between calls. Van Herk and
+/// Gil-Werman's scheme: the array, padded by `w` on each side, is cut into
+/// blocks of the window's length; a running max from each block's start and
+/// one from its end give any window as the larger of two values, three
+/// comparisons an element whatever `w`.
+fn sliding(src: &[f64], dst: &mut [f64], w: usize, min: bool, scratch: &mut Vec<f64>) {
+    // Plain comparisons (one instruction each), not `f64::max`'s NaN
+    // handling: heights are finite (`HeightMap::new` checks).
+    if min {
+        let op = |a: f64, b: f64| if b < a { b } else { a };
+        slide_with(src, dst, w, f64::INFINITY, op, scratch);
+    } else {
+        let op = |a: f64, b: f64| if b > a { b } else { a };
+        slide_with(src, dst, w, f64::NEG_INFINITY, op, scratch);
+    }
+}
+
+#[inline(always)]
+fn slide_with(
+    src: &[f64],
+    dst: &mut [f64],
+    w: usize,
+    pad: f64,
+    op: impl Fn(f64, f64) -> f64 + Copy,
+    scratch: &mut Vec<f64>,
+) {
     let n = src.len();
-    let better = |a: f64, b: f64| if min { a <= b } else { a >= b };
-    let mut dq: std::collections::VecDeque<usize> =
-        std::collections::VecDeque::with_capacity(2 * w + 2);
-    let mut next = 0;
-    for i in 0..n {
-        let hi = (i + w).min(n - 1);
-        while next <= hi {
-            while let Some(&b) = dq.back() {
-                if better(src[next], src[b]) {
-                    dq.pop_back();
-                } else {
-                    break;
-                }
-            }
-            dq.push_back(next);
-            next += 1;
+    debug_assert_eq!(dst.len(), n);
+    if n == 0 {
+        return;
+    }
+    // A window wider than the array covers all of it wherever it sits.
+    let w = w.min(n - 1);
+    if w == 0 {
+        dst.copy_from_slice(src);
+        return;
+    }
+    let k = 2 * w + 1;
+    let len = (n + 2 * w).div_ceil(k) * k;
+    // Every element of the three buffers is written below: no clearing.
+    scratch.resize(3 * len, pad);
+    let (ext, rest) = scratch[..3 * len].split_at_mut(len);
+    let (g, h) = rest.split_at_mut(len);
+    ext[..w].fill(pad);
+    ext[w..w + n].copy_from_slice(src);
+    ext[w + n..].fill(pad);
+    for ((e, g), h) in ext
+        .chunks_exact(k)
+        .zip(g.chunks_exact_mut(k))
+        .zip(h.chunks_exact_mut(k))
+    {
+        let mut acc = pad;
+        for (&v, g) in e.iter().zip(g.iter_mut()) {
+            acc = op(acc, v);
+            *g = acc;
         }
-        let lo = i.saturating_sub(w);
-        while let Some(&f) = dq.front() {
-            if f < lo {
-                dq.pop_front();
-            } else {
-                break;
-            }
+        let mut acc = pad;
+        for (&v, h) in e.iter().zip(h.iter_mut()).rev() {
+            acc = op(acc, v);
+            *h = acc;
         }
-        dst[i] = src[*dq.front().expect("window is never empty")];
+    }
+    // The window of dst[i] is ext[i ..= i + 2w].
+    for ((d, &a), &b) in dst.iter_mut().zip(&h[..n]).zip(&g[k - 1..k - 1 + n]) {
+        *d = op(a, b);
     }
 }
 
@@ -632,6 +697,26 @@ mod tests {
         assert!(matches!(e, ObksError::NonFiniteHeight { ix: 2, iy: 1, .. }));
     }
 
+    proptest::proptest! {
+        /// The block scheme gives every clipped window's max and min, for
+        /// any length and any half-width (wider than the array included).
+        #[test]
+        fn sliding_windows_match_brute_force(
+            src in proptest::collection::vec(-5.0f64..5.0, 1..60),
+            w in 0usize..70,
+        ) {
+            let n = src.len();
+            let (mut hi, mut lo, mut scratch) = (vec![0.0; n], vec![0.0; n], Vec::new());
+            sliding(&src, &mut hi, w, false, &mut scratch);
+            sliding(&src, &mut lo, w, true, &mut scratch);
+            for i in 0..n {
+                let win = &src[i.saturating_sub(w)..=(i + w).min(n - 1)];
+                proptest::prop_assert_eq!(hi[i], win.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+                proptest::prop_assert_eq!(lo[i], win.iter().copied().fold(f64::INFINITY, f64::min));
+            }
+        }
+    }
+
     #[test]
     fn dilation_and_square_filters_agree_with_brute_force() {
         let cfg = TerrainConfig {
@@ -659,6 +744,15 @@ mod tests {
                 }
                 assert_eq!(sq.get(ix, iy), b);
                 assert_eq!(sqmin.get(ix, iy), a);
+            }
+        }
+        // The strided filter is the full one at the coarse grid's points.
+        for stride in [1, 3, 4] {
+            let coarse = raw.square_filter_strided(3, false, stride);
+            let bnx = (nx - 1) / stride + 1;
+            assert_eq!(coarse.len(), bnx * ((ny - 1) / stride + 1));
+            for (k, &v) in coarse.iter().enumerate() {
+                assert_eq!(v, sq.get((k % bnx) * stride, (k / bnx) * stride));
             }
         }
     }

@@ -46,7 +46,7 @@ pub use placement::{
 };
 pub use select::{
     MAX_COST_WEIGHT, PairedDiff, SelectMapRecord, SelectPolicy, SelectResults, SelectRow, Split,
-    run_select,
+    run_select, select_terrain, test_map_seed,
 };
 pub use traverse::{
     TraverseConfig, TraverseMapRecord, TraverseResult, TraverseRow, TraverseRun, run_traverse,

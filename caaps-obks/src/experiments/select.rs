@@ -18,6 +18,7 @@ use crate::config::{
 };
 use crate::error::{ObksError, Result};
 use crate::planner::Planner;
+use crate::rover::PlanarPose;
 use crate::select::{
     CHECKERS, FEATURE_NAMES, SelectorFeatures, accuracy, predict, selector_features, thread_count,
     train_selector,
@@ -221,15 +222,32 @@ fn driven(arms: &[CheckerKind]) -> Vec<CheckerKind> {
     arms.iter().chain(rest).copied().collect()
 }
 
-/// Generate one map, drive every checker over it, label it.
-fn select_map(cfg: &SelectConfig, planner: &Planner, job: &MapJob) -> Result<SelectMapRecord> {
+/// The seed of held-out map `map` at `cfg.test_cfas[cfa_index]`.
+pub fn test_map_seed(cfg: &SelectConfig, cfa_index: usize, map: usize) -> u64 {
+    caaps_core::derive_seed(cfg.seed, STREAM_TEST + cfa_index as u64, map as u64)
+}
+
+/// A map of the selector experiment at `cfa` from map seed `seed` (a
+/// [`test_map_seed`], say), as every checker drives it: the terrain with
+/// its start levelled, the start pose and the goal.
+pub fn select_terrain(
+    cfg: &SelectConfig,
+    cfa: f64,
+    seed: u64,
+) -> Result<(Terrain, PlanarPose, [f64; 2])> {
     let (start, goal) = protocol(&cfg.terrain, &cfg.planner)?;
     let tcfg = TerrainConfig {
-        cfa: job.cfa,
+        cfa,
         ..cfg.terrain.clone()
     };
-    let mut terrain = Terrain::generate(&tcfg, cfg.rover.geometry.contact_patch_radius, job.seed)?;
+    let mut terrain = Terrain::generate(&tcfg, cfg.rover.geometry.contact_patch_radius, seed)?;
     clear_start(&mut terrain, &start);
+    Ok((terrain, start, goal))
+}
+
+/// Generate one map, drive every checker over it, label it.
+fn select_map(cfg: &SelectConfig, planner: &Planner, job: &MapJob) -> Result<SelectMapRecord> {
+    let (terrain, start, goal) = select_terrain(cfg, job.cfa, job.seed)?;
     let features = selector_features(
         &terrain,
         &start,
@@ -304,7 +322,7 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
             jobs.push(MapJob {
                 split: Split::Test,
                 cfa,
-                seed: caaps_core::derive_seed(cfg.seed, STREAM_TEST + ci as u64, m as u64),
+                seed: test_map_seed(cfg, ci, m),
             });
         }
     }
