@@ -684,6 +684,24 @@ pub enum RegretRule {
     Cheapest,
 }
 
+/// What the selector's fit minimises (`select.objective`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SelectObjective {
+    /// The cross-entropy of each training map's label (the thesis'
+    /// classification; the default), its rows repeated by
+    /// `select.cost_weighted` and `select.regret`.
+    Label,
+    /// The expected planning time of the pick: each training map prices
+    /// every checker by its modeled time less the label's, a checker that
+    /// fails where the label reaches the goal at the slowest traversal of
+    /// the training set, and the fit minimises the mean over maps of the
+    /// softmax-weighted price (`cost_weighted` and `regret` are not used:
+    /// the prices weigh the maps). A classifier counts a wrong pick that
+    /// costs a minute as one that costs a millisecond; this does not.
+    ExpectedTime,
+}
+
 /// Which planning time labels the selector's training maps: the measured
 /// wall time of each traversal, or the planner's cost model
 /// (`planner.cost_model`) applied to its deterministic work counts.
@@ -1014,6 +1032,20 @@ pub struct SelectConfig {
     /// Which wrong pick's regret weighs a training map under
     /// `cost_weighted`. Default `worst`; the two agree with two checkers.
     pub regret: RegretRule,
+    /// What the fit minimises: the labels' cross-entropy (`label`, the
+    /// default) or the expected planning time of the pick
+    /// (`expected_time`).
+    pub objective: SelectObjective,
+    /// The `select.json` of an earlier run whose driven maps to reuse
+    /// (default none: drive them). Every field that shapes the maps and
+    /// their traversals (the map counts, CFAs, seed, corridor, terrain,
+    /// rover and planner) must equal that run's; the selector's fields
+    /// (`checkers`, `hidden`, `trainer`, `objective`, `cost_weighted`,
+    /// `regret`, `time_basis`) may differ. Since every map is driven with
+    /// every checker, a run's maps serve any choice of `checkers`. The
+    /// result is what the run would give that drove them anew (with
+    /// `time_basis = "modeled"`).
+    pub maps_from: Option<std::path::PathBuf>,
     /// The checkers the selector chooses among, in its output order (every
     /// fixed checker drives every map and is reported either way). Default
     /// `["obks", "ace_obks"]`, the two that reach the goal wherever OBKS
@@ -1046,6 +1078,8 @@ impl Default for SelectConfig {
             time_basis: TimeBasis::Modeled,
             cost_weighted: true,
             regret: RegretRule::Worst,
+            objective: SelectObjective::Label,
+            maps_from: None,
             checkers: vec![CheckerKind::Obks, CheckerKind::AceObks],
             trainer: SelectTrainer::default(),
             terrain: TerrainConfig::default(),

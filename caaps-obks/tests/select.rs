@@ -2,7 +2,7 @@
 //! than the majority class, configs are rejected field by field, and the
 //! experiment is deterministic in its seed whatever the thread count.
 
-use caaps_core::Selector;
+use caaps_core::{MlpSelector, Selector};
 use caaps_obks::config::*;
 use caaps_obks::error::ObksError;
 use caaps_obks::experiments::*;
@@ -97,6 +97,78 @@ fn training_data_is_checked() {
     ));
 }
 
+/// What each of two checkers costs at `cfa`: the first is free below
+/// 7 % CFA and costs 10 above, the second costs 0.2 below and nothing
+/// above (ACE and a careful checker, roughly).
+/// `y` is the hidden "CFA >= 7 %" of [`synthetic`].
+fn split_costs(y: &[usize]) -> Vec<Vec<f64>> {
+    y.iter()
+        .map(|&l| {
+            if l == 1 {
+                vec![10.0, 0.0]
+            } else {
+                vec![0.0, 0.2]
+            }
+        })
+        .collect()
+}
+
+fn mean_cost(sel: &MlpSelector, x: &[Vec<f64>], c: &[Vec<f64>]) -> f64 {
+    let p = predict(sel, x);
+    p.iter().zip(c).map(|(&k, row)| row[k]).sum::<f64>() / x.len() as f64
+}
+
+#[test]
+fn costs_steer_the_fit_away_from_the_expensive_mistakes() {
+    // Only the noisy CFA estimate and the uninformative columns: the
+    // boundary is blurred, so where a fit errs matters.
+    let blur = |(x, y): (Vec<Vec<f64>>, Vec<usize>)| -> (Vec<Vec<f64>>, Vec<usize>) {
+        (x.into_iter().map(|r| vec![r[0], r[3], r[4]]).collect(), y)
+    };
+    let (xtr, ytr) = blur(synthetic(300, 3));
+    let (xte, yte) = blur(synthetic(600, 4));
+    let (ctr, cte) = (split_costs(&ytr), split_costs(&yte));
+    let cem = caaps_cem::CemConfig::default()
+        .samples(60)
+        .elites(6)
+        .epochs(25)
+        .init_var(1.0);
+    for trainer in [
+        SelectTrainer::Gradient(GradientTrainConfig::default()),
+        SelectTrainer::Cem(cem),
+    ] {
+        let by_label = train_selector(&xtr, &ytr, 2, &[8], &trainer, 5, 2).unwrap();
+        let by_cost =
+            train_selector_with_costs(&xtr, &ytr, Some(&ctr), 2, &[8], &trainer, 5, 2).unwrap();
+        let (l, c) = (
+            mean_cost(&by_label, &xte, &cte),
+            mean_cost(&by_cost, &xte, &cte),
+        );
+        // The costed fit errs on the cheap side of the boundary.
+        assert!(
+            c < 0.7 * l,
+            "{trainer:?}: held-out cost {c} (costs) vs {l} (labels)"
+        );
+    }
+}
+
+#[test]
+fn costs_are_checked() {
+    let (x, y) = synthetic(20, 1);
+    let t = SelectTrainer::default();
+    let err = |c: Vec<Vec<f64>>| train_selector_with_costs(&x, &y, Some(&c), 2, &[4], &t, 0, 1);
+    let ok = split_costs(&y);
+    for bad in [
+        ok[1..].to_vec(),
+        ok.iter().map(|r| vec![r[0]]).collect(),
+        ok.iter().map(|r| vec![r[0], -1.0]).collect(),
+        ok.iter().map(|r| vec![r[0], f64::NAN]).collect(),
+    ] {
+        assert!(matches!(err(bad), Err(ObksError::InvalidDataset(_))));
+    }
+    assert!(err(ok).is_ok());
+}
+
 fn tiny() -> SelectConfig {
     SelectConfig {
         train_maps: 8,
@@ -142,6 +214,7 @@ fn deterministic_part(r: &SelectResults) -> String {
         row.planning_time_ci95 = 0.0;
     }
     r.config.threads = 0;
+    r.config.maps_from = None;
     serde_json::to_string(&r).unwrap()
 }
 
@@ -570,4 +643,65 @@ fn every_shipped_rover_config_loads() {
         }
     }
     assert!(n >= 4, "found only {n} rover configs");
+}
+
+#[test]
+fn reused_maps_give_what_driving_them_again_gives() {
+    let first = run_select(
+        &SelectConfig {
+            threads: 2,
+            ..tiny()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    write_select(&first, dir.path()).unwrap();
+    let json = dir.path().join("select.json");
+    // Other checkers and another objective: the labels and the fit change,
+    // the maps and their traversals do not.
+    let other = SelectConfig {
+        checkers: vec![CheckerKind::Ace, CheckerKind::Obks],
+        objective: SelectObjective::ExpectedTime,
+        threads: 2,
+        ..tiny()
+    };
+    let fresh = run_select(&other, &mut |_| {}).unwrap();
+    let mut reused = run_select(
+        &SelectConfig {
+            maps_from: Some(json.clone()),
+            ..other.clone()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(
+        reused.config.maps_from.take().as_deref(),
+        Some(json.as_path())
+    );
+    assert_eq!(deterministic_part(&fresh), deterministic_part(&reused));
+    assert_eq!(reused.checkers, other.checkers);
+
+    // A field that shapes the maps must match, and is named.
+    let e = run_select(
+        &SelectConfig {
+            seed: 4,
+            maps_from: Some(json.clone()),
+            ..tiny()
+        },
+        &mut |_| {},
+    );
+    let msg = e.as_ref().err().map(|e| e.to_string()).unwrap_or_default();
+    assert_eq!(config_field(e), "select.maps_from");
+    assert!(msg.contains("select.seed"), "{msg}");
+    // So must the file be a select.json.
+    std::fs::write(&json, "{}").unwrap();
+    let e = run_select(
+        &SelectConfig {
+            maps_from: Some(json),
+            ..tiny()
+        },
+        &mut |_| {},
+    );
+    assert_eq!(config_field(e), "select.maps_from");
 }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use super::{PlacementResult, SelectPolicy, SelectResults, TraverseResult};
 use crate::ace::ACE_TERMS;
 use crate::config::CheckerKind;
-use crate::config::{CostModelKind, CostModels, SelectTrainer, TimeBasis};
+use crate::config::{CostModelKind, CostModels, SelectObjective, SelectTrainer, TimeBasis};
 use crate::error::Result;
 
 /// Write `placement.md`, `placement.json` and (with the `plots` feature)
@@ -155,7 +155,7 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
         "# Learned checker selector (Fig. 4.3)\n\n\
          {} training maps (CFA uniform in [{:.0}, {:.0}] %), {} held-out maps ({} per CFA level); \
          label = the checker that reaches the goal, then the one with the lower {} planning time. \
-         Selector: {} features -> MLP {:?} -> {} scores ({}), trainer `{}`.\n\n\
+         Selector: {} features -> MLP {:?} -> {} scores ({}), trainer `{}`, fit to {}.{}\n\n\
          | | ours (held out) | thesis (CNN, test) |\n|---|---|---|\n\
          | best-checker accuracy | {:.1} % | 92 % (planning time) |\n\
          | picks a succeeding checker when one exists | {:.1} % | 81 % (success) |\n\
@@ -183,6 +183,15 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
             SelectTrainer::Gradient(_) => "gradient",
             SelectTrainer::Cem(_) => "cem",
         },
+        match (c.objective, c.cost_weighted) {
+            (SelectObjective::ExpectedTime, _) => "the expected planning time of its pick",
+            (SelectObjective::Label, true) => "the labels, each map weighted by its regret",
+            (SelectObjective::Label, false) => "the labels",
+        },
+        c.maps_from.as_ref().map_or(String::new(), |p| format!(
+            " The maps and their traversals are those of `{}`.",
+            p.display()
+        )),
         100.0 * result.test_accuracy,
         100.0 * result.test_success_accuracy,
         result.majority_class.name().to_uppercase(),

@@ -6,6 +6,7 @@
 //! [`SelectorFeatures`] and scored on the held-out ones against each fixed
 //! checker and the oracle.
 
+use std::path::Path;
 use std::time::Instant;
 
 use caaps_core::{MlpSelector, Summary};
@@ -14,14 +15,14 @@ use serde::{Deserialize, Serialize};
 
 use super::{Progress, TraverseRun, checker_for, clear_start, protocol};
 use crate::config::{
-    CheckerKind, CostModelKind, RegretRule, SelectConfig, TerrainConfig, TimeBasis,
+    CheckerKind, CostModelKind, RegretRule, SelectConfig, SelectObjective, TerrainConfig, TimeBasis,
 };
 use crate::error::{ObksError, Result};
 use crate::planner::Planner;
 use crate::rover::PlanarPose;
 use crate::select::{
     CHECKERS, FEATURE_NAMES, SelectorFeatures, accuracy, predict, selector_features, thread_count,
-    train_selector,
+    train_selector_with_costs,
 };
 use crate::terrain::Terrain;
 
@@ -245,6 +246,104 @@ pub fn select_terrain(
     Ok((terrain, start, goal))
 }
 
+/// The label of a map whose runs are in [`driven`] order: over the
+/// selector's checkers, success first, then time (by `time_basis`); exact
+/// ties go to the earlier checker.
+fn label(cfg: &SelectConfig, runs: &[TraverseRun], modeled: &[f64]) -> CheckerKind {
+    let time = |i: usize| match cfg.time_basis {
+        TimeBasis::Modeled => modeled[i],
+        TimeBasis::Measured => runs[i].planning_time_s,
+    };
+    let mut b = 0;
+    for i in 1..cfg.checkers.len() {
+        if (runs[i].success && !runs[b].success)
+            || (runs[i].success == runs[b].success && time(i) < time(b))
+        {
+            b = i;
+        }
+    }
+    cfg.checkers[b]
+}
+
+/// The maps of an earlier run (`select.maps_from`), checked against `cfg`
+/// and relabelled for its checkers: each map's runs put in [`driven`]
+/// order for `cfg.checkers`, its label recomputed, in the order `jobs`
+/// lists them.
+fn reuse_maps(cfg: &SelectConfig, path: &Path, jobs: &[MapJob]) -> Result<Vec<SelectMapRecord>> {
+    let field = "select.maps_from";
+    let bad = |why: String| -> ObksError {
+        caaps_core::ConfigError::other(field, format!("{}: {why}", path.display())).into()
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+    let prev: SelectResults =
+        serde_json::from_str(&text).map_err(|e| bad(format!("not a select.json ({e})")))?;
+    // The fields that shape the maps, compared as JSON so the first that
+    // differs can be named.
+    let shaping = |c: &SelectConfig| -> Result<serde_json::Map<String, serde_json::Value>> {
+        let mut v = match serde_json::to_value(c)? {
+            serde_json::Value::Object(m) => m,
+            _ => unreachable!("a config serialises to a table"),
+        };
+        for free in [
+            "threads",
+            "hidden",
+            "time_basis",
+            "cost_weighted",
+            "regret",
+            "objective",
+            "maps_from",
+            "checkers",
+            "trainer",
+        ] {
+            v.remove(free);
+        }
+        Ok(v)
+    };
+    let (want, had) = (shaping(cfg)?, shaping(&prev.config)?);
+    if let Some(key) = want.keys().find(|k| want.get(*k) != had.get(*k)) {
+        return Err(bad(format!(
+            "its maps were driven with another `select.{key}` ({} there, {} here)",
+            had.get(key).map_or("none".into(), |v| v.to_string()),
+            want[key]
+        )));
+    }
+    if prev.maps.len() != jobs.len() {
+        return Err(bad(format!(
+            "{} maps, {} expected",
+            prev.maps.len(),
+            jobs.len()
+        )));
+    }
+    let order = driven(&cfg.checkers);
+    prev.maps
+        .into_iter()
+        .zip(jobs)
+        .map(|(mut m, j)| {
+            if m.split != j.split || m.seed != j.seed || m.cfa != j.cfa {
+                return Err(bad(format!(
+                    "map seed {} is not the map this config generates there",
+                    m.seed
+                )));
+            }
+            let mut runs = Vec::with_capacity(order.len());
+            let mut modeled = Vec::with_capacity(order.len());
+            for k in &order {
+                let i =
+                    m.runs.iter().position(|r| r.checker == *k).ok_or_else(|| {
+                        bad(format!("map seed {} has no {} run", m.seed, k.label()))
+                    })?;
+                runs.push(m.runs[i].clone());
+                modeled.push(m.modeled_time_s[i]);
+            }
+            m.best = label(cfg, &runs, &modeled);
+            m.chosen = m.best;
+            m.runs = runs;
+            m.modeled_time_s = modeled;
+            Ok(m)
+        })
+        .collect()
+}
+
 /// Generate one map, drive every checker over it, label it.
 fn select_map(cfg: &SelectConfig, planner: &Planner, job: &MapJob) -> Result<SelectMapRecord> {
     let (terrain, start, goal) = select_terrain(cfg, job.cfa, job.seed)?;
@@ -257,7 +356,6 @@ fn select_map(cfg: &SelectConfig, planner: &Planner, job: &MapJob) -> Result<Sel
     );
     let mut runs = Vec::new();
     let mut modeled = Vec::new();
-    let k = cfg.checkers.len();
     for kind in driven(&cfg.checkers) {
         let mut checker = checker_for(kind, &cfg.rover)?;
         let out = planner.traverse(&terrain, checker.as_mut(), start, goal)?;
@@ -268,21 +366,7 @@ fn select_map(cfg: &SelectConfig, planner: &Planner, job: &MapJob) -> Result<Sel
         });
         runs.push(run);
     }
-    let time = |i: usize| match cfg.time_basis {
-        TimeBasis::Modeled => modeled[i],
-        TimeBasis::Measured => runs[i].planning_time_s,
-    };
-    // Over the selector's checkers: success first, then time; exact ties
-    // go to the earlier checker.
-    let mut b = 0;
-    for i in 1..k {
-        if (runs[i].success && !runs[b].success)
-            || (runs[i].success == runs[b].success && time(i) < time(b))
-        {
-            b = i;
-        }
-    }
-    let best = cfg.checkers[b];
+    let best = label(cfg, &runs, &modeled);
     Ok(SelectMapRecord {
         split: job.split,
         cfa: job.cfa,
@@ -326,6 +410,20 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
             });
         }
     }
+    let maps = match &cfg.maps_from {
+        Some(path) => reuse_maps(cfg, path, &jobs)?,
+        None => drive_maps(cfg, &planner, &jobs, progress)?,
+    };
+    fit_and_score(cfg, maps, progress)
+}
+
+/// Every map of `jobs` generated and driven, on `cfg.threads` workers.
+fn drive_maps(
+    cfg: &SelectConfig,
+    planner: &Planner,
+    jobs: &[MapJob],
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Vec<SelectMapRecord>> {
     let threads = thread_count(cfg.threads);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -349,7 +447,7 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
             chunk
                 .par_iter()
                 .with_max_len(1)
-                .map(|j| select_map(cfg, &planner, j))
+                .map(|j| select_map(cfg, planner, j))
                 .collect()
         });
         for r in done {
@@ -361,6 +459,17 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
         done: total,
         total,
     });
+    Ok(maps)
+}
+
+/// The selector trained on the training maps and every policy scored on
+/// the held-out ones.
+fn fit_and_score(
+    cfg: &SelectConfig,
+    mut maps: Vec<SelectMapRecord>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<SelectResults> {
+    let total = maps.len();
 
     let xy = |split: Split| -> (Vec<Vec<f64>>, Vec<usize>) {
         maps.iter()
@@ -377,7 +486,9 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
     // matters, not on the many maps where both checkers cost about the same.
     let train_maps: Vec<&SelectMapRecord> =
         maps.iter().filter(|m| m.split == Split::Train).collect();
-    let (xfit, yfit) = if cfg.cost_weighted {
+    let costs = (cfg.objective == SelectObjective::ExpectedTime)
+        .then(|| pick_costs(&train_maps, k, cfg.time_basis));
+    let (xfit, yfit) = if cfg.cost_weighted && costs.is_none() {
         let reps = cost_weights(&train_maps, k, cfg.regret);
         let mut x = Vec::new();
         let mut y = Vec::new();
@@ -392,9 +503,10 @@ pub fn run_select(cfg: &SelectConfig, progress: &mut dyn FnMut(Progress)) -> Res
         (xtr.clone(), ytr.clone())
     };
     let t0 = Instant::now();
-    let selector = train_selector(
+    let selector = train_selector_with_costs(
         &xfit,
         &yfit,
+        costs.as_deref(),
         k,
         &cfg.hidden,
         &cfg.trainer,
@@ -541,6 +653,52 @@ fn cost_weights(maps: &[&SelectMapRecord], arms: usize, rule: RegretRule) -> Vec
             Some(_) => 1,
         })
         .collect()
+}
+
+/// What each of the selector's `arms` checkers costs on each training map
+/// under `select.objective = "expected_time"`: its planning time (by
+/// `basis`, as the label) less the label's where it reaches the goal as the label does (at least
+/// 0: the label is the fastest of those), and the slowest time of any
+/// training traversal where it fails and the label does not. Divided
+/// by the mean of the positive prices, so the loss is of order 1 whatever
+/// the cost model's scale.
+fn pick_costs(maps: &[&SelectMapRecord], arms: usize, basis: TimeBasis) -> Vec<Vec<f64>> {
+    let time = |m: &SelectMapRecord, i: usize| match basis {
+        TimeBasis::Modeled => m.modeled_time_s[i],
+        TimeBasis::Measured => m.runs[i].planning_time_s,
+    };
+    let slowest = maps
+        .iter()
+        .flat_map(|m| (0..arms).map(move |i| time(m, i)))
+        .fold(0.0, f64::max);
+    let mut costs: Vec<Vec<f64>> = maps
+        .iter()
+        .map(|m| {
+            let b = m.index(m.best);
+            (0..arms)
+                .map(|i| {
+                    if m.runs[i].success == m.runs[b].success {
+                        (time(m, i) - time(m, b)).max(0.0)
+                    } else {
+                        slowest
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let positive: Vec<f64> = costs
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|&c| c > 0.0)
+        .collect();
+    if !positive.is_empty() {
+        let mean = positive.iter().sum::<f64>() / positive.len() as f64;
+        for c in costs.iter_mut().flatten() {
+            *c /= mean;
+        }
+    }
+    costs
 }
 
 /// The row of `policy` over the held-out maps `at` (of level `cfa`, or of

@@ -42,13 +42,17 @@ use crate::error::{ObksError, Result};
 use caaps_core::streams::ROVER_SELECTOR as STREAM_INIT;
 
 /// A labelled training set for [`SelectorFit`]: the feature rows, already
-/// normalised (`f32`, row-major), and one label per row.
+/// normalised (`f32`, row-major), one label per row and, optionally, what
+/// each class costs on each row ([`FitSet::with_costs`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct FitSet {
     inputs: Vec<f32>,
     dim: usize,
     labels: Vec<usize>,
     classes: usize,
+    /// `rows x classes`, row-major: with them the fit minimises the
+    /// expected cost of its pick instead of the labels' cross-entropy.
+    costs: Option<Vec<f32>>,
 }
 
 impl FitSet {
@@ -71,7 +75,42 @@ impl FitSet {
             dim,
             labels: y.to_vec(),
             classes,
+            costs: None,
         })
+    }
+
+    /// The set with a cost per row and class (`costs[i][k]`: what picking
+    /// class `k` costs on row `i`, finite and at least 0): the fit then
+    /// minimises the mean over rows of the softmax-weighted cost, the
+    /// expected cost of a pick drawn from the selector's softmax, rather
+    /// than the cross-entropy of the labels. The labels stay what the
+    /// `accuracy` metric is measured against.
+    pub fn with_costs(mut self, costs: &[Vec<f64>]) -> Result<Self> {
+        if costs.len() != self.rows() {
+            return Err(ObksError::InvalidDataset(format!(
+                "{} cost rows for {} feature rows",
+                costs.len(),
+                self.rows()
+            )));
+        }
+        let mut flat = Vec::with_capacity(self.rows() * self.classes);
+        for (i, row) in costs.iter().enumerate() {
+            if row.len() != self.classes {
+                return Err(ObksError::InvalidDataset(format!(
+                    "cost row {i} has {} entries for {} classes",
+                    row.len(),
+                    self.classes
+                )));
+            }
+            if let Some(v) = row.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+                return Err(ObksError::InvalidDataset(format!(
+                    "cost row {i} has {v}: costs are finite and at least 0"
+                )));
+            }
+            flat.extend(row.iter().map(|&v| v as f32));
+        }
+        self.costs = Some(flat);
+        Ok(self)
     }
 
     /// Number of rows.
@@ -93,6 +132,10 @@ impl FitSet {
     /// The labels.
     pub fn labels(&self) -> &[usize] {
         &self.labels
+    }
+    /// The costs per row and class (`rows x classes`, row-major), if set.
+    pub fn costs(&self) -> Option<&[f32]> {
+        self.costs.as_deref()
     }
 }
 
@@ -127,10 +170,13 @@ impl SelectorFitState {
 
 /// Full-batch softmax cross-entropy training of an [`MlpSelector`] with Adam
 /// (trainer name `"selector-fit"`, one epoch per iteration,
-/// [`GradientTrainConfig::epochs`] of them). Metrics per epoch, both of the
-/// parameters the epoch starts from: `loss` (the mean cross-entropy,
-/// without the weight penalty) and `accuracy` (the fraction of rows whose
-/// highest score, ties to the lower index, is the label).
+/// [`GradientTrainConfig::epochs`] of them); on a [`FitSet`] with costs,
+/// the expected cost under the softmax instead (`sum_k p_k c_k` per row,
+/// whose gradient in score `j` is `p_j (c_j - sum_k p_k c_k)`). Metrics per
+/// epoch, both of the parameters the epoch starts from: `loss` (the mean
+/// cross-entropy or expected cost, without the weight penalty) and
+/// `accuracy` (the fraction of rows whose highest score, ties to the lower
+/// index, is the label).
 ///
 /// The initial weights are normal with standard deviation `1 / sqrt(fan_in)`,
 /// biases zero ([`caaps_core::Mlp::init_normal`]), drawn from the trainer's
@@ -259,19 +305,32 @@ impl Trainer for SelectorFit {
         self.dout.resize(rows * k, 0.0);
         let out = grad::forward(&self.net, data.inputs(), rows, &mut self.tape);
         let (mut loss, mut correct) = (0.0f64, 0usize);
-        for ((o, d), &label) in out
+        for (i, ((o, d), &label)) in out
             .chunks_exact(k)
             .zip(self.dout.chunks_exact_mut(k))
             .zip(data.labels())
+            .enumerate()
         {
             let m = o.iter().copied().fold(f32::NEG_INFINITY, f32::max);
             let z: f32 = o.iter().map(|v| (v - m).exp()).sum();
-            for (j, (dj, oj)) in d.iter_mut().zip(o).enumerate() {
-                let p = (oj - m).exp() / z;
-                *dj = (p - (j == label) as u8 as f32) / rows as f32;
+            if let Some(costs) = data.costs() {
+                let c = &costs[i * k..(i + 1) * k];
+                for (dj, oj) in d.iter_mut().zip(o) {
+                    *dj = (oj - m).exp() / z;
+                }
+                let expected: f32 = d.iter().zip(c).map(|(p, c)| p * c).sum();
+                for (dj, cj) in d.iter_mut().zip(c) {
+                    *dj *= (cj - expected) / rows as f32;
+                }
+                loss += f64::from(expected);
+            } else {
+                for (j, (dj, oj)) in d.iter_mut().zip(o).enumerate() {
+                    let p = (oj - m).exp() / z;
+                    *dj = (p - (j == label) as u8 as f32) / rows as f32;
+                }
+                // -log softmax(o)[label], from the same shifted sum.
+                loss += f64::from(z).ln() + f64::from(m) - f64::from(o[label]);
             }
-            // -log softmax(o)[label], from the same shifted sum.
-            loss += f64::from(z).ln() + f64::from(m) - f64::from(o[label]);
             let mut best = 0;
             for (j, v) in o.iter().enumerate() {
                 if *v > o[best] {

@@ -376,6 +376,26 @@ pub fn train_selector(
     seed: u64,
     threads: usize,
 ) -> Result<MlpSelector> {
+    train_selector_with_costs(x, y, None, classes, hidden, trainer, seed, threads)
+}
+
+/// [`train_selector`] with, optionally, what each checker costs on each
+/// row (`costs[i][k]`, finite and at least 0; the labels `y` are then only
+/// what the fit's `accuracy` is measured against). With costs the gradient
+/// trainer minimises the expected cost under the selector's softmax
+/// ([`FitSet::with_costs`]) and the CEM trainer maximises minus the mean
+/// cost of the selector's picks.
+#[allow(clippy::too_many_arguments)]
+pub fn train_selector_with_costs(
+    x: &[Vec<f64>],
+    y: &[usize],
+    costs: Option<&[Vec<f64>]>,
+    classes: usize,
+    hidden: &[usize],
+    trainer: &SelectTrainer,
+    seed: u64,
+    threads: usize,
+) -> Result<MlpSelector> {
     let k = classes;
     if k < 2 {
         return Err(ObksError::InvalidDataset(format!(
@@ -387,18 +407,29 @@ pub fn train_selector(
     let mut sel = MlpSelector::with_hidden(d, hidden, k).with_norm(Some(norm.clone()));
     match trainer {
         SelectTrainer::Gradient(g) => {
-            let data = FitSet::new(x, y, k, &norm)?;
+            let mut data = FitSet::new(x, y, k, &norm)?;
+            if let Some(c) = costs {
+                data = data.with_costs(c)?;
+            }
             let fit = SelectorFit::new(g.clone(), &sel, seed);
             let run = Executor::new(fit, seed).run(&data)?;
             run.state.apply_to(&mut sel)?;
         }
         SelectTrainer::Cem(c) => {
             let template = sel.clone();
+            if let Some(c) = costs {
+                // The same checks as the gradient path's.
+                FitSet::new(x, y, k, &norm)?.with_costs(c)?;
+            }
             let objective = FnObjective::new(template.num_params(), |p: &[f64], _seed| {
                 let mut s = template.clone();
-                match s.set_params_flat(p) {
-                    Ok(()) => accuracy(&s, x, y),
-                    Err(_) => f64::NEG_INFINITY,
+                match (s.set_params_flat(p), costs) {
+                    (Err(_), _) => f64::NEG_INFINITY,
+                    (Ok(()), None) => accuracy(&s, x, y),
+                    (Ok(()), Some(c)) => {
+                        let picks = predict(&s, x);
+                        -picks.iter().zip(c).map(|(&p, row)| row[p]).sum::<f64>() / x.len() as f64
+                    }
                 }
             });
             let evaluator = RayonEvaluator::with_threads(thread_count(threads))?;
