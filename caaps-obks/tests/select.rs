@@ -46,21 +46,26 @@ fn config_field<T>(r: Result<T, ObksError>) -> String {
     }
 }
 
+/// The gradient trainer at its defaults and a small CEM.
+fn both_trainers() -> [SelectTrainer; 2] {
+    let cem = caaps_cem::CemConfig::default()
+        .samples(60)
+        .elites(6)
+        .epochs(25)
+        .init_var(1.0);
+    [
+        SelectTrainer::Gradient(GradientTrainConfig::default()),
+        SelectTrainer::Cem(cem),
+    ]
+}
+
 #[test]
 fn selector_beats_the_majority_class_on_a_cfa_split() {
     let (xtr, ytr) = synthetic(200, 1);
     let (xte, yte) = synthetic(300, 2);
     let base = majority_accuracy(&ytr, &yte);
     assert!(base > 0.55 && base < 0.8, "baseline {base}");
-    let cem = caaps_cem::CemConfig::default()
-        .samples(60)
-        .elites(6)
-        .epochs(25)
-        .init_var(1.0);
-    for trainer in [
-        SelectTrainer::Gradient(GradientTrainConfig::default()),
-        SelectTrainer::Cem(cem),
-    ] {
+    for trainer in both_trainers() {
         let sel = train_selector(&xtr, &ytr, 2, &[8], &trainer, 5, 2).unwrap();
         let acc = accuracy(&sel, &xte, &yte);
         assert!(
@@ -128,15 +133,7 @@ fn costs_steer_the_fit_away_from_the_expensive_mistakes() {
     let (xtr, ytr) = blur(synthetic(300, 3));
     let (xte, yte) = blur(synthetic(600, 4));
     let (ctr, cte) = (split_costs(&ytr), split_costs(&yte));
-    let cem = caaps_cem::CemConfig::default()
-        .samples(60)
-        .elites(6)
-        .epochs(25)
-        .init_var(1.0);
-    for trainer in [
-        SelectTrainer::Gradient(GradientTrainConfig::default()),
-        SelectTrainer::Cem(cem),
-    ] {
+    for trainer in both_trainers() {
         let by_label = train_selector(&xtr, &ytr, 2, &[8], &trainer, 5, 2).unwrap();
         let by_cost =
             train_selector_with_costs(&xtr, &ytr, Some(&ctr), 2, &[8], &trainer, 5, 2).unwrap();
