@@ -246,14 +246,20 @@ pub fn select_terrain(
     Ok((terrain, start, goal))
 }
 
+/// A run's planning time by `basis`: `modeled` (its modeled time) or its
+/// measured wall time.
+fn basis_time(basis: TimeBasis, run: &TraverseRun, modeled: f64) -> f64 {
+    match basis {
+        TimeBasis::Modeled => modeled,
+        TimeBasis::Measured => run.planning_time_s,
+    }
+}
+
 /// The label of a map whose runs are in [`driven`] order: over the
 /// selector's checkers, success first, then time (by `time_basis`); exact
 /// ties go to the earlier checker.
 fn label(cfg: &SelectConfig, runs: &[TraverseRun], modeled: &[f64]) -> CheckerKind {
-    let time = |i: usize| match cfg.time_basis {
-        TimeBasis::Modeled => modeled[i],
-        TimeBasis::Measured => runs[i].planning_time_s,
-    };
+    let time = |i: usize| basis_time(cfg.time_basis, &runs[i], modeled[i]);
     let mut b = 0;
     for i in 1..cfg.checkers.len() {
         if (runs[i].success && !runs[b].success)
@@ -663,10 +669,7 @@ fn cost_weights(maps: &[&SelectMapRecord], arms: usize, rule: RegretRule) -> Vec
 /// by the mean of the positive prices, so the loss is of order 1 whatever
 /// the cost model's scale.
 fn pick_costs(maps: &[&SelectMapRecord], arms: usize, basis: TimeBasis) -> Vec<Vec<f64>> {
-    let time = |m: &SelectMapRecord, i: usize| match basis {
-        TimeBasis::Modeled => m.modeled_time_s[i],
-        TimeBasis::Measured => m.runs[i].planning_time_s,
-    };
+    let time = |m: &SelectMapRecord, i: usize| basis_time(basis, &m.runs[i], m.modeled_time_s[i]);
     let slowest = maps
         .iter()
         .flat_map(|m| (0..arms).map(move |i| time(m, i)))
