@@ -296,6 +296,52 @@ fn sigint_and_sigterm_write_the_checkpoint_exit_non_zero_and_resume_exactly() {
 }
 
 #[test]
+fn a_signal_during_distillation_keeps_its_rounds_and_the_run_resumes_exactly() {
+    let root = tempfile::tempdir().unwrap();
+    // Eight DAgger rounds of eight episodes for the baseline, so that the
+    // signal lands between two rounds.
+    let long = |out: &Path| {
+        let file = out.with_extension("toml");
+        let text = config(out, 6).replace("rounds = 2", "rounds = 8\nepisodes_per_round = 8");
+        std::fs::write(&file, text).unwrap();
+        file
+    };
+    let want = {
+        let out = root.path().join("reference");
+        run_ok(&long(&out));
+        assert!(
+            !out.join("policies/policy_8.baseline.dagger.ckpt.json")
+                .exists(),
+            "a finished distillation leaves its checkpoint"
+        );
+        report(&out)
+    };
+    let out = root.path().join("signalled");
+    let cfg = long(&out);
+    let ck = out.join("policies/policy_8.baseline.dagger.ckpt.json");
+    let child = caaps(&cfg)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for(&ck);
+    signal(&child, "-TERM");
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(143), "{err}");
+    assert!(
+        err.contains("checkpoint written") && err.contains("stage 1 (policies)"),
+        "{err}"
+    );
+    let (next, _): (usize, Value) = caaps::core::trainer::read_checkpoint(&ck).unwrap();
+    assert!((1..8).contains(&next), "stopped after round {next} of 8");
+    assert_whole(&out);
+    run_ok(&cfg);
+    assert!(!ck.exists());
+    assert_eq!(report(&out), want);
+}
+
+#[test]
 fn torn_files_are_set_aside_and_their_stages_redone() {
     let root = tempfile::tempdir().unwrap();
     let out = root.path().join("torn");

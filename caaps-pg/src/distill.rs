@@ -16,7 +16,8 @@
 //!
 //! [`Dagger`] is the core [`Trainer`] (one round per iteration, run by the
 //! [`Executor`] with its checkpoints and resume); [`distill()`] runs it to
-//! the end.
+//! the end, and [`distill_in`] does so with a checkpoint after every round
+//! (what a study runs).
 
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
@@ -931,6 +932,85 @@ pub fn distill(
         .run(&task)?
         .state;
     Ok((state.student, state.report))
+}
+
+/// [`distill()`] with a checkpoint: the rounds run by [`caaps_core::Executor`]
+/// with `out_dir/<stem>.dagger.ckpt.json` written after every round and the
+/// curve in `out_dir/<stem>.dagger.jsonl`, so a run killed (or stopped by a
+/// signal) in the middle resumes at its last round and gives the student an
+/// uninterrupted run gives.
+///
+/// The checkpoint holds the aggregated data set (every collected state with
+/// the teacher's output), so it grows with the rounds: tens to hundreds of
+/// MB on Humanoid. It is left in place when the run ends; the caller
+/// removes it once the student is saved ([`dagger_checkpoint`] names it).
+///
+/// # Errors
+///
+/// Those of [`distill()`]; [`PgError::Core`] with
+/// [`caaps_core::CoreError::Io`] when `out_dir` cannot be written and
+/// [`caaps_core::CoreError::Checkpoint`] for a checkpoint of another
+/// recipe, student shape or seed.
+///
+/// # Examples
+///
+/// ```
+/// use caaps_core::rng::rng;
+/// use caaps_core::{Activation, Head, Mlp};
+/// use caaps_pg::{DistillConfig, dagger_checkpoint, distill, distill_in};
+///
+/// let maker = caaps_envs::registry().maker("Pendulum-v1")?;
+/// let mut teacher = Mlp::new(3, &[8], 1, Activation::Tanh, Head::Gaussian);
+/// teacher.init_orthogonal(1.0, &mut rng(0));
+/// let cfg = DistillConfig { rounds: 2, episodes_per_round: 1, epochs: 2, ..Default::default() };
+/// let dir = tempfile::tempdir()?;
+/// let (student, _) = distill_in(&cfg, &teacher, &[4], &maker, 5, dir.path(), "s", false)?;
+/// assert!(dagger_checkpoint(dir.path(), "s").exists());
+/// // the same student as a run without a checkpoint
+/// assert_eq!(distill(&cfg, &teacher, &[4], &maker, 5)?.0, student);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[allow(clippy::too_many_arguments)]
+pub fn distill_in(
+    cfg: &DistillConfig,
+    teacher: &Mlp,
+    hidden: &[usize],
+    maker: &EnvMaker,
+    seed: u64,
+    out_dir: &std::path::Path,
+    stem: &str,
+    progress: bool,
+) -> Result<(Mlp, DistillReport)> {
+    std::fs::create_dir_all(out_dir).map_err(|e| CoreError::io(out_dir, e))?;
+    let task = DaggerTask {
+        teacher: teacher.clone(),
+        maker: maker.clone(),
+    };
+    let record = caaps_core::RunRecord::new(&format!("dagger {stem}"))
+        .checkpoint(dagger_checkpoint(out_dir, stem), 1)
+        .metrics(out_dir.join(format!("{stem}.dagger.jsonl")))
+        .progress(if progress {
+            caaps_core::Progress::Auto { every: 1 }
+        } else {
+            caaps_core::Progress::Quiet
+        });
+    let state = Executor::new(Dagger::new(cfg, hidden, seed)?, seed)
+        .record(record)
+        .run(&task)?
+        .state;
+    Ok((state.student, state.report))
+}
+
+/// `out_dir/<stem>.dagger.ckpt.json`, the checkpoint [`distill_in`] keeps.
+///
+/// # Examples
+///
+/// ```
+/// let p = caaps_pg::dagger_checkpoint(std::path::Path::new("runs/x"), "policy_64");
+/// assert_eq!(p, std::path::Path::new("runs/x/policy_64.dagger.ckpt.json"));
+/// ```
+pub fn dagger_checkpoint(out_dir: &std::path::Path, stem: &str) -> std::path::PathBuf {
+    out_dir.join(format!("{stem}.dagger.ckpt.json"))
 }
 
 #[cfg(test)]

@@ -111,7 +111,7 @@ pub mod reinforce;
 pub use config::{Baseline, PgConfig, PpoConfig, ReinforceConfig};
 pub use distill::{
     Dagger, DaggerState, DaggerTask, DistillConfig, DistillReport, FinetuneConfig, Teacher,
-    TeacherRule, check_distilled_with, distill, distilled_with,
+    TeacherRule, check_distilled_with, dagger_checkpoint, distill, distill_in, distilled_with,
 };
 pub use error::{PgError, Result};
 pub use hybrid::{Hybrid, HybridConfig, HybridState};

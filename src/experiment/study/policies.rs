@@ -364,8 +364,9 @@ impl Study {
     /// `teacher_name`) and, if the recipe fine-tunes it, fine-tunes it with
     /// PPO; writes it to its file, with its recipe. A fine-tuned student's
     /// DAgger result is kept as `<stem>.distilled.safetensors` and its PPO
-    /// run checkpoints as `<stem>.finetune.ckpt.json`, so a killed run
-    /// resumes.
+    /// run checkpoints as `<stem>.finetune.ckpt.json`; the DAgger rounds
+    /// checkpoint as `<stem>.dagger.ckpt.json` (removed once the student is
+    /// saved), so a run killed at any point resumes.
     fn make_student(
         &self,
         student: &Student<'_>,
@@ -402,11 +403,29 @@ impl Study {
             )
         } else {
             let maker = self.registry.maker(&self.cfg.env)?;
-            let (student, rep) = caaps_pg::distill(&dagger, teacher, h, &maker, seed)?;
+            let dir = l.policies_dir();
+            let (student, rep) = caaps_pg::distill_in(
+                &dagger,
+                teacher,
+                h,
+                &maker,
+                seed,
+                &dir,
+                stem,
+                obs.progress_bars(),
+            )?;
             let mse = format!("{:?}", rep.mse);
             let mut meta = self.student_meta(&dagger, name, teacher_name, seed)?;
             meta.extra.insert("distill_mse".into(), mse.clone());
             caaps_core::model::save_policy(&distilled_file, &student, &meta)?;
+            // The rounds' checkpoint holds the whole data set: once the
+            // student is saved it is only disk.
+            let ck = caaps_pg::dagger_checkpoint(&dir, stem);
+            std::fs::remove_file(&ck).map_err(|e| ExperimentError::Io {
+                action: "removing",
+                path: ck.clone(),
+                source: e,
+            })?;
             obs.event(&StudyEvent::Distilled {
                 name,
                 teacher: teacher_name,
