@@ -623,6 +623,8 @@ pub struct Dagger {
     cfg: DistillConfig,
     hidden: Vec<usize>,
     seed: u64,
+    /// A digest of the teacher, when told ([`Dagger::for_teacher`]).
+    teacher: Option<u64>,
     adam: AdamConfig,
     env: Option<Box<dyn Env>>,
     buf: ForwardBuf,
@@ -656,11 +658,38 @@ impl Dagger {
             cfg,
             hidden: hidden.to_vec(),
             seed,
+            teacher: None,
             env: None,
             buf: ForwardBuf::default(),
             tape: Tape::new(),
             flat: Vec::new(),
         })
+    }
+
+    /// This run, told its teacher: a digest of the teacher's weights, log
+    /// std and normaliser joins the checkpoint settings, so a checkpoint
+    /// written while copying another teacher (one retrained under the same
+    /// name) is refused instead of resumed.
+    ///
+    /// # Examples
+    ///
+    /// ```
+    /// use caaps_core::rng::rng;
+    /// use caaps_core::{Activation, Head, Mlp, Trainer};
+    /// use caaps_pg::{Dagger, DistillConfig};
+    ///
+    /// let mut teacher = Mlp::new(3, &[8], 1, Activation::Tanh, Head::Gaussian);
+    /// let cfg = DistillConfig::default();
+    /// let one = Dagger::new(&cfg, &[4], 0)?.for_teacher(&teacher).settings();
+    /// teacher.init_orthogonal(1.0, &mut rng(1));
+    /// let other = Dagger::new(&cfg, &[4], 0)?.for_teacher(&teacher).settings();
+    /// assert_ne!(one["teacher"], other["teacher"]);
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    #[must_use]
+    pub fn for_teacher(mut self, teacher: &Mlp) -> Self {
+        self.teacher = Some(crate::ppo::policy_digest(teacher));
+        self
     }
 
     /// Whether `state` fits the teacher of `task` and this student's shape.
@@ -695,12 +724,16 @@ impl Trainer for Dagger {
         "distill"
     }
 
-    /// The student's settings (rounds included: the mixture's schedule
-    /// depends on them), its shape and the seed.
     /// The recipe (the number of rounds included: the teacher's share is
-    /// scheduled over them), the student's shape and the seed.
+    /// scheduled over them), the student's shape, the seed and, when told,
+    /// the teacher's digest.
     fn settings(&self) -> serde_json::Value {
-        serde_json::json!({ "config": &self.cfg, "hidden": &self.hidden, "seed": self.seed })
+        let mut s =
+            serde_json::json!({ "config": &self.cfg, "hidden": &self.hidden, "seed": self.seed });
+        if let Some(t) = self.teacher {
+            s["teacher"] = format!("{t:016x}").into();
+        }
+        s
     }
 
     fn max_iters(&self) -> usize {
@@ -950,7 +983,7 @@ pub fn distill(
 /// Those of [`distill()`]; [`PgError::Core`] with
 /// [`caaps_core::CoreError::Io`] when `out_dir` cannot be written and
 /// [`caaps_core::CoreError::Checkpoint`] for a checkpoint of another
-/// recipe, student shape or seed.
+/// recipe, student shape, seed or teacher.
 ///
 /// # Examples
 ///
@@ -994,7 +1027,7 @@ pub fn distill_in(
         } else {
             caaps_core::Progress::Quiet
         });
-    let state = Executor::new(Dagger::new(cfg, hidden, seed)?, seed)
+    let state = Executor::new(Dagger::new(cfg, hidden, seed)?.for_teacher(teacher), seed)
         .record(record)
         .run(&task)?
         .state;
@@ -1135,6 +1168,38 @@ mod tests {
             full.state.student.params_flat()
         );
         assert_eq!(rest.last_metrics, full.last_metrics);
+        // Told another teacher, the run refuses the checkpoint of this one.
+        let told = |t: &Mlp| Dagger::new(&cfg, &[6], 3).unwrap().for_teacher(t);
+        let ck2 = dir.path().join("ck2.json");
+        Executor::new(told(&task.teacher), 3)
+            .max_iters(1)
+            .checkpoint(&ck2, 1)
+            .run(&task)
+            .unwrap();
+        let mut retrained = task.teacher.clone();
+        retrained.init_orthogonal(1.0, &mut rng(99));
+        let refused = Executor::new(told(&retrained), 3)
+            .checkpoint(&ck2, 1)
+            .run(&task);
+        assert!(
+            matches!(
+                &refused,
+                Err(PgError::Core(caaps_core::CoreError::Checkpoint { .. }))
+            ) && refused
+                .as_ref()
+                .err()
+                .unwrap()
+                .to_string()
+                .contains("teacher"),
+            "{:?}",
+            refused.err()
+        );
+        // Told the same teacher, it resumes.
+        let resumed = Executor::new(told(&task.teacher), 3)
+            .checkpoint(&ck2, 1)
+            .run(&task)
+            .unwrap();
+        assert_eq!(resumed.state, full.state);
         // Another student shape refuses the checkpoint.
         let other = Executor::new(Dagger::new(&cfg, &[7], 3).unwrap(), 3)
             .checkpoint(&ck, 1)

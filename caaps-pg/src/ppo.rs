@@ -1141,8 +1141,9 @@ impl Trainer for Ppo {
 }
 
 /// A digest (FNV-1a) of a policy's parameters, log std and normaliser,
-/// for the checkpoint settings of a run that starts from it.
-fn policy_digest(p: &Mlp) -> u64 {
+/// for the checkpoint settings of a run that starts from it (or, in
+/// distillation, copies it).
+pub(crate) fn policy_digest(p: &Mlp) -> u64 {
     let mut d = Digest::new().f64s(&p.params_flat()).f32s(&p.log_std);
     if let Some(n) = &p.norm {
         d = d.f64s(&n.mean).f64s(&n.var);
