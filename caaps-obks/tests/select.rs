@@ -297,6 +297,31 @@ fn select_is_deterministic_across_threads_and_writes_its_outputs() {
     for f in &files {
         assert!(std::fs::metadata(f).unwrap().len() > 0, "{f:?}");
     }
+    // The pick fractions over the choices (OBKS / ACE>OBKS): always ACE,
+    // not among them, shows a dash; always OBKS picks the first every time.
+    let md = std::fs::read_to_string(dir.path().join("select.md")).unwrap();
+    let last_cell = |policy: &str| -> Vec<String> {
+        md.lines()
+            .filter(|l| l.split(" | ").nth(1) == Some(policy))
+            .map(|l| {
+                l.trim_end_matches(" |")
+                    .rsplit(" | ")
+                    .next()
+                    .unwrap()
+                    .to_string()
+            })
+            .collect()
+    };
+    let ace = last_cell("always ACE");
+    assert!(
+        !ace.is_empty() && ace.iter().all(|c| c == "-"),
+        "{ace:?}\n{md}"
+    );
+    let obks = last_cell("always OBKS");
+    assert!(
+        !obks.is_empty() && obks.iter().all(|c| c == "1.00 / 0.00"),
+        "{obks:?}\n{md}"
+    );
     let (sel, meta) =
         caaps_core::model::load_selector(&dir.path().join("selector.safetensors")).unwrap();
     assert_eq!(

@@ -219,12 +219,19 @@ pub fn write_select(result: &SelectResults, dir: &Path) -> Result<Vec<PathBuf>> 
             fmt(r.mean_flight_time_s, 2),
             fmt(r.flight_time_ci95, 2),
             r.accuracy,
-            slash(
-                &r.pick_fractions
-                    .iter()
-                    .map(|f| format!("{f:.2}"))
-                    .collect::<Vec<_>>()
-            ),
+            // A fixed checker that is not among the choices (the cascade
+            // beside an ACE/OBKS selector) picks none of them: a dash, not
+            // a row of zeros.
+            if r.maps > 0 && r.pick_fractions.iter().sum::<f64>() == 0.0 {
+                "-".to_string()
+            } else {
+                slash(
+                    &r.pick_fractions
+                        .iter()
+                        .map(|f| format!("{f:.2}"))
+                        .collect::<Vec<_>>(),
+                )
+            },
         );
     }
     md += &select_verdict(result);
