@@ -421,11 +421,16 @@ impl Study {
             // The rounds' checkpoint holds the whole data set: once the
             // student is saved it is only disk.
             let ck = caaps_pg::dagger_checkpoint(&dir, stem);
-            std::fs::remove_file(&ck).map_err(|e| ExperimentError::Io {
-                action: "removing",
-                path: ck.clone(),
-                source: e,
-            })?;
+            match std::fs::remove_file(&ck) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(ExperimentError::Io {
+                        action: "removing",
+                        path: ck,
+                        source: e,
+                    });
+                }
+                _ => {}
+            }
             obs.event(&StudyEvent::Distilled {
                 name,
                 teacher: teacher_name,
