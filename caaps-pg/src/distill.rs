@@ -957,11 +957,32 @@ pub fn distill(
     maker: &EnvMaker,
     seed: u64,
 ) -> Result<(Mlp, DistillReport)> {
+    run_dagger(
+        cfg,
+        teacher,
+        hidden,
+        maker,
+        seed,
+        caaps_core::RunRecord::new("dagger"),
+    )
+}
+
+/// The one body of [`distill()`] and [`distill_in`]: a [`Dagger`] run told
+/// its teacher, to the end, recorded as `record` says.
+fn run_dagger(
+    cfg: &DistillConfig,
+    teacher: &Mlp,
+    hidden: &[usize],
+    maker: &EnvMaker,
+    seed: u64,
+    record: caaps_core::RunRecord,
+) -> Result<(Mlp, DistillReport)> {
     let task = DaggerTask {
         teacher: teacher.clone(),
         maker: maker.clone(),
     };
-    let state = Executor::new(Dagger::new(cfg, hidden, seed)?, seed)
+    let state = Executor::new(Dagger::new(cfg, hidden, seed)?.for_teacher(teacher), seed)
+        .record(record)
         .run(&task)?
         .state;
     Ok((state.student, state.report))
@@ -1015,10 +1036,6 @@ pub fn distill_in(
     progress: bool,
 ) -> Result<(Mlp, DistillReport)> {
     std::fs::create_dir_all(out_dir).map_err(|e| CoreError::io(out_dir, e))?;
-    let task = DaggerTask {
-        teacher: teacher.clone(),
-        maker: maker.clone(),
-    };
     let record = caaps_core::RunRecord::new(&format!("dagger {stem}"))
         .checkpoint(dagger_checkpoint(out_dir, stem), 1)
         .metrics(out_dir.join(format!("{stem}.dagger.jsonl")))
@@ -1027,11 +1044,7 @@ pub fn distill_in(
         } else {
             caaps_core::Progress::Quiet
         });
-    let state = Executor::new(Dagger::new(cfg, hidden, seed)?.for_teacher(teacher), seed)
-        .record(record)
-        .run(&task)?
-        .state;
-    Ok((state.student, state.report))
+    run_dagger(cfg, teacher, hidden, maker, seed, record)
 }
 
 /// `out_dir/<stem>.dagger.ckpt.json`, the checkpoint [`distill_in`] keeps.
